@@ -6,6 +6,7 @@ pub mod clock;
 pub mod cmd;
 pub mod report;
 pub mod runtime;
+pub mod service;
 pub mod supervisor;
 pub mod trial;
 pub mod viz;

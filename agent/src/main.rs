@@ -22,6 +22,12 @@ enum Command {
     Sim(cmd::sim::Args),
     /// The paper's experiments (Section 3) in simulation: a table and figures.
     Experiment(cmd::experiment::Args),
+    /// The long-running agent: legipulation commanded and watched over Zenoh.
+    Run(cmd::run::Args),
+    /// An embedded Zenoh router, for robots and operators on different machines.
+    Router(cmd::router::Args),
+    /// Write or check the JSON Schemas in schemas/.
+    Schemas(cmd::schemas::Args),
     /// Benchmarks that print per-stage medians (JSON with --json).
     Bench(cmd::bench::Args),
 }
@@ -33,6 +39,9 @@ fn main() -> ExitCode {
         Command::Plan(args) => cmd::plan::run(args),
         Command::Sim(args) => cmd::sim::run(args),
         Command::Experiment(args) => cmd::experiment::run(args),
+        Command::Run(args) => cmd::run::run(args),
+        Command::Router(args) => cmd::router::run(args),
+        Command::Schemas(args) => cmd::schemas::run(args),
         Command::Bench(args) => cmd::bench::run(args),
     };
     match result {

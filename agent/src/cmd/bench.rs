@@ -15,6 +15,8 @@ enum Which {
     Plan(super::bench_plan::Args),
     /// Simulator speed: simulated seconds per wall second, camera included.
     Sim(super::bench_sim::Args),
+    /// The fleet link on loopback: detection and approval latency, robots carried.
+    Fleet(super::bench_fleet::Args),
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -22,5 +24,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Which::Perception(a) => super::bench_perception::run(a),
         Which::Plan(a) => super::bench_plan::run(a),
         Which::Sim(a) => super::bench_sim::run(a),
+        Which::Fleet(a) => super::bench_fleet::run(a),
     }
 }

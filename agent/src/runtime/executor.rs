@@ -55,6 +55,108 @@ pub struct ExecReport {
     pub reached: Vec<[f64; JOINTS_PER_LEG]>,
 }
 
+/// A trajectory being followed, one tick per [`Motion::step`]: the agent's control loop steps
+/// it between other work (commands, telemetry); [`execute`] runs it to the end.
+#[derive(Debug, Clone)]
+pub struct Motion {
+    trajectory: JointTrajectory,
+    next: usize,
+    peak: Vec<[f64; JOINTS_PER_LEG]>,
+    reached: Vec<[f64; JOINTS_PER_LEG]>,
+}
+
+/// What one step did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    /// One more tick ran; there are more.
+    Running,
+    /// The motion ended at this step (completed, or stopped by the check or a motor).
+    Finished(ExecReport),
+}
+
+impl Motion {
+    pub fn start<R: RobotIo + ?Sized>(robot: &mut R, trajectory: JointTrajectory) -> Result<Self, RobotError> {
+        let n = trajectory.legs.len();
+        if let Some((k, row)) = trajectory.rows.iter().enumerate().find(|(_, r)| r.len() != n) {
+            return Err(RobotError::InvalidCommand(format!(
+                "trajectory row {k} has {} legs, expected {n}",
+                row.len()
+            )));
+        }
+        let s = robot.joint_states()?;
+        let reached = trajectory.legs.iter().map(|l| s.leg_positions(*l)).collect();
+        Ok(Self { peak: vec![[0.0; JOINTS_PER_LEG]; n], reached, trajectory, next: 0 })
+    }
+
+    pub fn legs(&self) -> &[LegId] {
+        &self.trajectory.legs
+    }
+
+    /// Ticks done so far.
+    pub fn ticks(&self) -> usize {
+        self.next
+    }
+
+    fn report(&self, outcome: ExecOutcome) -> ExecReport {
+        ExecReport { outcome, ticks: self.next, peak_effort_ma: self.peak.clone(), reached: self.reached.clone() }
+    }
+
+    /// Commands the first row at once, without waiting for the tick: an approved motion
+    /// starts when it is approved, not at the next tick boundary. The first step commands
+    /// the same row again and waits the tick.
+    pub fn prime<R: RobotIo + ?Sized>(&self, robot: &mut R) -> Result<bool, RobotError> {
+        let Some(row) = self.trajectory.rows.first() else { return Ok(false) };
+        let commands: Vec<LegJointCommand> =
+            self.trajectory.legs.iter().zip(row).map(|(leg, q)| LegJointCommand { leg: *leg, positions: *q }).collect();
+        robot.command_joints(&commands)?;
+        Ok(true)
+    }
+
+    /// Ends the motion between ticks (an abort, an E-Stop): the legs stay where they are.
+    pub fn stop(&self, reason: StopReason) -> ExecReport {
+        self.report(ExecOutcome::Stopped { reason, at_tick: self.next.saturating_sub(1) })
+    }
+
+    /// Commands the next row, waits one tick, reads the state; `check` may stop the motion.
+    pub fn step<R: RobotIo + ?Sized>(
+        &mut self,
+        robot: &mut R,
+        check: &mut dyn FnMut(&RobotState) -> Option<StopReason>,
+    ) -> Result<(Step, Option<TickRecord>), RobotError> {
+        let k = self.next;
+        let Some(row) = self.trajectory.rows.get(k) else {
+            return Ok((Step::Finished(self.report(ExecOutcome::Completed)), None));
+        };
+        let commands: Vec<LegJointCommand> =
+            self.trajectory.legs.iter().zip(row).map(|(leg, q)| LegJointCommand { leg: *leg, positions: *q }).collect();
+        robot.command_joints(&commands)?;
+        let time = robot.wait_tick()?;
+        let state = robot.joint_states()?;
+        for (i, leg) in self.trajectory.legs.iter().enumerate() {
+            let e = state.leg_efforts(*leg);
+            for j in 0..JOINTS_PER_LEG {
+                self.peak[i][j] = self.peak[i][j].max(e[j].abs());
+            }
+            self.reached[i] = state.leg_positions(*leg);
+        }
+        self.next = k + 1;
+        let record = TickRecord { tick: k, time, commanded: row.clone(), state };
+        let shutdown = self.trajectory.legs.iter().find_map(|leg| {
+            record.state.leg(*leg).iter().position(|j| j.status == legi_core::MotorStatus::Shutdown).map(|j| (*leg, j))
+        });
+        let stopped = match shutdown {
+            Some((leg, joint)) => Some(StopReason::MotorShutdown { leg, joint }),
+            None => check(&record.state),
+        };
+        let step = match stopped {
+            Some(reason) => Step::Finished(self.report(ExecOutcome::Stopped { reason, at_tick: k })),
+            None if self.next == self.trajectory.rows.len() => Step::Finished(self.report(ExecOutcome::Completed)),
+            None => Step::Running,
+        };
+        Ok((step, Some(record)))
+    }
+}
+
 /// Runs `trajectory` on `robot`. After every tick `check` sees the state and may stop the
 /// motion (the overload monitor, an abort flag); `observe` sees every tick. A robot error ends
 /// the run with that error: the caller decides how to make the robot safe.
@@ -64,53 +166,16 @@ pub fn execute<R: RobotIo + ?Sized>(
     check: &mut dyn FnMut(&RobotState) -> Option<StopReason>,
     observe: &mut dyn FnMut(&R, &TickRecord),
 ) -> Result<ExecReport, RobotError> {
-    let n = trajectory.legs.len();
-    let mut peak = vec![[0.0f64; JOINTS_PER_LEG]; n];
-    let mut reached: Vec<[f64; JOINTS_PER_LEG]> = {
-        let s = robot.joint_states()?;
-        trajectory.legs.iter().map(|l| s.leg_positions(*l)).collect()
-    };
-    for (k, row) in trajectory.rows.iter().enumerate() {
-        if row.len() != n {
-            return Err(RobotError::InvalidCommand(format!(
-                "trajectory row {k} has {} legs, expected {n}",
-                row.len()
-            )));
+    let mut motion = Motion::start(robot, trajectory.clone())?;
+    loop {
+        let (step, record) = motion.step(robot, check)?;
+        if let Some(r) = &record {
+            observe(robot, r);
         }
-        let commands: Vec<LegJointCommand> =
-            trajectory.legs.iter().zip(row).map(|(leg, q)| LegJointCommand { leg: *leg, positions: *q }).collect();
-        robot.command_joints(&commands)?;
-        let time = robot.wait_tick()?;
-        let state = robot.joint_states()?;
-        for (i, leg) in trajectory.legs.iter().enumerate() {
-            let e = state.leg_efforts(*leg);
-            for j in 0..JOINTS_PER_LEG {
-                peak[i][j] = peak[i][j].max(e[j].abs());
-            }
-            reached[i] = state.leg_positions(*leg);
-        }
-        observe(robot, &TickRecord { tick: k, time, commanded: row.clone(), state: state.clone() });
-        let shutdown = trajectory.legs.iter().find_map(|leg| {
-            state.leg(*leg).iter().position(|j| j.status == legi_core::MotorStatus::Shutdown).map(|j| (*leg, j))
-        });
-        if let Some((leg, joint)) = shutdown {
-            return Ok(ExecReport {
-                outcome: ExecOutcome::Stopped { reason: StopReason::MotorShutdown { leg, joint }, at_tick: k },
-                ticks: k + 1,
-                peak_effort_ma: peak,
-                reached,
-            });
-        }
-        if let Some(reason) = check(&state) {
-            return Ok(ExecReport {
-                outcome: ExecOutcome::Stopped { reason, at_tick: k },
-                ticks: k + 1,
-                peak_effort_ma: peak,
-                reached,
-            });
+        if let Step::Finished(report) = step {
+            return Ok(report);
         }
     }
-    Ok(ExecReport { outcome: ExecOutcome::Completed, ticks: trajectory.rows.len(), peak_effort_ma: peak, reached })
 }
 
 #[cfg(test)]

@@ -1,44 +1,12 @@
 //! Named states, modes and the rules between them.
 
 use super::lease::{LeaseRefusal, LeaseTable};
+pub use legi_protocol::{Command, CommandError, Mode, State, Transition};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
-use std::fmt;
-use thiserror::Error;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum Mode {
-    /// A valid plan executes at once.
-    Autonomous,
-    /// A plan waits for an operator's approval of that exact plan.
-    Supervised,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum State {
-    Idle,
-    Sensing,
-    PlanReady,
-    AwaitingApproval,
-    Executing,
-    Aborting,
-    ReturningToStance,
-    /// Emergency-stopped: legs hold still, nothing moves until the stop is released.
-    Stopped,
-    Fault,
-}
-
-impl fmt::Display for State {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let s = serde_json::to_value(self).ok().and_then(|v| v.as_str().map(str::to_owned));
-        f.write_str(s.as_deref().unwrap_or("unknown"))
-    }
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(default, deny_unknown_fields)]
 pub struct SupervisorConfig {
     /// How long a supervised plan waits for approval before it expires, s.
     pub approval_timeout_s: f64,
@@ -54,39 +22,6 @@ impl Default for SupervisorConfig {
     }
 }
 
-/// A command from an operator, who is named by the caller.
-#[derive(Debug, Clone, PartialEq)]
-pub enum OperatorCommand {
-    Approve { plan_id: String },
-    Abort,
-    EStop,
-    ReleaseEStop,
-    SetMode(Mode),
-    LeaseTake { force: bool },
-    LeaseRelease,
-    Heartbeat,
-}
-
-/// Why a command was refused. Refusing changes nothing.
-#[derive(Debug, Clone, PartialEq, Error, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(tag = "code", rename_all = "snake_case")]
-pub enum CommandError {
-    #[error("this needs the robot's lease and nobody holds it: take it first (operator-cli lease take ROBOT)")]
-    LeaseRequired,
-    #[error("the lease is held by {holder}: ask them, or take it over explicitly (operator-cli lease take ROBOT --force)")]
-    LeaseHeldBy { holder: String },
-    #[error("no plan {plan_id} is known to this robot")]
-    UnknownPlan { plan_id: String },
-    #[error("plan {plan_id} can no longer be approved: {reason}")]
-    StalePlan { plan_id: String, reason: String },
-    #[error("nothing is waiting for approval (the robot is {state})")]
-    NothingToApprove { state: State },
-    #[error("the robot is emergency-stopped: release the stop first (operator-cli estop --release ROBOT)")]
-    EStopped,
-    #[error("the robot is not emergency-stopped")]
-    NotStopped,
-}
-
 /// What the control loop must do after a transition.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "action", rename_all = "snake_case")]
@@ -96,15 +31,6 @@ pub enum Action {
     ReturnToStance,
     /// Hold every joint where it is.
     Freeze,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct Transition {
-    pub from: State,
-    pub to: State,
-    pub reason: String,
-    /// Robot clock, s.
-    pub at: f64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -160,6 +86,11 @@ impl Supervisor {
 
     pub fn pending_plan(&self) -> Option<&str> {
         self.pending.as_ref().map(|p| p.plan_id.as_str())
+    }
+
+    /// When the plan waiting for approval expires, robot clock s.
+    pub fn pending_expires_at(&self) -> Option<f64> {
+        self.pending.as_ref().map(|p| p.expires_at)
     }
 
     pub fn executing_plan(&self) -> Option<&str> {
@@ -221,6 +152,27 @@ impl Supervisor {
                     Some(Pending { plan_id: plan_id.to_string(), expires_at: now + self.config.approval_timeout_s });
                 self.go(&mut out, State::AwaitingApproval, "supervised mode: waiting for an operator", now);
             }
+        }
+        out
+    }
+
+    /// The plan waiting for approval no longer fits what the robot sees (the obstacle went
+    /// away): it is retired and the robot is idle again.
+    pub fn withdraw(&mut self, reason: &str, now: f64) -> Outcome {
+        let mut out = Outcome::default();
+        if self.state == State::AwaitingApproval {
+            self.retire_pending(reason);
+            self.go(&mut out, State::Idle, reason, now);
+        }
+        out
+    }
+
+    /// Idle with legs away from stance (after an E-Stop was released): walk them back first.
+    pub fn recover(&mut self, reason: &str, now: f64) -> Outcome {
+        let mut out = Outcome::default();
+        if self.state == State::Idle {
+            self.go(&mut out, State::ReturningToStance, reason, now);
+            out.action = Some(Action::ReturnToStance);
         }
         out
     }
@@ -300,17 +252,17 @@ impl Supervisor {
 
     /// An operator's command. Abort and E-Stop work for anyone in every state; the rest need
     /// the lease. A refused command changes nothing.
-    pub fn command(&mut self, operator: &str, cmd: &OperatorCommand, now: f64) -> Result<Outcome, CommandError> {
+    pub fn command(&mut self, operator: &str, cmd: &Command, now: f64) -> Result<Outcome, CommandError> {
         let mut out = Outcome::default();
         let ttl = self.config.lease_ttl_s;
         match cmd {
-            OperatorCommand::EStop => {
+            Command::Estop => {
                 self.retire_pending("emergency stop");
                 self.executing = None;
                 self.go(&mut out, State::Stopped, format!("emergency stop by {operator}"), now);
                 out.action = Some(Action::Freeze);
             }
-            OperatorCommand::Abort => match self.state {
+            Command::Abort => match self.state {
                 State::Executing => self.abort_motion(&mut out, &format!("aborted by {operator}"), now),
                 State::Sensing | State::PlanReady | State::AwaitingApproval => {
                     self.retire_pending("aborted");
@@ -318,7 +270,7 @@ impl Supervisor {
                 }
                 _ => {}
             },
-            OperatorCommand::ReleaseEStop => {
+            Command::ReleaseEstop => {
                 if self.state != State::Stopped {
                     return Err(CommandError::NotStopped);
                 }
@@ -327,7 +279,7 @@ impl Supervisor {
                 }
                 self.go(&mut out, State::Idle, format!("stop released by {operator}"), now);
             }
-            OperatorCommand::Approve { plan_id } => {
+            Command::Approve { plan_id } => {
                 self.require_lease(operator)?;
                 if self.state == State::Stopped {
                     return Err(CommandError::EStopped);
@@ -356,7 +308,7 @@ impl Supervisor {
                 self.go(&mut out, State::Executing, format!("plan {plan_id} approved by {operator}"), now);
                 out.action = Some(Action::Execute { plan_id: plan_id.clone() });
             }
-            OperatorCommand::SetMode(mode) => {
+            Command::SetMode { mode } => {
                 self.require_lease(operator)?;
                 if *mode != self.mode {
                     self.mode = *mode;
@@ -367,11 +319,11 @@ impl Supervisor {
                     }
                 }
             }
-            OperatorCommand::LeaseTake { force } => {
+            Command::LeaseTake { force } => {
                 self.lease.take(operator, *force, now, ttl).map_err(refusal)?;
             }
-            OperatorCommand::LeaseRelease => self.lease.release(operator).map_err(refusal)?,
-            OperatorCommand::Heartbeat => self.lease.heartbeat(operator, now, ttl).map_err(refusal)?,
+            Command::LeaseRelease => self.lease.release(operator).map_err(refusal)?,
+            Command::Heartbeat => self.lease.heartbeat(operator, now, ttl).map_err(refusal)?,
         }
         Ok(out)
     }
@@ -415,12 +367,12 @@ mod tests {
         s.begin_sensing(0.0);
         s.plan_ready("p1", 0.0);
         assert_eq!(s.state(), State::AwaitingApproval);
-        let approve = OperatorCommand::Approve { plan_id: "p1".into() };
+        let approve = Command::Approve { plan_id: "p1".into() };
         assert_eq!(s.command("ann", &approve, 1.0), Err(CommandError::LeaseRequired));
-        s.command("bob", &OperatorCommand::LeaseTake { force: false }, 1.0).ok();
+        s.command("bob", &Command::LeaseTake { force: false }, 1.0).ok();
         assert_eq!(s.command("ann", &approve, 1.0), Err(CommandError::LeaseHeldBy { holder: "bob".into() }));
         assert_eq!(
-            s.command("bob", &OperatorCommand::Approve { plan_id: "p0".into() }, 1.0),
+            s.command("bob", &Command::Approve { plan_id: "p0".into() }, 1.0),
             Err(CommandError::UnknownPlan { plan_id: "p0".into() })
         );
         assert_eq!(s.state(), State::AwaitingApproval, "refusals change nothing");
@@ -432,59 +384,59 @@ mod tests {
     #[test]
     fn new_plan_supersedes_and_old_approval_is_stale() {
         let mut s = supervised();
-        s.command("bob", &OperatorCommand::LeaseTake { force: false }, 0.0).ok();
+        s.command("bob", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
         s.plan_ready("p1", 0.0);
         s.plan_ready("p2", 0.5);
         assert_eq!(s.pending_plan(), Some("p2"));
-        let r = s.command("bob", &OperatorCommand::Approve { plan_id: "p1".into() }, 0.6);
+        let r = s.command("bob", &Command::Approve { plan_id: "p1".into() }, 0.6);
         assert!(matches!(r, Err(CommandError::StalePlan { ref reason, .. }) if reason.contains("superseded")));
     }
 
     #[test]
     fn approval_expires() {
         let mut s = supervised();
-        s.command("bob", &OperatorCommand::LeaseTake { force: false }, 0.0).ok();
+        s.command("bob", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
         s.plan_ready("p1", 0.0);
         // Keep the lease alive, let the approval window pass.
         for t in 1..=31 {
-            s.command("bob", &OperatorCommand::Heartbeat, t as f64).ok();
+            s.command("bob", &Command::Heartbeat, t as f64).ok();
             s.tick(t as f64);
         }
         assert_eq!(s.state(), State::Idle);
-        let r = s.command("bob", &OperatorCommand::Approve { plan_id: "p1".into() }, 31.0);
+        let r = s.command("bob", &Command::Approve { plan_id: "p1".into() }, 31.0);
         assert!(matches!(r, Err(CommandError::StalePlan { ref reason, .. }) if reason.contains("timed out")));
     }
 
     #[test]
     fn abort_and_estop_work_for_anyone_in_any_state() {
         let mut s = Supervisor::new(SupervisorConfig::default(), Mode::Autonomous);
-        s.command("bob", &OperatorCommand::LeaseTake { force: false }, 0.0).ok();
+        s.command("bob", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
         s.plan_ready("p1", 0.0);
-        let o = s.command("eve", &OperatorCommand::Abort, 0.5).ok();
+        let o = s.command("eve", &Command::Abort, 0.5).ok();
         assert_eq!(o.as_ref().and_then(|o| o.action.clone()), Some(Action::ReturnToStance));
         assert_eq!(s.state(), State::ReturningToStance);
-        let o = s.command("eve", &OperatorCommand::EStop, 0.6).ok();
+        let o = s.command("eve", &Command::Estop, 0.6).ok();
         assert_eq!(o.and_then(|o| o.action), Some(Action::Freeze));
         assert_eq!(s.state(), State::Stopped);
         assert_eq!(s.begin_sensing(0.7).transitions.len(), 0, "nothing starts while stopped");
         assert_eq!(
-            s.command("eve", &OperatorCommand::ReleaseEStop, 0.8),
+            s.command("eve", &Command::ReleaseEstop, 0.8),
             Err(CommandError::LeaseHeldBy { holder: "bob".into() })
         );
-        assert!(s.command("bob", &OperatorCommand::ReleaseEStop, 0.8).is_ok());
+        assert!(s.command("bob", &Command::ReleaseEstop, 0.8).is_ok());
         assert_eq!(s.state(), State::Idle);
     }
 
     #[test]
     fn losing_the_lease_mid_supervised_motion_returns_to_stance() {
         let mut s = supervised();
-        s.command("bob", &OperatorCommand::LeaseTake { force: false }, 0.0).ok();
+        s.command("bob", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
         s.plan_ready("p1", 0.0);
-        s.command("bob", &OperatorCommand::Approve { plan_id: "p1".into() }, 0.1).ok();
+        s.command("bob", &Command::Approve { plan_id: "p1".into() }, 0.1).ok();
         assert_eq!(s.state(), State::Executing);
         let o = s.tick(10.0);
         assert_eq!(o.action, Some(Action::ReturnToStance));
@@ -504,11 +456,11 @@ mod tests {
     #[test]
     fn mode_change_needs_the_lease_and_drops_a_waiting_plan() {
         let mut s = supervised();
-        assert_eq!(s.command("ann", &OperatorCommand::SetMode(Mode::Autonomous), 0.0), Err(CommandError::LeaseRequired));
-        s.command("ann", &OperatorCommand::LeaseTake { force: false }, 0.0).ok();
+        assert_eq!(s.command("ann", &Command::SetMode { mode: Mode::Autonomous }, 0.0), Err(CommandError::LeaseRequired));
+        s.command("ann", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
         s.plan_ready("p1", 0.0);
-        assert!(s.command("ann", &OperatorCommand::SetMode(Mode::Autonomous), 0.1).is_ok());
+        assert!(s.command("ann", &Command::SetMode { mode: Mode::Autonomous }, 0.1).is_ok());
         assert_eq!(s.mode(), Mode::Autonomous);
         assert_eq!(s.state(), State::Idle);
     }

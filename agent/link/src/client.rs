@@ -1,0 +1,231 @@
+//! An operator's side of the protocol: who is alive, what they are doing, and commands that
+//! always come back with an acknowledgement, a typed refusal, or a clear reason why not.
+
+use crate::options::{OptionsError, Role, ZenohOptions};
+use legi_protocol::keys::{parse_key, validate_robot_id, RobotIdError, Topic};
+use legi_protocol::{Command, CommandReply, CommandRequest, LeaseInfo, Mode, PlanMsg, ReplyResult, RequestError, State, Status};
+use std::collections::{BTreeMap, BTreeSet};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use zenoh::Wait;
+
+#[derive(Debug, Error)]
+pub enum ClientError {
+    #[error(transparent)]
+    Options(#[from] OptionsError),
+    #[error(transparent)]
+    RobotId(#[from] RobotIdError),
+    #[error("cannot open a Zenoh session: {0} (check --connect/--listen, and that the router is up)")]
+    Open(String),
+    #[error("Zenoh: {0}")]
+    Zenoh(String),
+    #[error("no robot {robot:?} is alive on this network ({})", alive_list(.alive))]
+    NoSuchRobot { robot: String, alive: Vec<String> },
+    #[error("robot {robot} is alive but did not answer within {timeout_ms} ms")]
+    Timeout { robot: String, timeout_ms: u128 },
+    #[error("robot {robot} refused: {message}")]
+    Refused { robot: String, error: RequestError, message: String },
+    #[error("robot {robot} sent a reply this client cannot read: {detail}")]
+    BadReply { robot: String, detail: String },
+}
+
+fn alive_list(alive: &[String]) -> String {
+    if alive.is_empty() {
+        "none is: is the agent running and connected to the same router?".to_string()
+    } else {
+        format!("alive: {}", alive.join(", "))
+    }
+}
+
+/// What a command's acknowledgement says.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ack {
+    pub state: State,
+    pub mode: Mode,
+    pub lease: Option<LeaseInfo>,
+    pub message: String,
+}
+
+/// A robot seen on the network: present by its liveliness token, with its last status.
+#[derive(Debug, Clone)]
+pub struct RobotPresence {
+    pub robot_id: String,
+    pub status: Option<Status>,
+}
+
+pub struct FleetClient {
+    session: zenoh::Session,
+    operator: String,
+    /// How long to wait for an answer.
+    pub timeout: Duration,
+    /// How long a fresh session may take to learn who is on the network.
+    pub discovery: Duration,
+}
+
+fn z<E: std::fmt::Display>(e: E) -> ClientError {
+    ClientError::Zenoh(e.to_string())
+}
+
+impl FleetClient {
+    pub fn open(options: &ZenohOptions, operator: &str) -> Result<Self, ClientError> {
+        let config = options.to_config(Role::Peer)?;
+        let session = zenoh::open(config).wait().map_err(|e| ClientError::Open(e.to_string()))?;
+        Ok(Self {
+            session,
+            operator: operator.to_string(),
+            timeout: Duration::from_secs(3),
+            discovery: Duration::from_millis(1500),
+        })
+    }
+
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    pub fn operator(&self) -> &str {
+        &self.operator
+    }
+
+    /// Robot ids with a liveliness token right now.
+    pub fn alive_now(&self) -> Result<BTreeSet<String>, ClientError> {
+        let replies = self.session.liveliness().get(Topic::Alive.fleet_key()).timeout(self.timeout).wait().map_err(z)?;
+        let mut ids = BTreeSet::new();
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                if let Some((id, Topic::Alive)) = parse_key(sample.key_expr().as_str()) {
+                    ids.insert(id.to_string());
+                }
+            }
+        }
+        Ok(ids)
+    }
+
+    /// Robot ids alive, polling while a fresh session is still learning the network: stops
+    /// when two polls in a row agree (after at least one has found someone), or at the
+    /// discovery limit.
+    pub fn alive(&self) -> Result<BTreeSet<String>, ClientError> {
+        let start = Instant::now();
+        let mut last = self.alive_now()?;
+        loop {
+            if start.elapsed() >= self.discovery {
+                return Ok(last);
+            }
+            std::thread::sleep(Duration::from_millis(150));
+            let now = self.alive_now()?;
+            if now == last && !now.is_empty() {
+                return Ok(now);
+            }
+            last = now;
+        }
+    }
+
+    /// Waits (up to the discovery limit) until `robot` is alive.
+    pub fn find(&self, robot: &str) -> Result<(), ClientError> {
+        validate_robot_id(robot)?;
+        let start = Instant::now();
+        loop {
+            let alive = self.alive_now()?;
+            if alive.contains(robot) {
+                return Ok(());
+            }
+            if start.elapsed() >= self.discovery {
+                return Err(ClientError::NoSuchRobot { robot: robot.to_string(), alive: alive.into_iter().collect() });
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Every live robot with its status.
+    pub fn robots(&self) -> Result<Vec<RobotPresence>, ClientError> {
+        let alive = self.alive()?;
+        let mut statuses: BTreeMap<String, Status> = BTreeMap::new();
+        let replies = self.session.get(Topic::Status.fleet_key()).timeout(self.timeout).wait().map_err(z)?;
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                if let Ok(s) = serde_json::from_slice::<Status>(&sample.payload().to_bytes()) {
+                    statuses.insert(s.header.robot_id.clone(), s);
+                }
+            }
+        }
+        Ok(alive.into_iter().map(|id| RobotPresence { status: statuses.remove(&id), robot_id: id }).collect())
+    }
+
+    /// One robot's status, answered by the robot itself.
+    pub fn status(&self, robot: &str) -> Result<Status, ClientError> {
+        self.find(robot)?;
+        let bytes = self.query(robot, Topic::Status, None)?;
+        serde_json::from_slice(&bytes).map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })
+    }
+
+    /// The plan awaiting approval or executing on `robot`.
+    pub fn plan(&self, robot: &str) -> Result<PlanMsg, ClientError> {
+        self.find(robot)?;
+        let bytes = self.query(robot, Topic::Plan, None)?;
+        serde_json::from_slice(&bytes).map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })
+    }
+
+    /// Sends a command and returns the robot's acknowledgement or its typed refusal.
+    pub fn command(&self, robot: &str, command: Command) -> Result<Ack, ClientError> {
+        self.find(robot)?;
+        let mut req = CommandRequest::new(robot, &self.operator, command);
+        req.request_id = Some(format!("{}-{}", self.operator, crate::wall_time_ns()));
+        let payload = serde_json::to_vec(&req).map_err(|e| ClientError::Zenoh(e.to_string()))?;
+        let bytes = self.query(robot, Topic::Command, Some(payload))?;
+        let reply: CommandReply = serde_json::from_slice(&bytes)
+            .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })?;
+        match reply.result {
+            ReplyResult::Ack { state, mode, lease, message } => Ok(Ack { state, mode, lease, message }),
+            ReplyResult::Error { error, message } => Err(ClientError::Refused { robot: robot.to_string(), error, message }),
+        }
+    }
+
+    /// Sends raw bytes as a command (for tests of the robot's handling of bad input); the
+    /// reply, acknowledgement or error, as the robot sent it.
+    pub fn command_raw(&self, robot: &str, payload: Vec<u8>) -> Result<CommandReply, ClientError> {
+        self.find(robot)?;
+        match self.query(robot, Topic::Command, Some(payload)) {
+            Ok(bytes) => serde_json::from_slice(&bytes)
+                .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() }),
+            Err(ClientError::Refused { error, .. }) => Ok(CommandReply::error(robot, None, error)),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// One query to one robot's queryable; an error reply is decoded into its typed error.
+    fn query(&self, robot: &str, topic: Topic, payload: Option<Vec<u8>>) -> Result<Vec<u8>, ClientError> {
+        let key = topic.key(robot);
+        let mut get = self.session.get(&key).timeout(self.timeout);
+        if let Some(p) = payload {
+            get = get.payload(p);
+        }
+        let replies = get.wait().map_err(z)?;
+        let started = Instant::now();
+        match replies.recv() {
+            Ok(reply) => match reply.into_result() {
+                Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
+                Err(err) => {
+                    let bytes = err.payload().to_bytes();
+                    match serde_json::from_slice::<CommandReply>(&bytes) {
+                        Ok(CommandReply { result: ReplyResult::Error { error, message }, .. }) => {
+                            Err(ClientError::Refused { robot: robot.to_string(), error, message })
+                        }
+                        _ => Err(ClientError::BadReply {
+                            robot: robot.to_string(),
+                            detail: String::from_utf8_lossy(&bytes).into_owned(),
+                        }),
+                    }
+                }
+            },
+            Err(_) => {
+                if started.elapsed() + Duration::from_millis(50) < self.timeout {
+                    // The query ended at once with no reply: nobody serves that key.
+                    let alive = self.alive_now()?;
+                    if !alive.contains(robot) {
+                        return Err(ClientError::NoSuchRobot { robot: robot.to_string(), alive: alive.into_iter().collect() });
+                    }
+                }
+                Err(ClientError::Timeout { robot: robot.to_string(), timeout_ms: self.timeout.as_millis() })
+            }
+        }
+    }
+}

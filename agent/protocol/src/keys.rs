@@ -1,0 +1,137 @@
+//! Key expressions. One prefix per robot, so a subscriber picks one robot (`legi/r1/**`) or the
+//! whole fleet (`legi/*/status`) with Zenoh's own wildcards.
+
+use thiserror::Error;
+
+pub const PREFIX: &str = "legi";
+
+/// What a robot publishes or serves, and the last key segment it lives under.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// [`crate::Status`], published periodically and on every transition; also a queryable.
+    Status,
+    /// [`crate::DetectionMsg`] at perception rate.
+    Detections,
+    /// [`crate::PlanMsg`] for every plan made.
+    Plans,
+    /// Queryable answering the plan now awaiting approval or executing, as a [`crate::PlanMsg`].
+    Plan,
+    /// [`crate::EffortBatch`] at control rate, batched.
+    Efforts,
+    /// [`crate::Event`]: the audit log.
+    Events,
+    /// Queryable taking a [`crate::CommandRequest`], answering a [`crate::CommandReply`].
+    Command,
+    /// Liveliness token: present while the agent runs.
+    Alive,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 8] = [
+        Topic::Status,
+        Topic::Detections,
+        Topic::Plans,
+        Topic::Plan,
+        Topic::Efforts,
+        Topic::Events,
+        Topic::Command,
+        Topic::Alive,
+    ];
+
+    pub fn segment(self) -> &'static str {
+        match self {
+            Topic::Status => "status",
+            Topic::Detections => "detections",
+            Topic::Plans => "plans",
+            Topic::Plan => "plan",
+            Topic::Efforts => "efforts",
+            Topic::Events => "events",
+            Topic::Command => "command",
+            Topic::Alive => "alive",
+        }
+    }
+
+    /// The key of this topic for one robot. The id must have passed [`validate_robot_id`].
+    pub fn key(self, robot_id: &str) -> String {
+        format!("{PREFIX}/{robot_id}/{}", self.segment())
+    }
+
+    /// The key of this topic for every robot.
+    pub fn fleet_key(self) -> String {
+        format!("{PREFIX}/*/{}", self.segment())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum RobotIdError {
+    #[error("a robot id cannot be empty")]
+    Empty,
+    #[error("robot id {0:?} is longer than 64 characters")]
+    TooLong(String),
+    #[error("robot id {0:?} may hold only letters, digits, '-' and '_' (it becomes one segment of a Zenoh key)")]
+    BadCharacter(String),
+}
+
+/// A robot id is one key segment: no '/', no wildcards, nothing Zenoh reserves.
+pub fn validate_robot_id(id: &str) -> Result<(), RobotIdError> {
+    if id.is_empty() {
+        return Err(RobotIdError::Empty);
+    }
+    if id.chars().count() > 64 {
+        return Err(RobotIdError::TooLong(id.to_string()));
+    }
+    if !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+        return Err(RobotIdError::BadCharacter(id.to_string()));
+    }
+    Ok(())
+}
+
+/// The robot id and topic of a key such as `legi/r1/status`; None for keys outside the protocol.
+pub fn parse_key(key: &str) -> Option<(&str, Topic)> {
+    let mut parts = key.split('/');
+    let (prefix, id, segment) = (parts.next()?, parts.next()?, parts.next()?);
+    if prefix != PREFIX || parts.next().is_some() || validate_robot_id(id).is_err() {
+        return None;
+    }
+    let topic = Topic::ALL.into_iter().find(|t| t.segment() == segment)?;
+    Some((id, topic))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn keys_round_trip() {
+        for t in Topic::ALL {
+            let k = t.key("weaver-2");
+            assert_eq!(parse_key(&k), Some(("weaver-2", t)));
+        }
+        assert_eq!(Topic::Status.fleet_key(), "legi/*/status");
+    }
+
+    #[test]
+    fn ids_that_would_break_keys_are_refused() {
+        for bad in ["", "a/b", "*", "r$1", "r 1", "**", "r?"] {
+            assert!(validate_robot_id(bad).is_err(), "{bad:?}");
+        }
+        assert!(validate_robot_id(&"x".repeat(65)).is_err());
+        assert!(validate_robot_id("weaver_01-A").is_ok());
+    }
+
+    #[test]
+    fn foreign_keys_are_not_ours() {
+        for k in ["legi/r1", "legi/r1/status/x", "other/r1/status", "legi/r1/unknown", "legi/*/status"] {
+            assert_eq!(parse_key(k), None, "{k}");
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn parse_key_never_panics(s in ".{0,80}") {
+            let _ = parse_key(&s);
+            let _ = validate_robot_id(&s);
+        }
+    }
+}

@@ -1,0 +1,27 @@
+//! legi's wire protocol. Every robot publishes under its own prefix `legi/<robot-id>/...`
+//! (see [`keys`]); every payload is JSON with a `schema_version`; `schemas/` at the repository
+//! root holds the JSON Schema of every message, generated from these types by [`schema`].
+//!
+//! This crate is pure (no Zenoh, no clock): the agent and the operator CLI share it, and a
+//! client written in another language needs only the schemas and the key expressions.
+
+pub mod command;
+pub mod keys;
+pub mod messages;
+pub mod schema;
+
+pub use command::{
+    Command, CommandError, CommandReply, CommandRequest, LeaseInfo, Mode, ReplyResult, RequestError, State,
+    Transition,
+};
+pub use messages::{
+    DetectionMsg, DetectionResult, EffortBatch, EffortSample, Event, EventKind, Header, Level, MotionPhase,
+    PlanMsg, PlanSummary, Status,
+};
+
+/// The version every message carries. A receiver refuses a message of another version with
+/// [`RequestError::UnsupportedSchemaVersion`] rather than guessing what it means.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Effort at which CSIRO's motors shut themselves down, mA (Dynamixel, as their driver reports).
+pub const MOTOR_SHUTDOWN_MA: f64 = 3500.0;

@@ -1,0 +1,326 @@
+//! `agent bench fleet [--json]`: the fleet link on loopback, measured end to end with real
+//! processes. An embedded router, N simulated agents (`agent run`, supervised, paced to the wall
+//! clock) and an observer using the operator CLI's client library:
+//! - detection latency: from an agent publishing a detection (its header's wall clock) to the
+//!   observer's callback, p50/p99 over every detection of every robot;
+//! - how many robots one machine carries at the perception rate: per fleet size, every
+//!   robot's achieved detection rate over the window;
+//! - approval latency (one robot): from sending an approval to the agent's first joint command
+//!   of that plan (its `motion_started` event's wall clock), p50/p99.
+
+use legi_link::{wall_time_ns, FleetClient, Role, ZenohOptions};
+use legi_protocol::keys::Topic;
+use legi_protocol::{Command, Event, EventKind, State};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::process::{Child, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Fleet sizes to try, in order.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,6,8,10,12")]
+    robots: Vec<usize>,
+    /// Measuring window per fleet size, s.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Settling time after every robot is seen, before the window, s.
+    #[arg(long, default_value_t = 3.0)]
+    warmup: f64,
+    /// Camera decimation of the simulated robots (1 = 640x480).
+    #[arg(long, default_value_t = 4)]
+    camera_decimation: u32,
+    /// Perception rate asked of every robot, Hz.
+    #[arg(long, default_value_t = 10.0)]
+    perception_hz: f64,
+    /// A robot carries the rate when it achieves at least this fraction of it.
+    #[arg(long, default_value_t = 0.95)]
+    rate_fraction: f64,
+    /// Approvals to time (0 = skip).
+    #[arg(long, default_value_t = 20)]
+    approvals: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Latency {
+    pub samples: usize,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+impl Latency {
+    fn of(mut ms: Vec<f64>) -> Option<Self> {
+        if ms.is_empty() {
+            return None;
+        }
+        ms.sort_by(f64::total_cmp);
+        let q = |p: f64| ms[((ms.len() - 1) as f64 * p).round() as usize];
+        Some(Self { samples: ms.len(), p50_ms: q(0.5), p99_ms: q(0.99), max_ms: ms[ms.len() - 1] })
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FleetLevel {
+    pub robots: usize,
+    pub window_s: f64,
+    /// Achieved detections per second, per robot.
+    pub rates_hz: BTreeMap<String, f64>,
+    pub min_rate_hz: f64,
+    pub carried: bool,
+    pub detection_latency: Option<Latency>,
+    /// 1-, 5- and 15-minute load averages at the end of the window.
+    pub load_average: Option<[f64; 3]>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FleetBench {
+    pub optimised: bool,
+    pub cores: usize,
+    pub perception_hz: f64,
+    pub camera: String,
+    pub levels: Vec<FleetLevel>,
+    /// Largest fleet size tried at which every robot held the rate.
+    pub robots_carried: usize,
+    pub approval_to_first_command: Option<Latency>,
+    /// Operator's approve request to its acknowledgement.
+    pub approval_round_trip: Option<Latency>,
+}
+
+struct Agents(Vec<Child>);
+
+impl Drop for Agents {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            // SAFETY: kill(2) on our own child's pid; SIGTERM lets it close its session.
+            unsafe {
+                libc::kill(c.id() as i32, libc::SIGTERM);
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs(20);
+        for c in &mut self.0 {
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = c.try_wait() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+fn spawn_agents(ids: &[String], router: u16, args: &Args) -> anyhow::Result<Agents> {
+    let exe = std::env::current_exe()?;
+    let mut children = Vec::new();
+    for id in ids {
+        let child = std::process::Command::new(&exe)
+            .args(["run", "--robot-id", id, "--mode", "supervised"])
+            .args(["--connect", &format!("tcp/127.0.0.1:{router}")])
+            .args(["--camera-decimation", &args.camera_decimation.to_string()])
+            .args(["--perception-hz", &args.perception_hz.to_string()])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()?;
+        children.push(child);
+    }
+    Ok(Agents(children))
+}
+
+fn load_average() -> Option<[f64; 3]> {
+    let s = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let v: Vec<f64> = s.split_whitespace().take(3).filter_map(|x| x.parse().ok()).collect();
+    (v.len() == 3).then(|| [v[0], v[1], v[2]])
+}
+
+#[derive(serde::Deserialize)]
+struct Stamp {
+    robot_id: String,
+    wall_time_ns: u64,
+}
+
+type Arrivals = Arc<Mutex<Vec<(String, Instant, f64)>>>;
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(args.seconds > 0.0 && args.perception_hz > 0.0, "--seconds and --perception-hz must be positive");
+    let port = free_port()?;
+    let router = zenoh::open(ZenohOptions::loopback(Some(port), &[]).to_config(Role::Router)?)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("router: {e}"))?;
+    let mut observer = FleetClient::open(&ZenohOptions::loopback(None, &[port]), "bench")?;
+    observer.discovery = Duration::from_secs(10);
+
+    // Every detection: who, when it arrived, how late (ms) by the sender's own clock stamp.
+    let arrivals: Arrivals = Arc::new(Mutex::new(Vec::new()));
+    let sink = Arc::clone(&arrivals);
+    let _detections = observer
+        .session()
+        .declare_subscriber(Topic::Detections.fleet_key())
+        .callback(move |s| {
+            let now = wall_time_ns();
+            let at = Instant::now();
+            if let Ok(h) = serde_json::from_slice::<Stamp>(&s.payload().to_bytes()) {
+                let late_ms = (now as f64 - h.wall_time_ns as f64) / 1e6;
+                if let Ok(mut a) = sink.lock() {
+                    a.push((h.robot_id, at, late_ms));
+                }
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
+
+    let mut levels = Vec::new();
+    for &n in &args.robots {
+        let ids: Vec<String> = (0..n).map(|i| format!("bench{n}-{i}")).collect();
+        let agents = spawn_agents(&ids, port, &args)?;
+        let start = Instant::now();
+        loop {
+            let alive = observer.alive_now()?;
+            let seen: std::collections::BTreeSet<String> =
+                arrivals.lock().map(|a| a.iter().map(|x| x.0.clone()).collect()).unwrap_or_default();
+            if ids.iter().all(|id| alive.contains(id) && seen.contains(id)) {
+                break;
+            }
+            anyhow::ensure!(start.elapsed() < Duration::from_secs(60), "{n} agents did not all come up within 60 s");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        std::thread::sleep(Duration::from_secs_f64(args.warmup));
+        let from = Instant::now();
+        std::thread::sleep(Duration::from_secs_f64(args.seconds));
+        let to = Instant::now();
+        let window = (to - from).as_secs_f64();
+        let load = load_average();
+        let (rates, lat) = {
+            let a = arrivals.lock().map_err(|_| anyhow::anyhow!("lock"))?;
+            let mut rates: BTreeMap<String, f64> = ids.iter().map(|i| (i.clone(), 0.0)).collect();
+            let mut lat = Vec::new();
+            for (id, at, ms) in a.iter().filter(|x| x.1 >= from && x.1 < to) {
+                if let Some(r) = rates.get_mut(id) {
+                    *r += 1.0 / window;
+                    lat.push(*ms);
+                }
+            }
+            (rates, lat)
+        };
+        drop(agents);
+        let min_rate = rates.values().copied().fold(f64::INFINITY, f64::min);
+        let level = FleetLevel {
+            robots: n,
+            window_s: window,
+            carried: min_rate >= args.rate_fraction * args.perception_hz,
+            min_rate_hz: min_rate,
+            rates_hz: rates,
+            detection_latency: Latency::of(lat),
+            load_average: load,
+        };
+        if !args.json {
+            eprintln!(
+                "{n:>3} robots: min rate {:.2} Hz ({}), detection latency p50 {:.2} ms p99 {:.2} ms, load {:?}",
+                level.min_rate_hz,
+                if level.carried { "carried" } else { "NOT carried" },
+                level.detection_latency.as_ref().map_or(f64::NAN, |l| l.p50_ms),
+                level.detection_latency.as_ref().map_or(f64::NAN, |l| l.p99_ms),
+                level.load_average
+            );
+        }
+        levels.push(level);
+        if let Ok(mut a) = arrivals.lock() {
+            a.clear();
+        }
+    }
+
+    let (approval, round_trip) = if args.approvals > 0 { approvals(&observer, port, &args)? } else { (None, None) };
+    let carried = levels.iter().filter(|l| l.carried).map(|l| l.robots).max().unwrap_or(0);
+    let result = FleetBench {
+        optimised: !cfg!(debug_assertions),
+        cores: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        perception_hz: args.perception_hz,
+        camera: format!("{}x{} (decimation {})", 640 / args.camera_decimation.max(1), 480 / args.camera_decimation.max(1), args.camera_decimation),
+        levels,
+        robots_carried: carried,
+        approval_to_first_command: approval,
+        approval_round_trip: round_trip,
+    };
+    let _ = observer.session().close().wait();
+    let _ = router.close().wait();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+    } else {
+        println!("robots carried at {} Hz: {} (of sizes {:?}){}", result.perception_hz, result.robots_carried, args.robots,
+            if result.optimised { "" } else { "  [debug build: use --release]" });
+        if let Some(l) = &result.approval_to_first_command {
+            println!("approval -> first joint command: p50 {:.2} ms, p99 {:.2} ms ({} approvals)", l.p50_ms, l.p99_ms, l.samples);
+        }
+        if let Some(l) = &result.approval_round_trip {
+            println!("approval request -> acknowledgement: p50 {:.2} ms, p99 {:.2} ms", l.p50_ms, l.p99_ms);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+use std::process::ExitCode;
+
+/// One supervised robot: approve its plan, time the first joint command, abort, repeat.
+fn approvals(observer: &FleetClient, port: u16, args: &Args) -> anyhow::Result<(Option<Latency>, Option<Latency>)> {
+    let id = "bench-approve".to_string();
+    let _agent = spawn_agents(std::slice::from_ref(&id), port, args)?;
+    let started: Arc<Mutex<BTreeMap<String, u64>>> = Arc::new(Mutex::new(BTreeMap::new()));
+    let sink = Arc::clone(&started);
+    let _events = observer
+        .session()
+        .declare_subscriber(Topic::Events.key(&id))
+        .callback(move |s| {
+            if let Ok(e) = serde_json::from_slice::<Event>(&s.payload().to_bytes()) {
+                if let EventKind::MotionStarted { plan_id, phase: legi_protocol::MotionPhase::Push } = e.kind {
+                    if let Ok(mut m) = sink.lock() {
+                        m.insert(plan_id, e.header.wall_time_ns);
+                    }
+                }
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
+    observer.find(&id)?;
+    observer.command(&id, Command::LeaseTake { force: false })?;
+    let mut to_command = Vec::new();
+    let mut round_trip = Vec::new();
+    for _ in 0..args.approvals {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let plan_id = loop {
+            let s = observer.status(&id)?;
+            if s.state == State::AwaitingApproval {
+                if let Some(p) = s.pending_plan {
+                    break p;
+                }
+            }
+            observer.command(&id, Command::Heartbeat)?;
+            anyhow::ensure!(Instant::now() < deadline, "no plan to approve within 30 s (state {})", s.state);
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        let sent = wall_time_ns();
+        let t = Instant::now();
+        observer.command(&id, Command::Approve { plan_id: plan_id.clone() })?;
+        round_trip.push(t.elapsed().as_secs_f64() * 1e3);
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let first = loop {
+            if let Some(ns) = started.lock().ok().and_then(|m| m.get(&plan_id).copied()) {
+                break ns;
+            }
+            anyhow::ensure!(Instant::now() < deadline, "no first joint command for {plan_id}");
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        to_command.push((first as f64 - sent as f64) / 1e6);
+        observer.command(&id, Command::Abort)?;
+    }
+    Ok((Latency::of(to_command), Latency::of(round_trip)))
+}

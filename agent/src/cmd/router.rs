@@ -1,0 +1,30 @@
+//! `agent router`: an embedded Zenoh router, so robots and operators on different machines
+//! meet without a separate zenohd binary. Runs until Ctrl-C or SIGTERM.
+
+use legi_link::{Role, ZenohOptions};
+use std::process::ExitCode;
+use std::sync::mpsc;
+use zenoh::Wait;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    zenoh: ZenohOptions,
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(
+        !args.zenoh.listen.is_empty() || args.zenoh.zenoh_config.is_some(),
+        "a router needs somewhere to listen: --listen tcp/0.0.0.0:7447 (or a --zenoh-config with listen endpoints)"
+    );
+    let config = args.zenoh.to_config(Role::Router)?;
+    let session = zenoh::open(config).wait().map_err(|e| anyhow::anyhow!("cannot start the router: {e}"))?;
+    eprintln!("router {} listening on {}", session.zid(), args.zenoh.listen.join(", "));
+    let (tx, rx) = mpsc::channel();
+    ctrlc::set_handler(move || {
+        let _ = tx.send(());
+    })?;
+    let _ = rx.recv();
+    let _ = session.close().wait();
+    Ok(ExitCode::SUCCESS)
+}

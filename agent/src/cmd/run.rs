@@ -1,0 +1,167 @@
+//! `agent run`: the long-running on-robot agent. Sense -> detect -> plan -> (approve) ->
+//! execute with overload monitoring -> stance, on the simulated robot, commanded and watched
+//! over Zenoh under `legi/<robot-id>/...`.
+
+use crate::clock::WallClock;
+use crate::service::{AgentConfig, ControlLoop, Link, Parts};
+use crate::supervisor::Mode;
+use legi_kinematics::RobotModel;
+use legi_link::{Role, ZenohOptions};
+use legi_perception::{Detector, PerceptionConfig};
+use legi_sim::SimRobot;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// This robot's id: one key segment (letters, digits, '-', '_'). Overrides the config's.
+    #[arg(long)]
+    robot_id: Option<String>,
+    /// Overrides the config's mode (default supervised).
+    #[arg(long, value_enum)]
+    mode: Option<CliMode>,
+    /// The agent's TOML config (agent/config/agent.toml lists every default).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Simulated scenario (built-in name or TOML file). Overrides the config's.
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Seed of the simulated camera noise. Overrides the config's.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Behaviour (built-in name or TOML file). Overrides the config's.
+    #[arg(long)]
+    behaviour: Option<String>,
+    /// Keep every n-th camera row and column (1 = 640x480). Overrides the config's.
+    #[arg(long)]
+    camera_decimation: Option<u32>,
+    /// Perception frames per second. Overrides the config's.
+    #[arg(long)]
+    perception_hz: Option<f64>,
+    /// Run the simulation as fast as it goes instead of at wall-clock pace.
+    #[arg(long)]
+    no_realtime: bool,
+    /// Stop (as on Ctrl-C) after this many seconds of robot time.
+    #[arg(long)]
+    duration: Option<f64>,
+    #[command(flatten)]
+    zenoh: ZenohOptions,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CliMode {
+    #[value(alias = "auto")]
+    Autonomous,
+    Supervised,
+}
+
+pub fn config_from(args: &Args) -> anyhow::Result<AgentConfig> {
+    let mut cfg = match &args.config {
+        Some(p) => AgentConfig::from_file(p)?,
+        None => AgentConfig::default(),
+    };
+    if let Some(id) = &args.robot_id {
+        cfg.robot_id = id.clone();
+    }
+    if let Some(m) = args.mode {
+        cfg.mode = match m {
+            CliMode::Autonomous => Mode::Autonomous,
+            CliMode::Supervised => Mode::Supervised,
+        };
+    }
+    if let Some(s) = &args.scenario {
+        cfg.robot.scenario = s.clone();
+    }
+    if let Some(s) = args.seed {
+        cfg.robot.seed = s;
+    }
+    if let Some(b) = &args.behaviour {
+        cfg.legipulation.behaviour = b.clone();
+    }
+    if let Some(d) = args.camera_decimation {
+        cfg.robot.camera_decimation = Some(d);
+    }
+    if let Some(r) = args.perception_hz {
+        cfg.perception.rate_hz = r;
+    }
+    if args.no_realtime {
+        cfg.robot.realtime = false;
+    }
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let cfg = config_from(&args)?;
+    if let Some(d) = args.duration {
+        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be a positive number of seconds");
+    }
+    let model = RobotModel::bullet();
+    let mut scenario = crate::cmd::sim::load_scenario(&cfg.robot.scenario)?;
+    if let Some(d) = cfg.robot.camera_decimation {
+        scenario.camera.decimation = d;
+    }
+    let robot_name = format!("sim:{}", scenario.name);
+    let robot = SimRobot::new(model.clone(), scenario, cfg.robot.seed)?;
+    let perception: PerceptionConfig = crate::cmd::detect::load_config(cfg.perception.config.as_deref())?;
+    let detector = Detector::new(perception)?;
+    let behaviour = crate::cmd::sim::load_behaviour(&cfg.legipulation.behaviour)?;
+    let alternative = cfg.legipulation.alternative.as_deref().map(crate::cmd::sim::load_behaviour).transpose()?;
+
+    let zconfig = args.zenoh.to_config(Role::Peer)?;
+    let session = zenoh::open(zconfig).wait().map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
+    let (link, outbox, inbox) = Link::start(
+        session,
+        &cfg.robot_id,
+        cfg.link.queue_capacity,
+        Duration::from_secs_f64(cfg.link.command_timeout_s),
+    )?;
+    eprintln!("agent {}: {} mode, {robot_name}, publishing under legi/{}/", cfg.robot_id, cfg.mode, cfg.robot_id);
+
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))?;
+    }
+    let realtime = cfg.robot.realtime;
+    let mut lp = ControlLoop::new(Parts {
+        robot,
+        robot_name,
+        model: &model,
+        detector,
+        behaviour,
+        alternative,
+        config: cfg,
+        clock: Box::new(WallClock::new()),
+        wall_ns: Box::new(legi_link::wall_time_ns),
+        outbox: Box::new(outbox),
+        inbox,
+    })?;
+
+    let (wall0, t0) = (Instant::now(), legi_core::RobotIo::time(&lp.robot));
+    let mut result = Ok(());
+    while !lp.finished() {
+        let t = legi_core::RobotIo::time(&lp.robot);
+        if stop.load(Ordering::SeqCst) || args.duration.is_some_and(|d| t - t0 >= d) {
+            lp.request_shutdown();
+        }
+        if let Err(e) = lp.step() {
+            result = Err(e);
+            break;
+        }
+        if realtime {
+            let due = Duration::from_secs_f64((legi_core::RobotIo::time(&lp.robot) - t0).max(0.0));
+            lp.serve_until(wall0 + due);
+        }
+    }
+    drop(lp);
+    link.close();
+    match result {
+        Ok(()) => Ok(ExitCode::SUCCESS),
+        Err(e) => Err(anyhow::anyhow!("the control loop stopped: {e}")),
+    }
+}

@@ -1,0 +1,235 @@
+//! The Zenoh side of the agent: publishers, the command/status/plan queryables and the
+//! liveliness token of one robot. The control loop never waits on the network: it hands
+//! messages to a publisher thread through a bounded queue (telemetry that does not fit is
+//! dropped and counted; status, plans and events wait for room, so the audit log loses nothing).
+
+use super::control::{Inbound, Outbox, Outgoing};
+use legi_protocol::command::parse_request;
+use legi_protocol::keys::Topic;
+use legi_protocol::{CommandReply, RequestError};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+use zenoh::Wait;
+
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error("Zenoh: {0}")]
+    Zenoh(String),
+}
+
+fn z<E: std::fmt::Display>(e: E) -> LinkError {
+    LinkError::Zenoh(e.to_string())
+}
+
+/// What the status and plan queryables answer with, kept current by the publisher thread.
+#[derive(Default)]
+struct Latest {
+    status: Option<Vec<u8>>,
+    plan: Option<Vec<u8>>,
+}
+
+pub struct LinkOutbox {
+    tx: SyncSender<Outgoing>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl Outbox for LinkOutbox {
+    fn send(&mut self, msg: Outgoing) {
+        match msg {
+            Outgoing::Detection(_) | Outgoing::Efforts(_) => {
+                if let Err(TrySendError::Full(_)) = self.tx.try_send(msg) {
+                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            other => {
+                let _ = self.tx.send(other);
+            }
+        }
+    }
+
+    fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+}
+
+pub struct Link {
+    session: zenoh::Session,
+    publisher: Option<JoinHandle<()>>,
+    commands: Option<JoinHandle<()>>,
+    _token: zenoh::liveliness::LivelinessToken,
+    _status_q: zenoh::query::Queryable<()>,
+    _plan_q: zenoh::query::Queryable<()>,
+}
+
+fn reply_bytes(r: &CommandReply) -> Vec<u8> {
+    serde_json::to_vec(r).unwrap_or_default()
+}
+
+impl Link {
+    /// Declares everything for `robot_id` on `session`. Returns the link, the outbox the
+    /// control loop publishes through, and the inbox its commands arrive on.
+    pub fn start(
+        session: zenoh::Session,
+        robot_id: &str,
+        queue_capacity: usize,
+        command_timeout: Duration,
+    ) -> Result<(Self, LinkOutbox, Receiver<Inbound>), LinkError> {
+        let latest = Arc::new(Mutex::new(Latest::default()));
+        let (out_tx, out_rx) = mpsc::sync_channel::<Outgoing>(queue_capacity);
+        let (in_tx, in_rx) = mpsc::channel::<Inbound>();
+
+        let reliable = |topic: Topic| {
+            session
+                .declare_publisher(topic.key(robot_id))
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .wait()
+                .map_err(z)
+        };
+        let status_pub = reliable(Topic::Status)?;
+        let plans_pub = reliable(Topic::Plans)?;
+        let events_pub = reliable(Topic::Events)?;
+        let detections_pub = session.declare_publisher(Topic::Detections.key(robot_id)).wait().map_err(z)?;
+        let efforts_pub = session.declare_publisher(Topic::Efforts.key(robot_id)).wait().map_err(z)?;
+
+        let latest_pub = Arc::clone(&latest);
+        let publisher = std::thread::Builder::new()
+            .name("zenoh-publish".into())
+            .spawn(move || {
+                for msg in out_rx {
+                    let (publisher, bytes) = match &msg {
+                        Outgoing::Status(s) => {
+                            let b = serde_json::to_vec(s).unwrap_or_default();
+                            if let Ok(mut l) = latest_pub.lock() {
+                                l.status = Some(b.clone());
+                            }
+                            (&status_pub, b)
+                        }
+                        Outgoing::CurrentPlan(p) => {
+                            if let Ok(mut l) = latest_pub.lock() {
+                                l.plan = p.as_ref().and_then(|p| serde_json::to_vec(p).ok());
+                            }
+                            continue;
+                        }
+                        Outgoing::Detection(d) => (&detections_pub, serde_json::to_vec(d).unwrap_or_default()),
+                        Outgoing::Plan(p) => (&plans_pub, serde_json::to_vec(p).unwrap_or_default()),
+                        Outgoing::Efforts(e) => (&efforts_pub, serde_json::to_vec(e).unwrap_or_default()),
+                        Outgoing::Event(e) => (&events_pub, serde_json::to_vec(e).unwrap_or_default()),
+                    };
+                    if let Err(e) = publisher.put(bytes).wait() {
+                        eprintln!("warning: publishing on {} failed: {e}", publisher.key_expr());
+                    }
+                }
+            })
+            .map_err(z)?;
+
+        let id = robot_id.to_string();
+        let latest_q = Arc::clone(&latest);
+        let status_key = Topic::Status.key(robot_id);
+        let status_q = session
+            .declare_queryable(Topic::Status.key(robot_id))
+            .callback(move |query| {
+                let bytes = latest_q.lock().ok().and_then(|l| l.status.clone());
+                let _ = match bytes {
+                    Some(b) => query.reply(status_key.as_str(), b).wait(),
+                    None => query
+                        .reply_err(reply_bytes(&CommandReply::error(&id, None, RequestError::AgentUnavailable {
+                            detail: "starting up".into(),
+                        })))
+                        .wait(),
+                };
+            })
+            .wait()
+            .map_err(z)?;
+        let id = robot_id.to_string();
+        let latest_q = Arc::clone(&latest);
+        let plan_key = Topic::Plan.key(robot_id);
+        let plan_q = session
+            .declare_queryable(Topic::Plan.key(robot_id))
+            .callback(move |query| {
+                let bytes = latest_q.lock().ok().and_then(|l| l.plan.clone());
+                let _ = match bytes {
+                    Some(b) => query.reply(plan_key.as_str(), b).wait(),
+                    None => query.reply_err(reply_bytes(&CommandReply::error(&id, None, RequestError::NoPlan))).wait(),
+                };
+            })
+            .wait()
+            .map_err(z)?;
+
+        let command_q = session.declare_queryable(Topic::Command.key(robot_id)).wait().map_err(z)?;
+        let id = robot_id.to_string();
+        let commands = std::thread::Builder::new()
+            .name("zenoh-commands".into())
+            .spawn(move || serve_commands(command_q, &id, &in_tx, command_timeout))
+            .map_err(z)?;
+
+        let token = session.liveliness().declare_token(Topic::Alive.key(robot_id)).wait().map_err(z)?;
+        let dropped = Arc::new(AtomicU64::new(0));
+        Ok((
+            Self {
+                session,
+                publisher: Some(publisher),
+                commands: Some(commands),
+                _token: token,
+                _status_q: status_q,
+                _plan_q: plan_q,
+            },
+            LinkOutbox { tx: out_tx, dropped },
+            in_rx,
+        ))
+    }
+
+    /// Waits until everything handed to the outbox is published (the outbox must be dropped
+    /// first), then closes the session: the liveliness token goes with it.
+    pub fn close(mut self) {
+        if let Some(h) = self.publisher.take() {
+            let _ = h.join();
+        }
+        let _ = self.session.close().wait();
+        if let Some(h) = self.commands.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// Parses every request; a bad one is answered here (and logged by the loop), a good one is
+/// handed to the control loop, whose reply is sent back.
+fn serve_commands(
+    queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
+    robot_id: &str,
+    inbox: &Sender<Inbound>,
+    timeout: Duration,
+) {
+    while let Ok(query) = queryable.recv() {
+        let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+        let reply = match parse_request(&payload, robot_id) {
+            Err((request_id, error)) => {
+                let _ = inbox.send(Inbound::Refused { request_id: request_id.clone(), error: error.clone() });
+                CommandReply::error(robot_id, request_id, error)
+            }
+            Ok(request) => {
+                let request_id = request.request_id.clone();
+                let (tx, rx) = mpsc::channel();
+                if inbox.send(Inbound::Command { request, reply: tx }).is_err() {
+                    CommandReply::error(robot_id, request_id, RequestError::AgentUnavailable { detail: "the control loop has stopped".into() })
+                } else {
+                    rx.recv_timeout(timeout).unwrap_or_else(|_| {
+                        CommandReply::error(robot_id, request_id, RequestError::AgentUnavailable {
+                            detail: format!("no answer from the control loop within {} ms", timeout.as_millis()),
+                        })
+                    })
+                }
+            }
+        };
+        let bytes = reply_bytes(&reply);
+        let sent = match reply.result {
+            legi_protocol::ReplyResult::Ack { .. } => query.reply(Topic::Command.key(robot_id), bytes).wait(),
+            legi_protocol::ReplyResult::Error { .. } => query.reply_err(bytes).wait(),
+        };
+        if let Err(e) = sent {
+            eprintln!("warning: replying to a command failed: {e}");
+        }
+    }
+}

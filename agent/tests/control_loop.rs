@@ -1,0 +1,275 @@
+//! The agent's control loop on the simulated robot, on simulated time, without a network:
+//! commands go in as they would from the Zenoh queryable, everything published is read back.
+
+use legi_agent::service::{AgentConfig, ControlLoop, Inbound, Outgoing, Parts};
+use legi_agent::supervisor::{Mode, State};
+use legi_core::{LegId, ManualClock, RobotIo};
+use legi_kinematics::RobotModel;
+use legi_perception::{Detector, PerceptionConfig};
+use legi_protocol::{Command, CommandRequest, EventKind, MotionPhase, ReplyResult, RequestError};
+use legi_sim::SimRobot;
+use std::sync::mpsc::{self, Receiver, Sender};
+
+struct Rig {
+    lp: ControlLoop<'static, SimRobot>,
+    out: Receiver<Outgoing>,
+    _inbox: Sender<Inbound>,
+    seen: Vec<Outgoing>,
+}
+
+fn model() -> &'static RobotModel {
+    Box::leak(Box::new(RobotModel::bullet()))
+}
+
+fn rig(scenario: &str, mode: Mode, tweak: impl FnOnce(&mut AgentConfig)) -> Rig {
+    let model = model();
+    let mut cfg = AgentConfig::default();
+    cfg.robot_id = "t1".into();
+    cfg.mode = mode;
+    cfg.robot.realtime = false;
+    tweak(&mut cfg);
+    let mut sc = legi_sim::Scenario::builtin(scenario).unwrap();
+    // Half the D435's rows and columns: the box is still hundreds of voxels, the test is 4x faster.
+    sc.camera.decimation = 2;
+    let robot = SimRobot::new(model.clone(), sc, 7).unwrap();
+    let (out_tx, out) = mpsc::channel();
+    let (inbox_tx, inbox) = mpsc::channel();
+    let lp = ControlLoop::new(Parts {
+        robot,
+        robot_name: format!("sim:{scenario}"),
+        model,
+        detector: Detector::new(PerceptionConfig::default()).unwrap(),
+        behaviour: legi_legipulation::Behaviour::builtin("push_aside_near").unwrap(),
+        alternative: None,
+        config: cfg,
+        clock: Box::new(ManualClock::default()),
+        wall_ns: Box::new(|| 0),
+        outbox: Box::new(out_tx),
+        inbox,
+    })
+    .unwrap();
+    Rig { lp, out, _inbox: inbox_tx, seen: Vec::new() }
+}
+
+impl Rig {
+    fn collect(&mut self) {
+        while let Ok(m) = self.out.try_recv() {
+            self.seen.push(m);
+        }
+    }
+
+    fn state(&self) -> State {
+        self.lp.supervisor().state()
+    }
+
+    /// Steps until `done` holds; panics with the events so far after `max_s` of robot time.
+    fn run_until(&mut self, max_s: f64, mut done: impl FnMut(&Rig) -> bool) {
+        let t0 = self.lp.robot.time();
+        while !done(self) {
+            assert!(self.lp.robot.time() - t0 < max_s, "not reached within {max_s} s; state {:?}; events:\n{}", self.state(), self.event_texts().join("\n"));
+            self.lp.step().unwrap();
+            self.collect();
+        }
+    }
+
+    fn steps(&mut self, n: usize) {
+        for _ in 0..n {
+            self.lp.step().unwrap();
+        }
+        self.collect();
+    }
+
+    fn cmd(&mut self, operator: &str, command: Command) -> ReplyResult {
+        let r = self.lp.handle(&CommandRequest::new("t1", operator, command)).result;
+        self.collect();
+        r
+    }
+
+    fn events(&self) -> Vec<&legi_protocol::Event> {
+        self.seen.iter().filter_map(|m| if let Outgoing::Event(e) = m { Some(e.as_ref()) } else { None }).collect()
+    }
+
+    fn event_texts(&self) -> Vec<String> {
+        self.events().iter().map(|e| e.text.clone()).collect()
+    }
+
+    fn pending(&self) -> String {
+        self.lp.supervisor().pending_plan().map(str::to_owned).unwrap_or_default()
+    }
+
+    fn leg_at_stance(&mut self, leg: LegId, model: &RobotModel) -> bool {
+        let q = self.lp.robot.joint_states().unwrap().leg_positions(leg);
+        let l = model.leg(leg);
+        (l.fk(&q).translation.vector - l.fk(&l.stance_joints()).translation.vector).norm() < 0.01
+    }
+}
+
+fn error_code(r: &ReplyResult) -> String {
+    match r {
+        ReplyResult::Error { error, .. } => error.code(),
+        ReplyResult::Ack { .. } => "ack".into(),
+    }
+}
+
+#[test]
+fn supervised_plan_waits_for_the_lease_holder_and_runs_when_approved() {
+    // A lease long enough for the whole push: lease loss has its own test.
+    let mut r = rig("object2_carpet", Mode::Supervised, |c| c.supervisor.lease_ttl_s = 120.0);
+    let start_obj = r.lp.robot.object_states()[0].pose.translation;
+    r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
+    let plan = r.pending();
+    assert!(plan.starts_with("t1-p"), "{plan}");
+    // The plan was published before the approval was asked for, and says it waits.
+    assert!(r.seen.iter().any(|m| matches!(m, Outgoing::Plan(p) if p.plan_id == plan && p.awaiting_approval)));
+
+    assert_eq!(error_code(&r.cmd("ann", Command::Approve { plan_id: plan.clone() })), "lease_required");
+    assert_eq!(error_code(&r.cmd("ann", Command::LeaseTake { force: false })), "ack");
+    assert_eq!(error_code(&r.cmd("bob", Command::Approve { plan_id: plan.clone() })), "lease_held_by");
+    assert_eq!(error_code(&r.cmd("bob", Command::LeaseTake { force: false })), "lease_held_by");
+    assert_eq!(error_code(&r.cmd("ann", Command::Approve { plan_id: "t1-p999".into() })), "unknown_plan");
+    assert_eq!(r.state(), State::AwaitingApproval, "refusals change nothing");
+    assert_eq!(error_code(&r.cmd("ann", Command::Approve { plan_id: plan.clone() })), "ack");
+    assert_eq!(r.state(), State::Executing);
+
+    r.run_until(30.0, |r| r.state() == State::Idle);
+    let ev = r.events();
+    let ended: Vec<_> = ev
+        .iter()
+        .filter_map(|e| if let EventKind::MotionEnded { phase, outcome, .. } = &e.kind { Some((*phase, outcome.clone())) } else { None })
+        .collect();
+    assert_eq!(ended, vec![(MotionPhase::Push, "completed".to_string()), (MotionPhase::Recovery, "completed".to_string())]);
+    // Telemetry: every push tick is in an effort batch, in order.
+    let ticks: Vec<u64> = r
+        .seen
+        .iter()
+        .filter_map(|m| if let Outgoing::Efforts(b) = m { Some(b) } else { None })
+        .filter(|b| b.phase == MotionPhase::Push)
+        .flat_map(|b| b.samples.iter().map(|s| s.tick))
+        .collect();
+    assert!(ticks.len() > 100, "{} push ticks", ticks.len());
+    assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "effort ticks are consecutive");
+    let end_obj = r.lp.robot.object_states()[0].pose.translation;
+    let moved = ((end_obj[0] - start_obj[0]).powi(2) + (end_obj[1] - start_obj[1]).powi(2)).sqrt();
+    assert!(moved > 0.02, "the box moved {moved} m");
+    let m = model();
+    assert!(r.leg_at_stance(LegId::AL, m) && r.leg_at_stance(LegId::AR, m));
+}
+
+#[test]
+fn lease_loss_during_a_supervised_motion_returns_the_leg_to_stance() {
+    let mut r = rig("object2_carpet", Mode::Supervised, |c| c.supervisor.lease_ttl_s = 1.0);
+    r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
+    let plan = r.pending();
+    r.cmd("ann", Command::LeaseTake { force: false });
+    assert_eq!(error_code(&r.cmd("ann", Command::Approve { plan_id: plan })), "ack");
+    // No heartbeat from ann: the lease lapses after 1 s and the push is abandoned.
+    r.run_until(3.0, |r| r.state() == State::ReturningToStance);
+    assert!(r.event_texts().iter().any(|t| t.contains("lease holder ann lost")), "{:?}", r.event_texts());
+    r.run_until(20.0, |r| r.state() == State::Idle);
+    let m = model();
+    assert!(r.leg_at_stance(LegId::AL, m) && r.leg_at_stance(LegId::AR, m));
+}
+
+#[test]
+fn an_expired_or_superseded_plan_cannot_be_approved() {
+    let mut r = rig("object2_carpet", Mode::Supervised, |c| c.supervisor.approval_timeout_s = 0.5);
+    r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
+    let first = r.pending();
+    r.cmd("ann", Command::LeaseTake { force: false });
+    r.run_until(2.0, |r| r.event_texts().iter().any(|t| t.contains("expired without approval")));
+    // The next frame plans again, under a new id; the old one is stale.
+    r.run_until(2.0, |r| r.state() == State::AwaitingApproval && r.pending() != first);
+    r.cmd("ann", Command::Heartbeat);
+    assert_ne!(r.pending(), first);
+    let reply = r.cmd("ann", Command::Approve { plan_id: first });
+    match reply {
+        ReplyResult::Error { error: RequestError::StalePlan { reason, .. }, .. } => assert!(reason.contains("timed out"), "{reason}"),
+        other => panic!("expected stale_plan, got {other:?}"),
+    }
+    assert_eq!(r.state(), State::AwaitingApproval);
+}
+
+#[test]
+fn autonomous_mode_pushes_at_once_and_abort_returns_to_stance() {
+    let mut r = rig("object2_carpet", Mode::Autonomous, |_| {});
+    r.run_until(3.0, |r| r.state() == State::Executing);
+    r.steps(80);
+    // Abort needs no lease: anyone, any state.
+    assert_eq!(error_code(&r.cmd("carl", Command::Abort)), "ack");
+    assert_eq!(r.state(), State::ReturningToStance);
+    r.run_until(20.0, |r| r.state() == State::Idle);
+    let kinds: Vec<String> = r
+        .events()
+        .iter()
+        .filter_map(|e| if let EventKind::MotionEnded { phase, outcome, .. } = &e.kind { Some(format!("{phase:?} {outcome}")) } else { None })
+        .collect();
+    assert_eq!(kinds, vec!["Push stopped", "Recovery completed"]);
+    let m = model();
+    assert!(r.leg_at_stance(LegId::AL, m));
+}
+
+#[test]
+fn estop_freezes_the_legs_and_release_walks_them_back() {
+    let mut r = rig("object2_carpet", Mode::Autonomous, |_| {});
+    r.run_until(3.0, |r| r.state() == State::Executing);
+    r.steps(100);
+    assert_eq!(error_code(&r.cmd("dee", Command::Estop)), "ack");
+    assert_eq!(r.state(), State::Stopped);
+    let before = r.lp.robot.joint_states().unwrap().leg_positions(LegId::AL);
+    r.steps(100);
+    let after = r.lp.robot.joint_states().unwrap().leg_positions(LegId::AL);
+    let drift = before.iter().zip(after).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(drift < 0.02, "joints held within {drift} rad during the stop");
+    assert_eq!(error_code(&r.cmd("dee", Command::Approve { plan_id: "t1-p1".into() })), "lease_required");
+    assert_eq!(error_code(&r.cmd("dee", Command::LeaseTake { force: false })), "ack");
+    assert_eq!(error_code(&r.cmd("dee", Command::Approve { plan_id: "t1-p1".into() })), "e_stopped");
+    assert_eq!(error_code(&r.cmd("dee", Command::ReleaseEstop)), "ack");
+    // The leg was frozen mid-push: released, it walks back to stance before anything else.
+    r.run_until(1.0, |r| r.state() == State::ReturningToStance);
+    r.run_until(20.0, |r| r.state() == State::Idle);
+    let m = model();
+    assert!(r.leg_at_stance(LegId::AL, m));
+}
+
+#[test]
+fn an_immovable_box_trips_the_overload_monitor_before_any_motor_shuts_down() {
+    let mut r = rig("immovable_box", Mode::Autonomous, |c| c.legipulation.max_attempts = 1);
+    r.run_until(30.0, |r| r.events().iter().any(|e| matches!(e.kind, EventKind::Overload { .. })));
+    r.run_until(20.0, |r| r.state() == State::Idle);
+    let ev = r.events();
+    let peak = ev
+        .iter()
+        .find_map(|e| if let EventKind::Overload { effort_ma, .. } = e.kind { Some(effort_ma) } else { None })
+        .unwrap();
+    assert!(peak.abs() > 3200.0 && peak.abs() < 3500.0, "{peak}");
+    assert!(!ev.iter().any(|e| matches!(e.kind, EventKind::MotorShutdown { .. } | EventKind::Fault { .. })));
+    // One attempt allowed: the robot says it gives up rather than pushing forever.
+    r.steps(100);
+    assert!(r.event_texts().iter().any(|t| t.contains("still in the path")), "{:?}", r.event_texts());
+    assert_eq!(r.state(), State::Idle);
+}
+
+#[test]
+fn refused_requests_are_logged_and_change_nothing() {
+    let mut r = rig("object2_carpet", Mode::Supervised, |_| {});
+    r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
+    let tx = r._inbox.clone();
+    tx.send(Inbound::Refused { request_id: Some("q1".into()), error: RequestError::MalformedRequest { detail: "x".into() } }).unwrap();
+    r.steps(1);
+    assert_eq!(r.state(), State::AwaitingApproval);
+    assert!(r.events().iter().any(|e| matches!(&e.kind, EventKind::Refused { request_id: Some(q), .. } if q == "q1")));
+    assert_eq!(error_code(&r.cmd("ann", Command::ReleaseEstop)), "not_stopped");
+    assert_eq!(r.state(), State::AwaitingApproval);
+}
+
+#[test]
+fn a_requested_shutdown_mid_push_returns_to_stance_first() {
+    let mut r = rig("object2_carpet", Mode::Autonomous, |_| {});
+    r.run_until(3.0, |r| r.state() == State::Executing);
+    r.steps(50);
+    r.lp.request_shutdown();
+    r.run_until(20.0, |r| r.lp.finished());
+    assert!(r.events().iter().any(|e| matches!(e.kind, EventKind::Stopping { .. })));
+    let m = model();
+    assert!(r.leg_at_stance(LegId::AL, m));
+}

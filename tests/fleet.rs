@@ -1,0 +1,166 @@
+//! A fleet as separate processes: an embedded Zenoh router (`agent router`), three simulated
+//! agents (`agent run`) and the operator CLI, all on 127.0.0.1 with ports picked per test.
+//! Covers: robots listed, supervised approval with its lease, lease conflict, autonomous run,
+//! abort mid-motion reaching only the named robot, E-Stop of the fleet, bad commands, and a
+//! killed robot's presence disappearing.
+
+use legi_fleet_tests::*;
+use std::time::Duration;
+
+const LONG: Duration = Duration::from_secs(40);
+
+fn events_of(lines: &str, robot: &str) -> Vec<serde_json::Value> {
+    lines
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["robot"] == robot && v["topic"] == "events")
+        .map(|v| v["message"].clone())
+        .collect()
+}
+
+#[test]
+fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
+    let port = free_port();
+    let mut router = router(port);
+    let mut r1 = agent("r1", port, &["--mode", "supervised"]);
+    let mut r2 = agent("r2", port, &["--mode", "autonomous"]);
+    let r3 = agent("r3", port, &["--mode", "supervised", "--scenario", "object3_carpet"]);
+
+    // Everyone is seen, with state and mode.
+    let listed = wait_for("three robots listed", LONG, || {
+        let l = robots(port);
+        (l.len() == 3 && l.iter().all(|(_, s)| s.is_object())).then_some(l)
+    });
+    let ids: Vec<&str> = listed.iter().map(|(id, _)| id.as_str()).collect();
+    assert_eq!(ids, ["r1", "r2", "r3"], "robots: {listed:?}\nrouter: {}\nr1: {}", router.log(), r1.log());
+    let modes: Vec<&str> = listed.iter().map(|(_, s)| s["mode"].as_str().unwrap_or("")).collect();
+    assert_eq!(modes, ["supervised", "autonomous", "supervised"]);
+
+    // A watcher on every robot, in the background, for the audit trail.
+    let mut watch = Proc::spawn_keeping_stdout("watch", {
+        let mut c = cli_command(port, "watcher", &["--json", "watch", "--topics", "events,plans", "--duration", "120"]);
+        c.stdout(std::process::Stdio::piped());
+        c
+    });
+    let watch_out = watch.child.stdout.take().expect("watch stdout");
+    let watch_lines = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    {
+        let keep = std::sync::Arc::clone(&watch_lines);
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::BufReader::new(watch_out).lines().map_while(Result::ok) {
+                if let Ok(mut k) = keep.lock() {
+                    k.push_str(&line);
+                    k.push('\n');
+                }
+            }
+        });
+    }
+
+    // --- autonomous: r2 pushes on its own; abort it mid-motion.
+    wait_for("r2 executing", LONG, || (state_of(port, "r2").as_deref() == Some("executing")).then_some(()));
+    let abort = cli(port, "bob", &["abort", "r2"]);
+    assert_eq!(abort.code, 0, "abort: {} {}", abort.stdout, abort.stderr);
+    assert!(abort.stdout.contains("returning_to_stance"), "{}", abort.stdout);
+
+    // --- supervised: r1 waits; approval needs the lease.
+    wait_for("r1 awaiting approval", LONG, || (state_of(port, "r1").as_deref() == Some("awaiting_approval")).then_some(()));
+    let no_lease = cli(port, "alice", &["approve", "r1", "--yes"]);
+    assert_eq!(no_lease.code, 1, "approve without the lease: {}", no_lease.stderr);
+    assert!(no_lease.stderr.contains("lease take"), "the error says what to do: {}", no_lease.stderr);
+
+    let mut hold = Proc::spawn("alice's lease", cli_command(port, "alice", &["lease", "take", "r1", "--hold"]));
+    wait_for("alice holds r1's lease", LONG, || {
+        let l = robots(port);
+        let s = l.iter().find(|(id, _)| id == "r1")?.1.clone();
+        (s["lease"]["holder"] == "alice").then_some(())
+    });
+    let conflict = cli(port, "bob", &["lease", "take", "r1"]);
+    assert_eq!(conflict.code, 1);
+    assert!(conflict.stderr.contains("held by alice") && conflict.stderr.contains("--force"), "{}", conflict.stderr);
+    let bob_approves = cli(port, "bob", &["--json", "approve", "r1", "--yes"]);
+    assert_eq!(bob_approves.code, 1);
+    assert_eq!(bob_approves.json()["code"], "lease_held_by");
+
+    let shown = cli(port, "alice", &["approve", "r1", "--yes"]);
+    assert_eq!(shown.code, 0, "approve: {} {}", shown.stdout, shown.stderr);
+    assert!(shown.stdout.contains("predicted peak effort") && shown.stdout.contains("executing"), "{}", shown.stdout);
+    wait_for("r1 pushed and back at stance", LONG, || {
+        let ev = events_of(&watch_lines.lock().ok()?.clone(), "r1");
+        let done = ev.iter().any(|e| e["kind"]["type"] == "motion_ended" && e["kind"]["phase"] == "recovery");
+        done.then_some(())
+    });
+    let r1_events = events_of(&watch_lines.lock().unwrap().clone(), "r1");
+    let push = r1_events.iter().find(|e| e["kind"]["type"] == "motion_ended" && e["kind"]["phase"] == "push").unwrap();
+    assert_eq!(push["kind"]["outcome"], "completed", "{push}");
+
+    // The abort reached r2 only.
+    let lines = watch_lines.lock().unwrap().clone();
+    let aborts = |robot: &str| {
+        events_of(&lines, robot).iter().filter(|e| e["kind"]["type"] == "command" && e["kind"]["command"]["type"] == "abort").count()
+    };
+    assert_eq!((aborts("r1"), aborts("r2"), aborts("r3")), (0, 1, 0));
+    let r2_events = events_of(&lines, "r2");
+    assert!(r2_events.iter().any(|e| e["kind"]["type"] == "motion_ended" && e["kind"]["outcome"] == "stopped"), "r2: {r2_events:?}");
+
+    // --- bad commands: each a clear error and a meaningful exit code.
+    let unknown = cli(port, "bob", &["mode", "r9", "auto"]);
+    assert_eq!(unknown.code, 3, "{}", unknown.stderr);
+    assert!(unknown.stderr.contains("r9") && unknown.stderr.contains("r1"), "names the robot and who is alive: {}", unknown.stderr);
+    let stale = cli(port, "alice", &["--json", "approve", "r1", "r1-p999", "--yes"]);
+    assert_ne!(stale.code, 0);
+    let not_stopped = cli(port, "bob", &["--json", "estop", "--release", "r3"]);
+    assert_eq!(not_stopped.code, 1, "{}", not_stopped.stdout);
+    let bad_id = cli(port, "bob", &["abort", "r/1"]);
+    assert_eq!(bad_id.code, 2, "{}", bad_id.stderr);
+    // Raw payloads a CLI would never send, straight on the wire.
+    let client = {
+        let mut c = legi_link::FleetClient::open(&legi_link::ZenohOptions::loopback(None, &[port]), "raw").unwrap();
+        c.discovery = Duration::from_secs(5);
+        c
+    };
+    for (payload, code) in [
+        (b"{not json".to_vec(), "malformed_request"),
+        (br#"{"schema_version":99,"robot_id":"r3","operator":"x","command":{"type":"abort"}}"#.to_vec(), "unsupported_schema_version"),
+        (br#"{"schema_version":1,"robot_id":"r1","operator":"x","command":{"type":"abort"}}"#.to_vec(), "wrong_robot"),
+    ] {
+        let reply = client.command_raw("r3", payload).unwrap();
+        match reply.result {
+            legi_protocol::ReplyResult::Error { error, .. } => assert_eq!(error.code(), code),
+            other => panic!("expected {code}, got {other:?}"),
+        }
+    }
+    assert_eq!(state_of(port, "r3").as_deref().map(|s| s != "stopped"), Some(true), "bad input changed nothing");
+
+    // --- E-Stop everyone; release needs the lease where one is held.
+    let stop = cli(port, "carol", &["--json", "estop"]);
+    assert_eq!(stop.code, 0, "{} {}", stop.stdout, stop.stderr);
+    for id in ["r1", "r2", "r3"] {
+        wait_for(&format!("{id} stopped"), LONG, || (state_of(port, id).as_deref() == Some("stopped")).then_some(()));
+    }
+    let carol_release = cli(port, "carol", &["estop", "--release", "r1"]);
+    assert_eq!(carol_release.code, 1, "r1's lease is alice's: {}", carol_release.stderr);
+    assert_eq!(cli(port, "alice", &["estop", "--release", "r1"]).code, 0);
+    assert_eq!(cli(port, "carol", &["estop", "--release", "r2", "r3"]).code, 0);
+
+    // --- a robot killed: its presence goes.
+    r3.signal(libc::SIGKILL);
+    wait_for("r3 gone from the robot list", LONG, || {
+        let l = robots(port);
+        (l.len() == 2 && !l.iter().any(|(id, _)| id == "r3")).then_some(())
+    });
+    let gone = cli(port, "bob", &["abort", "r3"]);
+    assert_eq!(gone.code, 3, "{}", gone.stderr);
+
+    // --- shut down cleanly.
+    assert!(hold.terminate(Duration::from_secs(10)).is_some_and(|s| s.success()), "lease holder: {}", hold.log());
+    for a in [&mut r1, &mut r2] {
+        let name = a.name.clone();
+        let status = a.terminate(Duration::from_secs(30));
+        assert!(status.is_some_and(|s| s.success()), "{name} did not stop cleanly: {}", a.log());
+    }
+    let _ = watch.terminate(Duration::from_secs(5));
+    assert!(router.terminate(Duration::from_secs(10)).is_some_and(|s| s.success()), "router: {}", router.log());
+    let lines = watch_lines.lock().unwrap().clone();
+    assert!(lines.contains("\"presence\""), "watch reported presence changes");
+}

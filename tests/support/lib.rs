@@ -1,0 +1,173 @@
+//! Starting and stopping the real binaries for the multi-process tests. Every process talks
+//! Zenoh on 127.0.0.1 only, on ports picked free for each test, with multicast scouting off.
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The workspace's built binaries sit beside the test executable's `deps/` folder.
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe.parent().and_then(|d| d.parent()).expect("target dir").to_path_buf();
+    let p = dir.join(name);
+    assert!(p.exists(), "{} is not built: run the tests with `cargo test --workspace`", p.display());
+    p
+}
+
+pub fn workspace_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A port nobody listens on right now.
+pub fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind an ephemeral port");
+    l.local_addr().expect("local addr").port()
+}
+
+pub fn endpoint(port: u16) -> String {
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// A child process whose stderr is kept for the failure message, killed when dropped.
+pub struct Proc {
+    pub name: String,
+    pub child: Child,
+    pub stderr: Arc<Mutex<Vec<String>>>,
+}
+
+impl Proc {
+    pub fn spawn(name: &str, mut cmd: Command) -> Proc {
+        cmd.stdout(Stdio::null());
+        Self::spawn_keeping_stdout(name, cmd)
+    }
+
+    /// As [`Proc::spawn`], but stdout stays as the command set it (e.g. piped, to read).
+    pub fn spawn_keeping_stdout(name: &str, mut cmd: Command) -> Proc {
+        cmd.stderr(Stdio::piped()).stdin(Stdio::null());
+        let mut child = cmd.spawn().unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        let stderr = Arc::new(Mutex::new(Vec::new()));
+        if let Some(err) = child.stderr.take() {
+            let keep = Arc::clone(&stderr);
+            std::thread::spawn(move || {
+                for line in BufReader::new(err).lines().map_while(Result::ok) {
+                    if let Ok(mut k) = keep.lock() {
+                        k.push(line);
+                    }
+                }
+            });
+        }
+        Proc { name: name.to_string(), child, stderr }
+    }
+
+    pub fn log(&self) -> String {
+        self.stderr.lock().map(|l| l.join("\n")).unwrap_or_default()
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe {
+            libc::kill(self.child.id() as i32, sig);
+        }
+    }
+
+    /// SIGTERM, then wait up to `limit` for a clean exit.
+    pub fn terminate(&mut self, limit: Duration) -> Option<ExitStatus> {
+        self.signal(libc::SIGTERM);
+        let start = Instant::now();
+        while start.elapsed() < limit {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+pub fn router(port: u16) -> Proc {
+    let mut c = Command::new(bin("agent"));
+    c.args(["router", "--listen", &endpoint(port)]);
+    Proc::spawn("router", c)
+}
+
+/// A simulated agent meeting the others through the router. Its camera is decimated 4x so
+/// that several fit on a small machine next to the test.
+pub fn agent(id: &str, router_port: u16, extra: &[&str]) -> Proc {
+    let mut c = Command::new(bin("agent"));
+    c.args(["run", "--robot-id", id, "--connect", &endpoint(router_port), "--listen", &endpoint(free_port())]);
+    c.args(["--camera-decimation", "4"]);
+    c.args(extra);
+    Proc::spawn(&format!("agent {id}"), c)
+}
+
+/// The operator CLI connected to the router, as `operator`.
+pub fn cli_command(router_port: u16, operator: &str, args: &[&str]) -> Command {
+    let mut c = Command::new(bin("operator-cli"));
+    c.args(["--connect", &endpoint(router_port), "--operator", operator]);
+    c.args(args);
+    c
+}
+
+pub struct CliResult {
+    pub code: i32,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+impl CliResult {
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::from_str(self.stdout.trim()).unwrap_or_else(|e| panic!("CLI stdout is not JSON ({e}): {:?}", self.stdout))
+    }
+}
+
+pub fn cli(router_port: u16, operator: &str, args: &[&str]) -> CliResult {
+    let out: Output = cli_command(router_port, operator, args).stdin(Stdio::null()).output().expect("run operator-cli");
+    CliResult {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+/// Polls `f` until it gives Some, or panics with `what` after `limit`.
+pub fn wait_for<T>(what: &str, limit: Duration, mut f: impl FnMut() -> Option<T>) -> T {
+    let start = Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(start.elapsed() < limit, "timed out after {limit:?} waiting for {what}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// `robots --json` as (id -> status JSON).
+pub fn robots(router_port: u16) -> Vec<(String, serde_json::Value)> {
+    let r = cli(router_port, "test", &["--json", "robots"]);
+    if r.code != 0 {
+        return Vec::new();
+    }
+    r.json()
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|x| Some((x["robot"].as_str()?.to_string(), x["status"].clone())))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+pub fn state_of(router_port: u16, robot: &str) -> Option<String> {
+    robots(router_port).into_iter().find(|(id, _)| id == robot).and_then(|(_, s)| s["state"].as_str().map(str::to_owned))
+}
