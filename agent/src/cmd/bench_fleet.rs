@@ -204,7 +204,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             let a = arrivals.lock().map_err(|_| anyhow::anyhow!("lock"))?;
             let mut rates: BTreeMap<String, f64> = ids.iter().map(|i| (i.clone(), 0.0)).collect();
             let mut lat = Vec::new();
-            for (id, at, ms) in a.iter().filter(|x| x.1 >= from && x.1 < to) {
+            for (id, _, ms) in a.iter().filter(|x| x.1 >= from && x.1 < to) {
                 if let Some(r) = rates.get_mut(id) {
                     *r += 1.0 / window;
                     lat.push(*ms);
