@@ -133,7 +133,7 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
             return;
         }
         self.frame_seq += 1;
-        self.viz.send(VizMsg::Frame(Box::new(frame_viz(depth, detector, frame, self.frame_seq))));
+        self.viz.send(VizMsg::Frame(Box::new(frame_viz(depth, detector, frame, self.frame_seq, self.viz.depth_image))));
     }
 
     fn plan(&mut self, robot: &SimRobot, plan: &Plan, plan_id: &str) {
@@ -217,7 +217,23 @@ fn body_outline(model: &RobotModel) -> Vec<Vec<[f64; 3]>> {
     strips
 }
 
-fn frame_viz(depth: &DepthFrame, detector: &Detector, frame: &Frame, seq: i64) -> FrameViz {
+/// An organised cloud in the optical frame back to the z16 image a D435 streams: depth along
+/// the optical axis in mm, 0 where there is none.
+fn depth_image_mm(cloud: &legi_core::PointCloud) -> Vec<u16> {
+    cloud
+        .points
+        .iter()
+        .map(|p| {
+            if legi_core::PointCloud::is_valid_point(p) && p[2] > 0.0 {
+                (f64::from(p[2]) * 1000.0).round().clamp(0.0, f64::from(u16::MAX)) as u16
+            } else {
+                0
+            }
+        })
+        .collect()
+}
+
+pub(crate) fn frame_viz(depth: &DepthFrame, detector: &Detector, frame: &Frame, seq: i64, with_depth: bool) -> FrameViz {
     let iso = depth.camera_pose.to_isometry();
     // Every 4th valid point keeps the raw cloud readable and the log small.
     let raw = depth
@@ -268,6 +284,7 @@ fn frame_viz(depth: &DepthFrame, detector: &Detector, frame: &Frame, seq: i64) -
         clusters,
         obstacle,
         no_target: frame.outcome.as_ref().err().map(|e| e.to_string()),
+        depth_mm: (with_depth && h > 1).then(|| (depth_image_mm(&depth.cloud), [w, h])),
     }
 }
 

@@ -131,3 +131,122 @@ fn sigterm_mid_push_returns_to_stance_and_leaves_a_complete_recording() {
     assert!(s["entities"]["/robot1/events"]["rows"].as_i64().unwrap_or(0) >= 3, "stop and verdict logged");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free port")
+}
+
+/// The Rerun CLI that ships with the Python rerun-sdk, receiving a gRPC stream into a file.
+fn rerun_cli(args: &[String]) -> std::process::Child {
+    Command::new(python())
+        .args(["-m", "rerun"])
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start python -m rerun")
+}
+
+fn summary_of(rrd: &std::path::Path) -> serde_json::Value {
+    let summary = Command::new(python())
+        .arg(workspace_root().join("tests/python/rrd_summary.py"))
+        .arg(rrd)
+        .output()
+        .expect("run python");
+    assert!(summary.status.success(), "rerun-sdk could not read {}: {}", rrd.display(), String::from_utf8_lossy(&summary.stderr));
+    serde_json::from_slice(&summary.stdout).expect("summary JSON")
+}
+
+fn rows(s: &serde_json::Value, path: &str) -> i64 {
+    s["entities"].get(path).and_then(|e| e["rows"].as_i64()).unwrap_or(0)
+}
+
+fn wait_listening(port: u16) {
+    let start = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(start.elapsed().as_secs() < 60, "nothing listens on {port}");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn connect_sink_streams_the_run_to_a_viewer_with_the_depth_image() {
+    if !rerun_reader_available() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("legi-connect-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let rrd = dir.join("received.rrd");
+    let port = free_port();
+    // A Rerun server on loopback standing in for a remote viewer, saving what it receives.
+    let mut server = rerun_cli(&["--bind".into(), "127.0.0.1".into(), "--port".into(), port.to_string(), "--save".into(), rrd.display().to_string()]);
+    wait_listening(port);
+    let out = Command::new(env!("CARGO_BIN_EXE_agent"))
+        .args(["sim", "--json", "--rerun-depth", "--rerun"])
+        .arg(format!("connect:rerun+http://127.0.0.1:{port}/proxy"))
+        .output()
+        .expect("run agent sim");
+    let result: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("no JSON ({e}): {}", String::from_utf8_lossy(&out.stderr)));
+    // SAFETY: kill(2) on our own child; SIGINT is how the Rerun CLI is told to finish the file.
+    unsafe {
+        libc::kill(server.id() as i32, libc::SIGINT);
+    }
+    let _ = server.wait();
+    let s = summary_of(&rrd);
+    let ticks = result["mission_ticks"].as_i64().expect("mission_ticks");
+    assert_eq!(rows(&s, "/robot1/robot/legs"), ticks, "every tick streamed: {s}");
+    assert!(rows(&s, "/robot1/camera/depth") >= 1, "the depth image was asked for: {s}");
+    assert!(rows(&s, "/robot1/perception/key_points") >= 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn serve_sink_lets_a_viewer_attach_while_the_robot_runs() {
+    if !rerun_reader_available() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("legi-serve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let rrd = dir.join("attached.rrd");
+    let port = free_port();
+    let agent = Command::new(env!("CARGO_BIN_EXE_agent"))
+        .args(["sim", "--json", "--realtime", "--rerun"])
+        .arg(format!("serve:{port},64MB"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start agent sim");
+    wait_listening(port);
+    // A viewer attaching to the robot; it saves and stops when the robot's stream ends. Its
+    // own server goes on a free loopback port, out of everyone's way.
+    let mut viewer = rerun_cli(&[
+        format!("rerun+http://127.0.0.1:{port}/proxy"),
+        "--save".into(),
+        rrd.display().to_string(),
+        "--bind".into(),
+        "127.0.0.1".into(),
+        "--port".into(),
+        free_port().to_string(),
+    ]);
+    let out = agent.wait_with_output().expect("agent sim");
+    let result: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("no JSON ({e}): {}", String::from_utf8_lossy(&out.stderr)));
+    let start = std::time::Instant::now();
+    while viewer.try_wait().ok().flatten().is_none() && start.elapsed().as_secs() < 20 {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    if viewer.try_wait().ok().flatten().is_none() {
+        // SAFETY: kill(2) on our own child.
+        unsafe {
+            libc::kill(viewer.id() as i32, libc::SIGINT);
+        }
+        let _ = viewer.wait();
+    }
+    let s = summary_of(&rrd);
+    let ticks = result["mission_ticks"].as_i64().expect("mission_ticks");
+    assert_eq!(rows(&s, "/robot1/robot/legs"), ticks, "the late viewer got every tick from the server's buffer: {s}");
+    assert!(rows(&s, "/robot1/camera") >= 1);
+    assert_eq!(rows(&s, "/robot1/camera/depth"), 0, "no depth image unless asked for");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -43,6 +43,9 @@ pub struct Args {
     /// No recording at all.
     #[arg(long, conflicts_with = "rerun")]
     no_rerun: bool,
+    /// Also log each frame's depth image (16-bit mm, as the D435 streams it) under ROBOT/camera/depth.
+    #[arg(long, conflicts_with = "no_rerun")]
+    rerun_depth: bool,
     /// Corridor margin on each side of the body, m.
     #[arg(long, default_value_t = 0.10)]
     corridor_margin: f64,
@@ -110,6 +113,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let file_name = format!("sim-{}-seed{}.rrd", scenario.name, args.seed);
     let mut viz = Viz::open(&sinks, "robot1", &PathBuf::from("recordings"), &file_name, 4096)?;
+    viz.depth_image = args.rerun_depth;
     let options = TrialOptions {
         seed: args.seed,
         supervised: args.mode == Mode::Supervised,

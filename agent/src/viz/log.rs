@@ -18,6 +18,8 @@ pub struct FrameViz {
     pub obstacle: Option<ObstacleViz>,
     /// Why there is nothing to manipulate, when there is not.
     pub no_target: Option<String>,
+    /// The depth image, mm (0 = no depth), row-major, with its size; when asked for.
+    pub depth_mm: Option<(Vec<u16>, [u32; 2])>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -113,6 +115,11 @@ fn log_frame(rec: &rerun::RecordingStream, robot: &str, f: &FrameViz) {
         let pin = rerun::Pinhole::from_focal_length_and_resolution([fx, fy], [w as f32, h as f32])
             .with_principal_point([cx, cy]);
         warn_on_error(rec.log(format!("{robot}/camera"), &pin));
+    }
+    if let Some((mm, [w, h])) = &f.depth_mm {
+        let bytes: Vec<u8> = mm.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let img = rerun::DepthImage::from_gray16(bytes, [*w, *h]).with_meter(1000.0);
+        warn_on_error(rec.log(format!("{robot}/camera/depth"), &img));
     }
     let pts = |name: &str, p: &[[f32; 3]], rgb: [u8; 3]| {
         let arch = rerun::Points3D::new(p.iter().copied())

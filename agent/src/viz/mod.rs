@@ -10,6 +10,7 @@
 //! | path | archetype | when |
 //! |---|---|---|
 //! | `ROBOT/camera` | Transform3D + Pinhole | per frame |
+//! | `ROBOT/camera/depth` | DepthImage (16-bit mm, meter = 1000), with `--rerun-depth` | per frame |
 //! | `ROBOT/perception/raw` | Points3D (decimated raw cloud) | per frame |
 //! | `ROBOT/perception/voxels` | Points3D | per frame |
 //! | `ROBOT/perception/ground` | Points3D (ground-plane inliers) | per frame |

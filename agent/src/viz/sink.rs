@@ -15,8 +15,28 @@ pub enum SinkSpec {
     Save(Option<PathBuf>),
     /// Stream to a viewer: `connect:URL` (e.g. rerun+http://HOST:9876/proxy).
     Connect(String),
-    /// Let viewers attach to the agent: `serve` or `serve:MEMORY_LIMIT` (e.g. 256MB).
-    Serve(String),
+    /// Let viewers attach to the agent: `serve`, `serve:PORT`, `serve:MEMORY_LIMIT` (e.g.
+    /// 256MB) or `serve:PORT,MEMORY_LIMIT`. Default port 9876, limit 256MB: the server keeps at
+    /// most that much for late viewers and drops the oldest beyond it.
+    Serve { port: u16, memory_limit: String },
+}
+
+const DEFAULT_SERVE_LIMIT: &str = "256MB";
+
+fn parse_serve(arg: &str) -> Result<SinkSpec, String> {
+    let (a, b) = match arg.split_once(',') {
+        Some((a, b)) => (a, Some(b)),
+        None => (arg, None),
+    };
+    let port_of = |x: &str| x.parse::<u16>().ok().filter(|p| *p > 0);
+    let (port, limit) = match (port_of(a), b) {
+        (Some(p), Some(l)) if !l.is_empty() => (p, l.to_string()),
+        (Some(p), None) => (p, DEFAULT_SERVE_LIMIT.to_string()),
+        (None, None) if !a.is_empty() && !a.chars().all(|c| c.is_ascii_digit()) => (rerun::DEFAULT_SERVER_PORT, a.to_string()),
+        _ => return Err(format!("bad serve sink {arg:?}: use serve, serve:PORT, serve:MEMORY_LIMIT or serve:PORT,MEMORY_LIMIT")),
+    };
+    rerun::MemoryLimit::parse(&limit).map_err(|e| format!("bad memory limit {limit:?}: {e}"))?;
+    Ok(SinkSpec::Serve { port, memory_limit: limit })
 }
 
 impl FromStr for SinkSpec {
@@ -31,10 +51,10 @@ impl FromStr for SinkSpec {
             ("save", Some(p)) if !p.is_empty() => Ok(SinkSpec::Save(Some(PathBuf::from(p)))),
             ("connect", Some(u)) if !u.is_empty() => Ok(SinkSpec::Connect(u.to_string())),
             ("connect", _) => Ok(SinkSpec::Connect("rerun+http://127.0.0.1:9876/proxy".to_string())),
-            ("serve", None) => Ok(SinkSpec::Serve("256MB".to_string())),
-            ("serve", Some(m)) if !m.is_empty() => Ok(SinkSpec::Serve(m.to_string())),
+            ("serve", None) => Ok(SinkSpec::Serve { port: rerun::DEFAULT_SERVER_PORT, memory_limit: DEFAULT_SERVE_LIMIT.into() }),
+            ("serve", Some(m)) => parse_serve(m),
             _ => Err(format!(
-                "unknown rerun sink {s:?}: use save, save:PATH, connect:URL or serve[:MEMORY_LIMIT]"
+                "unknown rerun sink {s:?}: use save, save:PATH, connect:URL or serve[:PORT][,MEMORY_LIMIT]"
             )),
         }
     }
@@ -54,12 +74,14 @@ pub struct Viz {
     worker: Option<JoinHandle<()>>,
     /// Files written, for the caller to report.
     pub files: Vec<PathBuf>,
+    /// Log each frame's depth image too (16-bit mm, as the D435 streams it).
+    pub depth_image: bool,
 }
 
 impl Viz {
     /// No sink: every `send` is a no-op.
     pub fn off() -> Self {
-        Self { tx: None, sent: Arc::default(), dropped: Arc::default(), worker: None, files: Vec::new() }
+        Self { tx: None, sent: Arc::default(), dropped: Arc::default(), worker: None, files: Vec::new(), depth_image: false }
     }
 
     /// Opens every sink and starts the logging thread. `default_dir` is where `save` without a
@@ -94,11 +116,12 @@ impl Viz {
                 SinkSpec::Connect(url) => {
                     sinks.push(Box::new(rerun::sink::GrpcSink::new(url.parse::<rerun::external::re_uri::ProxyUri>()?)));
                 }
-                SinkSpec::Serve(limit) => {
-                    let limit = rerun::MemoryLimit::parse(limit)
-                        .map_err(|e| anyhow::anyhow!("bad memory limit {limit:?}: {e}"))?;
+                SinkSpec::Serve { port, memory_limit } => {
+                    let limit = rerun::MemoryLimit::parse(memory_limit)
+                        .map_err(|e| anyhow::anyhow!("bad memory limit {memory_limit:?}: {e}"))?;
                     let options = rerun::ServerOptions { memory_limit: limit, ..Default::default() };
-                    let server = rerun::grpc_server::GrpcServerSink::new("0.0.0.0", rerun::DEFAULT_SERVER_PORT, options)?;
+                    // All interfaces: a viewer on another machine is the point of serving.
+                    let server = rerun::grpc_server::GrpcServerSink::new("0.0.0.0", *port, options)?;
                     sinks.push(Box::new(server));
                 }
             }
@@ -118,7 +141,7 @@ impl Viz {
                 eprintln!("warning: rerun flush failed: {e}");
             }
         })?;
-        Ok(Self { tx: Some(tx), sent: Arc::default(), dropped: Arc::default(), worker: Some(worker), files })
+        Ok(Self { tx: Some(tx), sent: Arc::default(), dropped: Arc::default(), worker: Some(worker), files, depth_image: false })
     }
 
     pub fn is_on(&self) -> bool {
@@ -166,7 +189,13 @@ mod tests {
         assert_eq!("save".parse(), Ok(SinkSpec::Save(None)));
         assert_eq!("save:/tmp/a.rrd".parse(), Ok(SinkSpec::Save(Some(PathBuf::from("/tmp/a.rrd")))));
         assert_eq!("connect=rerun+http://h:9876/proxy".parse(), Ok(SinkSpec::Connect("rerun+http://h:9876/proxy".into())));
-        assert_eq!("serve".parse(), Ok(SinkSpec::Serve("256MB".into())));
+        assert_eq!("serve".parse(), Ok(SinkSpec::Serve { port: 9876, memory_limit: "256MB".into() }));
+        assert_eq!("serve:9900".parse(), Ok(SinkSpec::Serve { port: 9900, memory_limit: "256MB".into() }));
+        assert_eq!("serve:1GB".parse(), Ok(SinkSpec::Serve { port: 9876, memory_limit: "1GB".into() }));
+        assert_eq!("serve:9900,64MB".parse(), Ok(SinkSpec::Serve { port: 9900, memory_limit: "64MB".into() }));
+        for bad in ["serve:0", "serve:99999", "serve:9900,", "serve:lots", "serve:"] {
+            assert!(bad.parse::<SinkSpec>().is_err(), "{bad}");
+        }
         assert!("tv".parse::<SinkSpec>().is_err());
         assert!("save:".parse::<SinkSpec>().is_err());
     }
