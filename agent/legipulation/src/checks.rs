@@ -4,7 +4,8 @@
 use crate::collision::{leg_shapes, link_near, BoxShape, LinkShape};
 use crate::config::PlanConfig;
 use crate::plan::{Check, CheckStatus};
-use crate::planner::{LegRun, StartJoints};
+use crate::planner::StartJoints;
+use crate::sampling::LegRun;
 use crate::target::ObstacleTarget;
 use legi_core::{JointId, LegId};
 use legi_kinematics::RobotModel;

@@ -5,7 +5,7 @@
 
 use crate::config::PlanConfig;
 use crate::plan::{Check, CheckStatus, EffortPrediction, LegEffort};
-use crate::planner::LegRun;
+use crate::sampling::LegRun;
 use legi_kinematics::{RobotModel, GRAVITY};
 use nalgebra::Vector3;
 

@@ -26,6 +26,8 @@ mod execute;
 pub mod overload;
 pub mod plan;
 mod planner;
+mod profile;
+mod sampling;
 pub mod target;
 
 pub use behaviour::{Behaviour, CurveKind, Frame, Join, LegBehaviour, LegSelector, OrientationSpec, PointSpec, SegmentSpec};
@@ -36,4 +38,5 @@ pub use execute::{execute, ExecuteError, ExecutionReport};
 pub use overload::{Overload, OverloadMonitor, DEFAULT_THRESHOLD_MA};
 pub use plan::{Check, CheckStatus, DesiredPoint, EffortPrediction, KeyPointUsed, LegEffort, LegPlan, Plan, Sample, SegmentPlan};
 pub use planner::{Planner, StartJoints};
+pub use profile::PlanProfile;
 pub use target::{KeyPoint, ObstacleTarget, STANDARD_KEY_POINTS};

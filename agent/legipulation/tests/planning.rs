@@ -307,3 +307,27 @@ fn the_plan_serialises_to_json_and_back() {
     let summary = |p: &Plan| p.checks.iter().map(|c| (c.name.clone(), c.leg, c.status, c.failures)).collect::<Vec<_>>();
     assert_eq!(summary(&back), summary(&plan));
 }
+
+#[test]
+fn a_timed_plan_is_the_same_plan_and_counts_its_ik_work() {
+    let m = RobotModel::bullet();
+    let p = planner(&m);
+    let b = Behaviour::builtin("push_aside").unwrap();
+    let target = ObstacleTarget::paper_box();
+    let stance = StartJoints::stance(&m);
+    let plan = p.plan(&b, Some(&target)).unwrap();
+    let clock = legi_core::ManualClock::new();
+    let (timed, profile) = p.plan_timed(&b, Some(&target), &stance, &[], &clock).unwrap();
+    assert_eq!(plan, timed);
+    // A clock that does not move times nothing.
+    assert_eq!(profile.stages_us(), [0.0; 3]);
+    assert_eq!(profile.total_us, 0.0);
+    // The sweep is retimed, so more solves than samples (the start sample needs none), and
+    // the first segment is not solved again.
+    let samples = plan.legs[0].samples.len();
+    let first = (plan.legs[0].segments[0].duration / plan.time_delta).round() as usize;
+    assert!(plan.legs[0].segments[1].retimed);
+    assert!(profile.ik_solves > samples - 1, "{profile:?}");
+    assert!(profile.ik_solves < 2 * (samples - 1) - first, "{profile:?}");
+    assert!(profile.ik_iterations >= profile.ik_solves);
+}

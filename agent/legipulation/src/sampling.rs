@@ -1,0 +1,345 @@
+//! One leg's segments sampled at the control rate: control points resolved in their frames,
+//! the curve, its timing, Slerp for the tip orientation, IK per tick (warm-started from the
+//! previous tick) and the per-tick joint-speed limit.
+//!
+//! The sampler remembers where it stood at the start of every segment, so that retiming a
+//! segment resamples from that segment on: the segments before it do not depend on its
+//! duration and are kept as they are.
+
+use crate::behaviour::{Frame, Join, LegBehaviour, OrientationSpec, PointSpec, SegmentSpec};
+use crate::bezier::Bezier;
+use crate::error::PlanError;
+use crate::plan::{DesiredPoint, LegPlan, Sample, SegmentPlan};
+use crate::target::ObstacleTarget;
+use legi_core::Pose;
+use legi_kinematics::{IkOptions, LegModel, OrientationTarget, TipTarget};
+use nalgebra::{Isometry3, Rotation3, UnitQuaternion, Vector3};
+
+/// What control points are resolved against.
+pub(crate) struct Ctx<'a> {
+    pub target: Option<&'a ObstacleTarget>,
+    pub behaviour: &'a str,
+    pub rotation: Rotation3<f64>,
+    pub clearance: f64,
+}
+
+impl Ctx<'_> {
+    fn key_point(&self, n: u32) -> Result<Vector3<f64>, PlanError> {
+        let t = self.target.ok_or_else(|| PlanError::NoTarget(self.behaviour.to_string()))?;
+        let k = t.key_point(n).ok_or(PlanError::UnknownKeyPoint(n))?;
+        Ok(Vector3::new(k.position[0], k.position[1], k.position[2] - self.clearance))
+    }
+
+    fn resolve(&self, p: &PointSpec, leg: &LegModel, current: Vector3<f64>, safe: Option<Vector3<f64>>) -> Result<Vector3<f64>, PlanError> {
+        let off = Vector3::from(p.offset);
+        Ok(match p.frame {
+            Frame::Current => current + off,
+            Frame::StanceTip => leg.stance_tip + off,
+            Frame::Body => off,
+            Frame::KeyPoint(n) => self.key_point(n)? + self.rotation * off,
+            Frame::Safe => {
+                let s = safe.ok_or_else(|| crate::error::BehaviourError::NoSafePose { leg: leg.id.to_string() })?;
+                s + off
+            }
+        })
+    }
+}
+
+/// One leg's sampled run, with what the checks and the effort model need besides the plan.
+pub(crate) struct LegRun {
+    pub plan: LegPlan,
+    /// Per sample: the sweep direction (unit, horizontal) while contact is intended.
+    pub push_dir: Vec<Option<Vector3<f64>>>,
+    /// Largest |dq|/(dt * max_vel) the IK asked for over the run (before the per-tick limit).
+    pub velocity_ratio: f64,
+    /// Position gap at each segment join, m (0 by construction; checked anyway).
+    pub join_gaps: Vec<f64>,
+    /// IK solves and their iterations, over every sampling pass.
+    pub ik_solves: usize,
+    pub ik_iterations: usize,
+}
+
+/// The sampling state at the start of a segment.
+#[derive(Clone)]
+struct Cursor {
+    q: [f64; 5],
+    start: Vector3<f64>,
+    rot_start: UnitQuaternion<f64>,
+    ticks_total: u64,
+    /// The previous segment's curve and duration (for a velocity join).
+    prev: Option<(Bezier, f64)>,
+    contact_time: Option<f64>,
+    samples: usize,
+}
+
+pub(crate) struct LegSampler<'a> {
+    leg: &'a LegModel,
+    lb: &'a LegBehaviour,
+    ctx: &'a Ctx<'a>,
+    ik: &'a IkOptions,
+    dt: f64,
+    safe: Option<Vector3<f64>>,
+    samples: Vec<Sample>,
+    push_dir: Vec<Option<Vector3<f64>>>,
+    segments: Vec<SegmentPlan>,
+    join_gaps: Vec<f64>,
+    /// Per segment: 90th-percentile and peak joint-speed ratio.
+    p90: Vec<f64>,
+    peak: Vec<f64>,
+    /// `cursors[k]`: the state at the start of segment k (one more once all are sampled).
+    cursors: Vec<Cursor>,
+    /// Scratch for the per-tick speed ratios of one segment.
+    step_ratios: Vec<f64>,
+    ik_solves: usize,
+    ik_iterations: usize,
+}
+
+impl<'a> LegSampler<'a> {
+    pub fn new(leg: &'a LegModel, lb: &'a LegBehaviour, ctx: &'a Ctx<'a>, ik: &'a IkOptions, dt: f64, q0: [f64; 5]) -> Result<Self, PlanError> {
+        let tip0 = leg.fk(&q0);
+        let safe = match &lb.safe {
+            Some(p) => Some(ctx.resolve(p, leg, tip0.translation.vector, None)?),
+            None => None,
+        };
+        let first = Sample {
+            time: 0.0,
+            segment: 0,
+            tip: Pose::from_isometry(&tip0),
+            reached: tip0.translation.vector.into(),
+            joints: q0,
+            position_residual: 0.0,
+            orientation_residual: 0.0,
+            clamped: false,
+        };
+        let n = lb.segments.len();
+        let cursor = Cursor {
+            q: q0,
+            start: tip0.translation.vector,
+            rot_start: tip0.rotation,
+            ticks_total: 0,
+            prev: None,
+            contact_time: None,
+            samples: 1,
+        };
+        Ok(Self {
+            leg,
+            lb,
+            ctx,
+            ik,
+            dt,
+            safe,
+            samples: vec![first],
+            push_dir: vec![None],
+            segments: Vec::with_capacity(n),
+            join_gaps: Vec::with_capacity(n),
+            p90: Vec::with_capacity(n),
+            peak: Vec::with_capacity(n),
+            cursors: vec![cursor],
+            step_ratios: Vec::new(),
+            ik_solves: 0,
+            ik_iterations: 0,
+        })
+    }
+
+    /// Each sampled segment's 90th-percentile joint-speed ratio.
+    pub fn p90_ratios(&self) -> &[f64] {
+        &self.p90
+    }
+
+    /// (Re)sample segments `from..` with these duration stretches; earlier ones are kept.
+    pub fn sample_from(&mut self, from: usize, stretch: &[f64]) -> Result<(), PlanError> {
+        let from = from.min(self.segments.len());
+        let cursor = self.cursors[from].clone();
+        self.samples.truncate(cursor.samples);
+        self.push_dir.truncate(cursor.samples);
+        self.segments.truncate(from);
+        self.join_gaps.truncate(from.saturating_sub(1));
+        self.p90.truncate(from);
+        self.peak.truncate(from);
+        self.cursors.truncate(from + 1);
+        let mut cursor = cursor;
+        for k in from..self.lb.segments.len() {
+            cursor = self.sample_segment(k, cursor, stretch.get(k).copied().unwrap_or(1.0))?;
+            self.cursors.push(cursor.clone());
+        }
+        Ok(())
+    }
+
+    pub fn finish(self) -> LegRun {
+        let contact_time = self.cursors.last().and_then(|c| c.contact_time);
+        LegRun {
+            plan: LegPlan { leg: self.leg.id, segments: self.segments, samples: self.samples, contact_time },
+            push_dir: self.push_dir,
+            velocity_ratio: self.peak.iter().copied().fold(0.0, f64::max),
+            join_gaps: self.join_gaps,
+            ik_solves: self.ik_solves,
+            ik_iterations: self.ik_iterations,
+        }
+    }
+
+    fn sample_segment(&mut self, k: usize, c: Cursor, stretch: f64) -> Result<Cursor, PlanError> {
+        let seg: &SegmentSpec = &self.lb.segments[k];
+        let (leg, dt) = (self.leg, self.dt);
+        let vmax = leg.max_velocity();
+        let seg_err = |source| PlanError::Curve { segment: seg.name.clone(), source };
+        let pts = seg
+            .points
+            .iter()
+            .map(|p| self.ctx.resolve(p, leg, c.start, self.safe))
+            .collect::<Result<Vec<_>, _>>()?;
+        let order = pts.len() - 1;
+        let end = pts[order];
+        let params: Vec<f64> = match &seg.params {
+            Some(p) => p.clone(),
+            None => (1..order).map(|i| i as f64 / order as f64).collect(),
+        };
+        let desired: Vec<(Vector3<f64>, f64)> = pts[1..order].iter().copied().zip(params.iter().copied()).collect();
+        let plain = Bezier::through(seg.through, c.start, &desired, end).map_err(seg_err)?;
+
+        let base = match (seg.duration, seg.speed) {
+            (Some(d), _) => d,
+            (None, Some(v)) => plain.arc_length(64) / v,
+            (None, None) => unreachable!("validated: duration or speed"),
+        };
+        let ticks = ((base * stretch / dt) - 1e-9).ceil().max(1.0) as u64;
+        let duration = ticks as f64 * dt;
+        let time = c.ticks_total as f64 * dt;
+
+        let curve = match (&c.prev, seg.join) {
+            (Some((pc, pd)), Join::Velocity) if order >= 2 => {
+                let v_end = pc.velocity(1.0) / *pd;
+                let p1 = c.start + v_end * duration / order as f64;
+                let rest = if desired.is_empty() { &desired[..] } else { &desired[1..] };
+                Bezier::through_with_p1(seg.through, c.start, p1, rest, end).map_err(seg_err)?
+            }
+            _ => plain,
+        };
+        if let Some((pc, _)) = &c.prev {
+            self.join_gaps.push((pc.end() - curve.start()).norm());
+        }
+
+        let rot_end = match seg.orientation {
+            OrientationSpec::Down => {
+                let a = c.rot_start * Vector3::x();
+                let turn = UnitQuaternion::rotation_between(&a, &-Vector3::z()).unwrap_or_else(|| {
+                    // Pointing straight up: turn half a revolution about any level axis.
+                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+                });
+                turn * c.rot_start
+            }
+            OrientationSpec::Keep | OrientationSpec::Free => c.rot_start,
+        };
+        // Slerp as the geodesic from the start orientation: rotate by a growing part of
+        // the difference (no ambiguity at half a turn, unlike a quaternion slerp).
+        let r0 = c.rot_start;
+        let delta_axis = (rot_end * r0.inverse()).axis_angle();
+        let slerp = |t: f64| match delta_axis {
+            Some((axis, angle)) => UnitQuaternion::from_axis_angle(&axis, angle * t) * r0,
+            None => r0,
+        };
+
+        let seg_contact = if seg.contact {
+            let first_kp = seg.points[1..order].iter().position(|p| matches!(p.frame, Frame::KeyPoint(_)));
+            Some(time + first_kp.map(|i| params[i] * duration).unwrap_or(0.0))
+        } else {
+            None
+        };
+
+        let mut step_ratios = std::mem::take(&mut self.step_ratios);
+        step_ratios.clear();
+        self.samples.reserve(ticks as usize);
+        self.push_dir.reserve(ticks as usize);
+        let deriv = curve.derivative();
+        let mut q = c.q;
+        let mut rot_last = c.rot_start;
+        for j in 1..=ticks {
+            let t = j as f64 / ticks as f64;
+            let p = curve.eval(t);
+            let r = slerp(t);
+            let target = match seg.orientation {
+                OrientationSpec::Free => TipTarget::position(p),
+                _ => TipTarget { position: p, orientation: OrientationTarget::TipAxis(r * Vector3::x()) },
+            };
+            let sol = leg
+                .ik(&target, &q, self.ik)
+                .map_err(|source| PlanError::Kinematics { leg: leg.id, segment: seg.name.clone(), source })?;
+            self.ik_solves += 1;
+            self.ik_iterations += sol.iterations;
+            // Joint speed this step asks for, as a fraction of the limits. Above 1 the
+            // step is scaled down as a whole (the tip lags along the same joint-space
+            // direction) and the segment gets stretched on the next pass.
+            let step = (0..5).map(|i| (sol.q[i] - q[i]).abs() / (dt * vmax[i])).fold(0.0, f64::max);
+            step_ratios.push(step);
+            let scale = if step > 1.0 { 1.0 / step } else { 1.0 };
+            let limited = scale < 1.0;
+            q = std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale));
+            let reached = leg.fk(&q);
+            let (position_residual, orientation_residual) = if limited {
+                ((p - reached.translation.vector).norm(), target.orientation.residual(&reached.rotation))
+            } else {
+                (sol.position_residual, sol.orientation_residual)
+            };
+            let clamped = sol.clamped
+                || position_residual > self.ik.position_tolerance
+                || orientation_residual > self.ik.orientation_tolerance;
+            let sample_time = (c.ticks_total + j) as f64 * dt;
+            let rot = if seg.orientation == OrientationSpec::Free { reached.rotation } else { r };
+            self.samples.push(Sample {
+                time: sample_time,
+                segment: k,
+                tip: Pose::from_isometry(&Isometry3::from_parts(p.into(), rot)),
+                reached: reached.translation.vector.into(),
+                joints: q,
+                position_residual,
+                orientation_residual,
+                clamped,
+            });
+            let dir = match seg_contact {
+                Some(tc) if sample_time >= tc - 1e-12 => {
+                    let v = deriv.eval(t);
+                    let h = Vector3::new(v.x, v.y, 0.0);
+                    (h.norm() > 1e-12).then(|| h.normalize())
+                }
+                _ => None,
+            };
+            self.push_dir.push(dir);
+            rot_last = reached.rotation;
+        }
+        // Stretch for sustained overspeed, not for a few ticks where the joints jump
+        // (a limit engaging, a branch change): those the per-tick limit absorbs, and no
+        // duration would remove them. So the 90th percentile decides, not the peak.
+        step_ratios.sort_by(|a, b| a.total_cmp(b));
+        self.p90.push(step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0));
+        self.peak.push(step_ratios.last().copied().unwrap_or(0.0));
+        self.step_ratios = step_ratios;
+
+        let residuals = curve.residuals(&desired);
+        self.segments.push(SegmentPlan {
+            name: seg.name.clone(),
+            order: curve.order(),
+            through: seg.through,
+            join: seg.join,
+            orientation: seg.orientation,
+            contact: seg.contact,
+            control_points: curve.points().iter().map(|p| [p.x, p.y, p.z]).collect(),
+            desired_points: desired
+                .iter()
+                .zip(residuals)
+                .map(|((p, t), r)| DesiredPoint { position: [p.x, p.y, p.z], t: *t, residual: r })
+                .collect(),
+            start_time: time,
+            duration,
+            retimed: stretch > 1.0,
+        });
+        let ticks_total = c.ticks_total + ticks;
+        Ok(Cursor {
+            q,
+            start: curve.end(),
+            rot_start: rot_last,
+            ticks_total,
+            prev: Some((curve, duration)),
+            contact_time: c.contact_time.or(seg_contact),
+            samples: self.samples.len(),
+        })
+    }
+}
