@@ -25,7 +25,8 @@ impl DhRow {
     /// The parts of the transform that do not depend on q, for [`DhRow::transform_fast`].
     pub(crate) fn constants(&self) -> DhConstants {
         let (sa, ca) = (0.5 * self.alpha).sin_cos();
-        DhConstants { d: self.d, theta: self.theta, r: self.r, sa, ca }
+        let (sin_alpha, cos_alpha) = self.alpha.sin_cos();
+        DhConstants { d: self.d, theta: self.theta, r: self.r, sa, ca, sin_alpha, cos_alpha }
     }
 
     pub(crate) fn is_finite(&self) -> bool {
@@ -37,11 +38,15 @@ impl DhRow {
 /// three (FK is the inner loop of IK, and IK of planning).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct DhConstants {
-    d: f64,
-    theta: f64,
-    r: f64,
+    pub(crate) d: f64,
+    pub(crate) theta: f64,
+    pub(crate) r: f64,
+    /// sin and cos of alpha / 2 (the quaternion form).
     sa: f64,
     ca: f64,
+    /// sin and cos of alpha (the rotation-matrix form, [`crate::chain`]).
+    pub(crate) sin_alpha: f64,
+    pub(crate) cos_alpha: f64,
 }
 
 impl DhConstants {

@@ -6,7 +6,7 @@
 use crate::error::KinematicsError;
 use crate::leg::LegModel;
 use legi_core::JOINTS_PER_LEG;
-use nalgebra::{Matrix3, Matrix5, Matrix6x5, UnitQuaternion, Vector3, Vector5, Vector6};
+use nalgebra::{Matrix3, Matrix6x5, Rotation3, UnitQuaternion, Vector3, Vector5, Vector6};
 
 const N: usize = JOINTS_PER_LEG;
 
@@ -62,6 +62,10 @@ pub struct IkOptions {
     /// (the target is out of reach and the solver is creeping along the workspace edge).
     /// 0 disables it (solve to the end of `max_iterations`).
     pub stall_fraction: f64,
+    /// Iterate until the residuals are within this fraction of the tolerances, in (0, 1]
+    /// (default 0.01: a hundred times finer than "reached" asks). 1 stops as soon as the
+    /// target counts as reached.
+    pub finish_fraction: f64,
     /// Largest joint step per iteration, rad (keeps the linearisation honest).
     pub max_step: f64,
     /// If the seed does not reach the target, also start from the stance, the unpacked
@@ -79,6 +83,7 @@ impl Default for IkOptions {
             orientation_weight: 0.2,
             position_tolerance: 1e-6,
             orientation_tolerance: 1e-6,
+            finish_fraction: 0.01,
             max_step: 0.3,
             restarts: true,
         }
@@ -105,6 +110,9 @@ impl IkOptions {
         }
         if !positive(self.position_tolerance) || !positive(self.orientation_tolerance) {
             return Err(KinematicsError::BadOptions("tolerances must be finite and > 0"));
+        }
+        if !(self.finish_fraction.is_finite() && self.finish_fraction > 0.0 && self.finish_fraction <= 1.0) {
+            return Err(KinematicsError::BadOptions("finish_fraction must be in (0, 1]"));
         }
         if !positive(self.max_step) {
             return Err(KinematicsError::BadOptions("max_step must be finite and > 0"));
@@ -245,9 +253,10 @@ impl LegModel {
         let mut state = self.task_error(&q, target, w);
         loop {
             let (ref err, pos_err, ori_err, ref jac) = state;
-            // Converged well inside the tolerances (a hundredth of them), or out of budget.
+            // Converged well inside the tolerances (by `finish_fraction`), or out of budget.
             let cost = err.norm_squared();
-            let converged = pos_err <= 0.01 * opts.position_tolerance && ori_err <= 0.01 * opts.orientation_tolerance;
+            let f = opts.finish_fraction;
+            let converged = pos_err <= f * opts.position_tolerance && ori_err <= f * opts.orientation_tolerance;
             if converged || cost < 1e-26 || iterations >= opts.max_iterations || lambda > 1e4 {
                 return Attempt { q, pos_err, ori_err, iterations };
             }
@@ -257,8 +266,9 @@ impl LegModel {
             // problem, so the others do the work instead of the clamp undoing it.
             let mut locked = [false; N];
             let mut dq = Vector5::zeros();
+            let normal = NormalEquations::new(jac, err);
             for _ in 0..N {
-                dq = dls_step(jac, err, &locked, lambda * lambda);
+                dq = normal.solve_damped(&locked, lambda * lambda);
                 let mut changed = false;
                 for i in 0..N {
                     let l = &self.limits[i];
@@ -297,11 +307,10 @@ impl LegModel {
 
     /// Weighted task error, its parts and the matching (weighted, projected) Jacobian.
     fn task_error(&self, q: &[f64; N], target: &TipTarget, w: f64) -> (Vector6<f64>, f64, f64, Matrix6x5<f64>) {
-        let frames = self.link_frames(q);
-        let tip = frames[N];
-        let e_p = target.position - tip.translation.vector;
-        let (e_o, proj) = orientation_error(&tip.rotation, &target.orientation);
-        let mut jac: Matrix6x5<f64> = LegModel::jacobian_from_frames(&frames);
+        let chain = self.chain(q);
+        let e_p = target.position - chain.tip();
+        let (e_o, proj) = orientation_error(&chain.tip_rotation, &target.orientation);
+        let mut jac: Matrix6x5<f64> = chain.jacobian();
         let ang = proj * jac.fixed_view::<3, 5>(3, 0) * w;
         jac.fixed_view_mut::<3, 5>(3, 0).copy_from(&ang);
         let err = Vector6::new(e_p.x, e_p.y, e_p.z, w * e_o.x, w * e_o.y, w * e_o.z);
@@ -319,28 +328,103 @@ fn radical_inverse(mut k: u32, base: u32) -> f64 {
     r
 }
 
-fn dls_step(jac: &Matrix6x5<f64>, err: &Vector6<f64>, locked: &[bool; N], lambda2: f64) -> Vector5<f64> {
-    let mut j = *jac;
-    for (i, &l) in locked.iter().enumerate() {
-        if l {
-            j.column_mut(i).fill(0.0);
+/// `J^T J` and `J^T e` of one iteration. Locking a joint (zeroing its column of J) only
+/// empties its row and column, so the product is formed once and each locking pass re-runs
+/// the 5x5 Cholesky alone.
+struct NormalEquations {
+    jtj: [[f64; N]; N],
+    jte: [f64; N],
+}
+
+impl NormalEquations {
+    fn new(jac: &Matrix6x5<f64>, err: &Vector6<f64>) -> Self {
+        let mut jtj = [[0.0; N]; N];
+        let mut jte = [0.0; N];
+        for i in 0..N {
+            let ci = jac.column(i);
+            jte[i] = ci.dot(err);
+            for k in 0..=i {
+                let v = ci.dot(&jac.column(k));
+                jtj[i][k] = v;
+                jtj[k][i] = v;
+            }
+        }
+        Self { jtj, jte }
+    }
+
+    /// The damped least-squares step `(J^T J + lambda2 I)^-1 J^T e` with the locked joints'
+    /// columns of J taken as zero; zero if the system is not positive definite.
+    fn solve_damped(&self, locked: &[bool; N], lambda2: f64) -> Vector5<f64> {
+        let mut a = self.jtj;
+        let mut b = self.jte;
+        for i in 0..N {
+            if locked[i] {
+                for k in 0..N {
+                    a[i][k] = 0.0;
+                    a[k][i] = 0.0;
+                }
+                b[i] = 0.0;
+            }
+            a[i][i] += lambda2;
+        }
+        match cholesky_solve(&a, &b) {
+            Some(x) => Vector5::from(x),
+            None => Vector5::zeros(),
         }
     }
-    let a: Matrix5<f64> = j.transpose() * j + Matrix5::identity() * lambda2;
-    let b = j.transpose() * err;
-    match a.cholesky() {
-        Some(c) => c.solve(&b),
-        None => Vector5::zeros(),
+}
+
+/// Solve `a x = b` for a symmetric positive definite 5x5 `a`; `None` if it is not (or holds
+/// a non-number). The reciprocals of L's diagonal are kept, so the factor and both
+/// substitutions take five divisions in all instead of twenty (the chain of dependent
+/// divisions is what this small solve waits on).
+fn cholesky_solve(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]> {
+    let mut l = [[0.0; N]; N];
+    let mut inv = [0.0; N];
+    for i in 0..N {
+        for j in 0..=i {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if s.is_nan() || s <= 0.0 {
+                    return None;
+                }
+                let d = s.sqrt();
+                l[i][i] = d;
+                inv[i] = 1.0 / d;
+            } else {
+                l[i][j] = s * inv[j];
+            }
+        }
     }
+    let mut y = [0.0; N];
+    for i in 0..N {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s * inv[i];
+    }
+    let mut x = [0.0; N];
+    for i in (0..N).rev() {
+        let mut s = y[i];
+        for k in (i + 1)..N {
+            s -= l[k][i] * x[k];
+        }
+        x[i] = s * inv[i];
+    }
+    Some(x)
 }
 
 /// Orientation error as a rotation vector (rad) and the projection that keeps only the
 /// constrained rotational directions of the Jacobian.
-fn orientation_error(current: &UnitQuaternion<f64>, target: &OrientationTarget) -> (Vector3<f64>, Matrix3<f64>) {
+fn orientation_error(tip: &Matrix3<f64>, target: &OrientationTarget) -> (Vector3<f64>, Matrix3<f64>) {
     match target {
         OrientationTarget::Free => (Vector3::zeros(), Matrix3::zeros()),
         OrientationTarget::TipAxis(want) => {
-            let a = current * Vector3::x();
+            let a: Vector3<f64> = tip.column(0).into_owned();
             let c = a.cross(want);
             let s = c.norm();
             let angle = s.atan2(a.dot(want));
@@ -357,6 +441,7 @@ fn orientation_error(current: &UnitQuaternion<f64>, target: &OrientationTarget) 
             (axis * angle, Matrix3::identity() - a * a.transpose())
         }
         OrientationTarget::Full(want) => {
+            let current = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*tip));
             let e = (want * current.inverse()).scaled_axis();
             (e, Matrix3::identity())
         }
@@ -387,6 +472,47 @@ fn normalise_orientation(t: &TipTarget) -> Result<TipTarget, KinematicsError> {
 impl OrientationTarget {
     /// Angle between a tip orientation and this target, rad (0 when free).
     pub fn residual(&self, current: &UnitQuaternion<f64>) -> f64 {
-        orientation_error(current, self).0.norm()
+        orientation_error(current.to_rotation_matrix().matrix(), self).0.norm()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Matrix5;
+
+    #[test]
+    fn damped_step_matches_zeroed_columns_and_nalgebra() {
+        // A Jacobian-like matrix with a near-singular pair of columns, as a leg has when the
+        // coxa and femur axes line up.
+        let jac = Matrix6x5::from_fn(|r, c| ((r * 5 + c) as f64 * 0.37).sin() + if c == 4 { 0.999 * (((r * 5 + 3) as f64) * 0.37).sin() } else { 0.0 });
+        let err = Vector6::from_fn(|r, _| (r as f64 * 0.9).cos());
+        let normal = NormalEquations::new(&jac, &err);
+        for mask in 0..32u32 {
+            let locked: [bool; N] = std::array::from_fn(|i| mask & (1 << i) != 0);
+            for lambda2 in [1e-4, 1e-2, 1.0] {
+                let mut j = jac;
+                for i in 0..N {
+                    if locked[i] {
+                        j.column_mut(i).fill(0.0);
+                    }
+                }
+                let a: Matrix5<f64> = j.transpose() * j + Matrix5::identity() * lambda2;
+                let want = a.cholesky().map(|c| c.solve(&(j.transpose() * err))).unwrap_or_else(Vector5::zeros);
+                let got = normal.solve_damped(&locked, lambda2);
+                assert!((got - want).amax() < 1e-9 * (1.0 + want.amax()), "mask {mask:05b} lambda2 {lambda2}: {got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn cholesky_refuses_what_is_not_positive_definite() {
+        let mut a = [[0.0; N]; N];
+        assert!(cholesky_solve(&a, &[1.0; N]).is_none());
+        for i in 0..N {
+            a[i][i] = 1.0;
+        }
+        a[2][2] = f64::NAN;
+        assert!(cholesky_solve(&a, &[1.0; N]).is_none());
     }
 }

@@ -2,7 +2,7 @@
 
 use crate::dh::{DhConstants, DhRow};
 use legi_core::{LegId, JOINTS_PER_LEG};
-use nalgebra::{Isometry3, Matrix6x5, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6x5, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 const N: usize = JOINTS_PER_LEG;
 
@@ -47,6 +47,7 @@ pub struct LegModel {
     pub(crate) stance_q: [f64; N],
     /// The base row's transform and the rows' constants, computed at load.
     pub(crate) base_iso: Isometry3<f64>,
+    pub(crate) base_rot: Matrix3<f64>,
     pub(crate) link_consts: [DhConstants; N],
 }
 
@@ -66,44 +67,29 @@ impl LegModel {
 
     /// Tip pose in base_link. The tip frame's x axis points along the tarsus.
     pub fn fk(&self, q: &[f64; N]) -> Isometry3<f64> {
-        self.link_frames(q)[N]
+        let c = self.chain(q);
+        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(c.tip_rotation));
+        Isometry3::from_parts(Translation3::from(c.tip()), rot)
     }
 
     /// Geometric Jacobian of the tip in base_link: rows 0-2 linear velocity (m/s per rad/s),
     /// rows 3-5 angular velocity.
     pub fn jacobian(&self, q: &[f64; N]) -> Matrix6x5<f64> {
-        Self::jacobian_from_frames(&self.link_frames(q))
-    }
-
-    pub(crate) fn jacobian_from_frames(frames: &[Isometry3<f64>; N + 1]) -> Matrix6x5<f64> {
-        let tip = frames[N].translation.vector;
-        let mut j = Matrix6x5::zeros();
-        for i in 0..N {
-            let z = frames[i].rotation * Vector3::z();
-            let o = frames[i].translation.vector;
-            let v = z.cross(&(tip - o));
-            j.fixed_view_mut::<3, 1>(0, i).copy_from(&v);
-            j.fixed_view_mut::<3, 1>(3, i).copy_from(&z);
-        }
-        j
+        self.chain(q).jacobian()
     }
 
     /// Centre of mass of each link in base_link: the middle of its DH link (the model's
     /// documented assumption).
     pub fn link_centres(&self, q: &[f64; N]) -> [Point3<f64>; N] {
-        let f = self.link_frames(q);
-        std::array::from_fn(|i| {
-            Point3::from((f[i].translation.vector + f[i + 1].translation.vector) * 0.5)
-        })
+        let o = self.chain(q).origin;
+        std::array::from_fn(|i| Point3::from((o[i] + o[i + 1]) * 0.5))
     }
 
     /// End points of each link's segment (frame origin before and after its DH row), for
     /// capsule collision shapes.
     pub fn link_segments(&self, q: &[f64; N]) -> [(Point3<f64>, Point3<f64>); N] {
-        let f = self.link_frames(q);
-        std::array::from_fn(|i| {
-            (Point3::from(f[i].translation.vector), Point3::from(f[i + 1].translation.vector))
-        })
+        let o = self.chain(q).origin;
+        std::array::from_fn(|i| (Point3::from(o[i]), Point3::from(o[i + 1])))
     }
 
     /// Joint torques, N*m, that the motors must exert to hold the leg still at `q` against
@@ -117,13 +103,12 @@ impl LegModel {
         tip_force: Vector3<f64>,
         gravity: Vector3<f64>,
     ) -> [f64; N] {
-        let f = self.link_frames(q);
-        let tip = f[N].translation.vector;
-        let centres: [Vector3<f64>; N] =
-            std::array::from_fn(|k| (f[k].translation.vector + f[k + 1].translation.vector) * 0.5);
+        let c = self.chain(q);
+        let tip = c.tip();
+        let centres: [Vector3<f64>; N] = std::array::from_fn(|k| (c.origin[k] + c.origin[k + 1]) * 0.5);
         std::array::from_fn(|i| {
-            let z = f[i].rotation * Vector3::z();
-            let o = f[i].translation.vector;
+            let z = c.axis[i];
+            let o = c.origin[i];
             // Moment about joint i of every load downstream of it.
             let mut m = (tip - o).cross(&tip_force);
             for k in i..N {

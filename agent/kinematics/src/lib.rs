@@ -9,6 +9,7 @@
 // Loops over joint numbers index several per-joint arrays at once, as the maths reads.
 #![allow(clippy::needless_range_loop)]
 
+mod chain;
 mod dh;
 mod error;
 mod ik;

@@ -312,6 +312,7 @@ fn build_leg(
         stance_tip,
         stance_q: [0.0; 5],
         base_iso: f.dh.base.transform(0.0),
+        base_rot: f.dh.base.transform(0.0).rotation.to_rotation_matrix().into_inner(),
         link_consts: rows.map(|r| r.constants()),
     };
     let target = TipTarget::pointing_down(stance_tip);

@@ -229,6 +229,30 @@ fn nan_targets_seeds_and_options_are_typed_errors() {
     assert!(matches!(leg.ik(&bad_q, &seed, &opts), Err(KinematicsError::BadOrientationTarget)));
     let bad_opts = IkOptions { damping: -1.0, ..opts };
     assert!(matches!(leg.ik(&ok, &seed, &bad_opts), Err(KinematicsError::BadOptions(_))));
+    for f in [0.0, -0.5, 1.5, f64::NAN] {
+        let bad_opts = IkOptions { finish_fraction: f, ..opts };
+        assert!(matches!(leg.ik(&ok, &seed, &bad_opts), Err(KinematicsError::BadOptions(_))), "finish_fraction {f}");
+    }
+}
+
+#[test]
+fn a_coarser_finish_still_reaches_within_the_tolerance() {
+    let m = RobotModel::bullet();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let opts = IkOptions { finish_fraction: 1.0, position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..IkOptions::default() };
+    for leg in m.legs() {
+        for _ in 0..100 {
+            let q = random_q(leg, &mut rng);
+            let tip = leg.fk(&q);
+            let target = TipTarget { position: tip.translation.vector, orientation: OrientationTarget::TipAxis(tip.rotation * Vector3::x()) };
+            let sol = leg.ik(&target, &leg.stance_joints(), &opts).unwrap();
+            if sol.reachable {
+                let got = leg.fk(&sol.q);
+                assert!((got.translation.vector - target.position).norm() <= 1e-4);
+                assert!(sol.orientation_residual <= 1e-3);
+            }
+        }
+    }
 }
 
 #[test]

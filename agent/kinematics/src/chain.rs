@@ -1,0 +1,108 @@
+//! Forward kinematics as rotation-matrix columns, for the inner loop of IK: each DH row
+//! turns two columns by the joint angle and two by alpha (about 40 flops a joint), where
+//! composing [`nalgebra::Isometry3`]s goes through quaternion products and rotations. It
+//! gives exactly what an IK iteration needs (the joint axes and origins for the Jacobian,
+//! the tip and the direction of the tarsus) and nothing else.
+
+use crate::leg::LegModel;
+use legi_core::JOINTS_PER_LEG;
+use nalgebra::{Matrix3, Matrix6x5, Vector3};
+
+const N: usize = JOINTS_PER_LEG;
+
+/// The leg's frames at some joint angles, in base_link.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Chain {
+    /// Joint i turns about `axis[i]` through `origin[i]`.
+    pub axis: [Vector3<f64>; N],
+    /// Frame origins of joints 1..5; `origin[N]` is the tip.
+    pub origin: [Vector3<f64>; N + 1],
+    /// The tip frame's rotation; its x axis points along the tarsus.
+    pub tip_rotation: Matrix3<f64>,
+}
+
+impl Chain {
+    pub fn tip(&self) -> Vector3<f64> {
+        self.origin[N]
+    }
+
+    /// Geometric Jacobian of the tip, as [`LegModel::jacobian`].
+    pub fn jacobian(&self) -> Matrix6x5<f64> {
+        let tip = self.tip();
+        let mut j = Matrix6x5::zeros();
+        for i in 0..N {
+            let z = self.axis[i];
+            let v = z.cross(&(tip - self.origin[i]));
+            j.fixed_view_mut::<3, 1>(0, i).copy_from(&v);
+            j.fixed_view_mut::<3, 1>(3, i).copy_from(&z);
+        }
+        j
+    }
+}
+
+impl LegModel {
+    /// The chain at `q`, by rotation-matrix columns (`T = Rz(theta + q) Tz(d) Tx(r) Rx(alpha)`
+    /// applied to the frame so far).
+    pub(crate) fn chain(&self, q: &[f64; N]) -> Chain {
+        let r0 = self.base_rot;
+        let (mut x, mut y, mut z) = (r0.column(0).into_owned(), r0.column(1).into_owned(), r0.column(2).into_owned());
+        let mut p = self.base_iso.translation.vector;
+        let mut axis = [Vector3::zeros(); N];
+        let mut origin = [Vector3::zeros(); N + 1];
+        for i in 0..N {
+            axis[i] = z;
+            origin[i] = p;
+            let k = &self.link_consts[i];
+            let (s, c) = (k.theta + q[i]).sin_cos();
+            // Rz(theta + q): x and y turn about z.
+            let xr = x * c + y * s;
+            let yr = y * c - x * s;
+            // Tz(d) Tx(r): along the old z, then along the turned x.
+            p += z * k.d + xr * k.r;
+            // Rx(alpha): y and z turn about the new x.
+            let (sa, ca) = (k.sin_alpha, k.cos_alpha);
+            x = xr;
+            y = yr * ca + z * sa;
+            z = z * ca - yr * sa;
+        }
+        origin[N] = p;
+        Chain { axis, origin, tip_rotation: Matrix3::from_columns(&[x, y, z]) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::RobotModel;
+    use legi_core::LegId;
+
+    #[test]
+    fn matches_the_isometry_chain() {
+        let m = RobotModel::bullet();
+        for id in LegId::ALL {
+            let leg = m.leg(id);
+            for k in 0..200 {
+                // Spread over and beyond the joint box (the maths does not care about limits).
+                let q: [f64; 5] = std::array::from_fn(|i| ((k * 7 + i * 13) % 97) as f64 / 97.0 * 6.0 - 3.0);
+                let frames = leg.link_frames(&q);
+                let c = leg.chain(&q);
+                for i in 0..5 {
+                    assert!((frames[i].translation.vector - c.origin[i]).amax() < 1e-12);
+                    assert!((frames[i].rotation * nalgebra::Vector3::z() - c.axis[i]).amax() < 1e-12);
+                }
+                assert!((frames[5].translation.vector - c.tip()).amax() < 1e-12);
+                assert!((frames[5].rotation.to_rotation_matrix().into_inner() - c.tip_rotation).amax() < 1e-12);
+                // The Jacobian from the isometries, column by column.
+                let tip = frames[5].translation.vector;
+                let j = c.jacobian();
+                for i in 0..5 {
+                    let z = frames[i].rotation * nalgebra::Vector3::z();
+                    let v = z.cross(&(tip - frames[i].translation.vector));
+                    assert!((j.fixed_view::<3, 1>(0, i) - v).amax() < 1e-12);
+                    assert!((j.fixed_view::<3, 1>(3, i) - z).amax() < 1e-12);
+                }
+                let fk = leg.fk(&q);
+                assert!((fk.to_homogeneous() - frames[5].to_homogeneous()).amax() < 1e-12);
+            }
+        }
+    }
+}
