@@ -25,6 +25,10 @@ pub struct PlanConfig {
     pub ik_position_tolerance: f64,
     /// ... and within this angle of its desired tip axis, rad.
     pub ik_orientation_tolerance: f64,
+    /// IK keeps iterating until a sample is within this fraction of the two tolerances above
+    /// (default 0.1: ten times finer than "reachable" asks; legi-kinematics' own default is
+    /// 0.01). Larger is faster near singular poses, where the last digits come slowly.
+    pub ik_finish_fraction: f64,
     /// m of position error one rad of orientation error weighs as (trade-off when clamped).
     pub ik_orientation_weight: f64,
     /// Times a segment may be stretched to meet joint velocity limits.
@@ -44,6 +48,7 @@ impl Default for PlanConfig {
             ik_max_iterations: 40,
             ik_position_tolerance: 1e-4,
             ik_orientation_tolerance: 1e-3,
+            ik_finish_fraction: 0.1,
             ik_orientation_weight: 0.2,
             max_retime_passes: 2,
             overload_threshold_ma: None,
@@ -73,6 +78,9 @@ impl PlanConfig {
         }
         if self.ik_max_iterations == 0 || !pos(self.ik_position_tolerance) || !pos(self.ik_orientation_tolerance) {
             return bad("ik_max_iterations must be >= 1 and IK tolerances finite and > 0");
+        }
+        if !(self.ik_finish_fraction.is_finite() && self.ik_finish_fraction > 0.0 && self.ik_finish_fraction <= 1.0) {
+            return bad("ik_finish_fraction must be in (0, 1]");
         }
         if !nonneg(self.ik_orientation_weight) {
             return bad("ik_orientation_weight must be finite and >= 0");

@@ -55,6 +55,7 @@ impl<'m> Planner<'m> {
             orientation_weight: config.ik_orientation_weight,
             position_tolerance: config.ik_position_tolerance,
             orientation_tolerance: config.ik_orientation_tolerance,
+            finish_fraction: config.ik_finish_fraction,
             // Warm starts from the previous sample stay on one branch; restarts would make
             // clamped samples slow and could jump between branches.
             restarts: false,

@@ -251,6 +251,9 @@ impl<'a> LegSampler<'a> {
         self.push_dir.reserve(ticks as usize);
         let deriv = curve.derivative();
         let mut q = c.q;
+        // The joints one sample before `q`, while the two samples up to `q` were reached.
+        let mut q_before: Option<[f64; 5]> = None;
+        let mut clamped_before = true;
         let mut rot_last = c.rot_start;
         for j in 1..=ticks {
             let t = j as f64 / ticks as f64;
@@ -260,8 +263,16 @@ impl<'a> LegSampler<'a> {
                 OrientationSpec::Free => TipTarget::position(p),
                 _ => TipTarget { position: p, orientation: OrientationTarget::TipAxis(r * Vector3::x()) },
             };
+            // Seed: the previous sample's joints, moved on by the last step while the samples
+            // before were reached (the joints follow the curve smoothly, so the seed starts an
+            // order closer). Not after a clamped sample: there the step is along the edge of
+            // the workspace, and extrapolating it could carry the seed onto another branch.
+            let seed = match q_before {
+                Some(qb) => std::array::from_fn(|i| q[i] + (q[i] - qb[i])),
+                None => q,
+            };
             let sol = leg
-                .ik(&target, &q, self.ik)
+                .ik(&target, &seed, self.ik)
                 .map_err(|source| PlanError::Kinematics { leg: leg.id, segment: seg.name.clone(), source })?;
             self.ik_solves += 1;
             self.ik_iterations += sol.iterations;
@@ -272,8 +283,8 @@ impl<'a> LegSampler<'a> {
             step_ratios.push(step);
             let scale = if step > 1.0 { 1.0 / step } else { 1.0 };
             let limited = scale < 1.0;
-            q = std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale));
-            let reached = leg.fk(&q);
+            let q_next = std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale));
+            let reached = leg.fk(&q_next);
             let (position_residual, orientation_residual) = if limited {
                 ((p - reached.translation.vector).norm(), target.orientation.residual(&reached.rotation))
             } else {
@@ -282,6 +293,9 @@ impl<'a> LegSampler<'a> {
             let clamped = sol.clamped
                 || position_residual > self.ik.position_tolerance
                 || orientation_residual > self.ik.orientation_tolerance;
+            q_before = if clamped || clamped_before { None } else { Some(q) };
+            clamped_before = clamped;
+            q = q_next;
             let sample_time = (c.ticks_total + j) as f64 * dt;
             let rot = if seg.orientation == OrientationSpec::Free { reached.rotation } else { r };
             self.samples.push(Sample {
@@ -289,7 +303,7 @@ impl<'a> LegSampler<'a> {
                 segment: k,
                 tip: Pose::from_isometry(&Isometry3::from_parts(p.into(), rot)),
                 reached: reached.translation.vector.into(),
-                joints: q,
+                joints: q_next,
                 position_residual,
                 orientation_residual,
                 clamped,

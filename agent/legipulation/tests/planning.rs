@@ -331,3 +331,31 @@ fn a_timed_plan_is_the_same_plan_and_counts_its_ik_work() {
     assert!(profile.ik_solves < 2 * (samples - 1) - first, "{profile:?}");
     assert!(profile.ik_iterations >= profile.ik_solves);
 }
+
+#[test]
+fn every_sample_reports_where_its_joints_put_the_tip() {
+    let m = RobotModel::bullet();
+    let p = planner(&m);
+    let tol = PlanConfig::default().ik_position_tolerance;
+    for (name, target) in [
+        ("push_aside", ObstacleTarget::paper_box()),
+        ("push_aside", ObstacleTarget::paper_cylinder()),
+        ("push_aside_near", ObstacleTarget::paper_box()),
+        ("dual_push", ObstacleTarget::paper_box()),
+    ] {
+        let plan = p.plan(&Behaviour::builtin(name).unwrap(), Some(&target)).unwrap();
+        for leg in &plan.legs {
+            let lm = m.leg(leg.leg);
+            for s in &leg.samples {
+                let fk = lm.fk(&s.joints).translation.vector;
+                let reached = Vector3::from(s.reached);
+                assert!((fk - reached).norm() < 1e-12, "{name} {} t={}: reached is not fk(joints)", leg.leg, s.time);
+                let gap = (Vector3::from(s.tip.translation) - reached).norm();
+                assert!((gap - s.position_residual).abs() < 1e-9, "{name} {} t={}: residual {} but gap {gap}", leg.leg, s.time, s.position_residual);
+                if !s.clamped {
+                    assert!(gap <= tol, "{name} {} t={}: reached but {gap} m away", leg.leg, s.time);
+                }
+            }
+        }
+    }
+}
