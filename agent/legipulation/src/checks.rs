@@ -1,7 +1,7 @@
 //! The checks a plan must pass before it is accepted. Each reports how many samples broke
 //! it and when the first did.
 
-use crate::collision::{leg_shapes, link_near, BoxShape, LinkShape};
+use crate::collision::{leg_shapes, link_near, BoxShape, LinkShape, LinksBound};
 use crate::config::PlanConfig;
 use crate::plan::{Check, CheckStatus};
 use crate::planner::StartJoints;
@@ -53,10 +53,14 @@ pub(crate) fn run(
     let body = BoxShape::body(model);
     let obstacle = target.map(|t| BoxShape::obstacle(t, clearance));
     let moving: Vec<LegId> = runs.iter().map(|r| r.plan.leg).collect();
-    let still: Vec<(LegId, [LinkShape; 5])> = LegId::ALL
+    let still: Vec<([LinkShape; 5], LinksBound)> = LegId::ALL
         .iter()
         .filter(|l| !moving.contains(l))
-        .map(|&l| (l, leg_shapes(model.leg(l), &start.get(l))))
+        .map(|&l| {
+            let sh = leg_shapes(model.leg(l), &start.get(l));
+            let bound = LinksBound::of(&sh[1..]);
+            (sh, bound)
+        })
         .collect();
     let ticks = runs.iter().map(|r| r.plan.samples.len()).max().unwrap_or(0);
     // Shapes of every moving leg at every tick (a leg that has finished holds its last pose).
@@ -166,8 +170,12 @@ pub(crate) fn run(
             // Coxa links meet at the body's centre line inside the body box, so legs are
             // compared from the coxat link outwards.
             let mine = &shapes[li][tick.min(shapes[li].len() - 1)][1..];
+            let mine_bound = LinksBound::of(mine);
             let mut hit = false;
-            let mut test = |other: &[LinkShape; 5]| {
+            let mut test = |other: &[LinkShape; 5], other_bound: &LinksBound| {
+                if !mine_bound.overlaps(other_bound, margin) {
+                    return;
+                }
                 for a in mine {
                     for b in &other[1..] {
                         if let Some(d) = link_near(a, b, margin) {
@@ -177,13 +185,13 @@ pub(crate) fn run(
                     }
                 }
             };
-            for (_, sh) in &still {
-                test(sh);
+            for (sh, bound) in &still {
+                test(sh, bound);
             }
             // Other moving legs, each pair once.
             for oj in (li + 1)..runs.len() {
                 let other = &shapes[oj][tick.min(shapes[oj].len() - 1)];
-                test(other);
+                test(other, &LinksBound::of(&other[1..]));
             }
             if hit {
                 legs_t.fail(tick as f64 * dt);
