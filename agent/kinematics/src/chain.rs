@@ -6,7 +6,7 @@
 
 use crate::leg::LegModel;
 use legi_core::JOINTS_PER_LEG;
-use nalgebra::{Matrix3, Matrix6x5, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6x5, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 const N: usize = JOINTS_PER_LEG;
 
@@ -24,6 +24,12 @@ pub(crate) struct Chain {
 impl Chain {
     pub fn tip(&self) -> Vector3<f64> {
         self.origin[N]
+    }
+
+    /// The tip pose, as [`LegModel::fk`] gives it.
+    pub fn tip_pose(&self) -> Isometry3<f64> {
+        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.tip_rotation));
+        Isometry3::from_parts(Translation3::from(self.tip()), rot)
     }
 
     /// Geometric Jacobian of the tip, as [`LegModel::jacobian`].

@@ -3,10 +3,11 @@
 //! squares of position and orientation error) and is reported as clamped, because the paper
 //! follows the behaviour of a trajectory rather than stopping where it leaves the workspace.
 
+use crate::chain::Chain;
 use crate::error::KinematicsError;
 use crate::leg::LegModel;
 use legi_core::JOINTS_PER_LEG;
-use nalgebra::{Matrix3, Matrix6x5, Rotation3, UnitQuaternion, Vector3, Vector5, Vector6};
+use nalgebra::{Isometry3, Matrix3, Matrix6x5, Rotation3, UnitQuaternion, Vector3, Vector5, Vector6};
 
 const N: usize = JOINTS_PER_LEG;
 
@@ -135,6 +136,8 @@ pub struct IkSolution {
     pub clamped: bool,
     /// Joints that ended on a limit.
     pub at_limit: [bool; N],
+    /// The tip pose at `q` (as [`LegModel::fk`] gives it), which the solver has at hand.
+    pub tip: Isometry3<f64>,
     /// Iterations used (all starts).
     pub iterations: usize,
 }
@@ -160,6 +163,24 @@ struct Attempt {
     pos_err: f64,
     ori_err: f64,
     iterations: usize,
+    tip: Isometry3<f64>,
+}
+
+/// One evaluation of the task at some joint angles.
+struct TaskState {
+    /// Weighted task error (position, then `orientation_weight` x rotation vector).
+    err: Vector6<f64>,
+    pos_err: f64,
+    ori_err: f64,
+    /// The matching (weighted, projected) Jacobian.
+    jac: Matrix6x5<f64>,
+    chain: Chain,
+}
+
+impl TaskState {
+    fn attempt(&self, q: [f64; N], iterations: usize) -> Attempt {
+        Attempt { q, pos_err: self.pos_err, ori_err: self.ori_err, iterations, tip: self.chain.tip_pose() }
+    }
 }
 
 impl Attempt {
@@ -218,6 +239,7 @@ impl LegModel {
             clamped: !reachable,
             at_limit,
             iterations,
+            tip: best.tip,
         })
     }
 
@@ -252,13 +274,12 @@ impl LegModel {
         let mut iterations = 0;
         let mut state = self.task_error(&q, target, w);
         loop {
-            let (ref err, pos_err, ori_err, ref jac) = state;
             // Converged well inside the tolerances (by `finish_fraction`), or out of budget.
-            let cost = err.norm_squared();
+            let cost = state.err.norm_squared();
             let f = opts.finish_fraction;
-            let converged = pos_err <= f * opts.position_tolerance && ori_err <= f * opts.orientation_tolerance;
+            let converged = state.pos_err <= f * opts.position_tolerance && state.ori_err <= f * opts.orientation_tolerance;
             if converged || cost < 1e-26 || iterations >= opts.max_iterations || lambda > 1e4 {
-                return Attempt { q, pos_err, ori_err, iterations };
+                return state.attempt(q, iterations);
             }
             iterations += 1;
 
@@ -266,7 +287,7 @@ impl LegModel {
             // problem, so the others do the work instead of the clamp undoing it.
             let mut locked = [false; N];
             let mut dq = Vector5::zeros();
-            let normal = NormalEquations::new(jac, err);
+            let normal = NormalEquations::new(&state.jac, &state.err);
             for _ in 0..N {
                 dq = normal.solve_damped(&locked, lambda * lambda);
                 let mut changed = false;
@@ -288,16 +309,15 @@ impl LegModel {
             }
             let next: [f64; N] = std::array::from_fn(|i| self.limits[i].clamp(q[i] + dq[i]));
             let trial = self.task_error(&next, target, w);
-            let trial_cost = trial.0.norm_squared();
+            let trial_cost = trial.err.norm_squared();
             if trial_cost < cost {
                 q = next;
                 state = trial;
                 lambda = (lambda * 0.3).max(opts.min_damping.max(1e-12));
                 // Not reached and hardly improving: as near as this start gets.
-                let outside = state.1 > opts.position_tolerance || state.2 > opts.orientation_tolerance;
+                let outside = state.pos_err > opts.position_tolerance || state.ori_err > opts.orientation_tolerance;
                 if outside && cost - trial_cost < opts.stall_fraction * cost {
-                    let (_, pos_err, ori_err, _) = state;
-                    return Attempt { q, pos_err, ori_err, iterations };
+                    return state.attempt(q, iterations);
                 }
             } else {
                 lambda *= 5.0;
@@ -305,8 +325,7 @@ impl LegModel {
         }
     }
 
-    /// Weighted task error, its parts and the matching (weighted, projected) Jacobian.
-    fn task_error(&self, q: &[f64; N], target: &TipTarget, w: f64) -> (Vector6<f64>, f64, f64, Matrix6x5<f64>) {
+    fn task_error(&self, q: &[f64; N], target: &TipTarget, w: f64) -> TaskState {
         let chain = self.chain(q);
         let e_p = target.position - chain.tip();
         let (e_o, proj) = orientation_error(&chain.tip_rotation, &target.orientation);
@@ -314,7 +333,7 @@ impl LegModel {
         let ang = proj * jac.fixed_view::<3, 5>(3, 0) * w;
         jac.fixed_view_mut::<3, 5>(3, 0).copy_from(&ang);
         let err = Vector6::new(e_p.x, e_p.y, e_p.z, w * e_o.x, w * e_o.y, w * e_o.z);
-        (err, e_p.norm(), e_o.norm(), jac)
+        TaskState { err, pos_err: e_p.norm(), ori_err: e_o.norm(), jac, chain }
     }
 }
 
@@ -330,7 +349,7 @@ fn radical_inverse(mut k: u32, base: u32) -> f64 {
 
 /// `J^T J` and `J^T e` of one iteration. Locking a joint (zeroing its column of J) only
 /// empties its row and column, so the product is formed once and each locking pass re-runs
-/// the 5x5 Cholesky alone.
+/// the 5x5 solve alone.
 struct NormalEquations {
     jtj: [[f64; N]; N],
     jte: [f64; N],
@@ -367,7 +386,7 @@ impl NormalEquations {
             }
             a[i][i] += lambda2;
         }
-        match cholesky_solve(&a, &b) {
+        match ldlt_solve(&a, &b) {
             Some(x) => Vector5::from(x),
             None => Vector5::zeros(),
         }
@@ -375,28 +394,30 @@ impl NormalEquations {
 }
 
 /// Solve `a x = b` for a symmetric positive definite 5x5 `a`; `None` if it is not (or holds
-/// a non-number). The reciprocals of L's diagonal are kept, so the factor and both
-/// substitutions take five divisions in all instead of twenty (the chain of dependent
-/// divisions is what this small solve waits on).
-fn cholesky_solve(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]> {
+/// a non-number). LDL^T rather than Cholesky, with the pivots' reciprocals kept: five
+/// divisions and no square roots, which is what this small solve's dependent chain waits on.
+fn ldlt_solve(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]> {
     let mut l = [[0.0; N]; N];
+    let mut d = [0.0; N];
     let mut inv = [0.0; N];
-    for i in 0..N {
-        for j in 0..=i {
+    for j in 0..N {
+        // l[j][k] * d[k], reused for the rows below.
+        let ld: [f64; N] = std::array::from_fn(|k| if k < j { l[j][k] * d[k] } else { 0.0 });
+        let mut dj = a[j][j];
+        for k in 0..j {
+            dj -= l[j][k] * ld[k];
+        }
+        if dj.is_nan() || dj <= 0.0 {
+            return None;
+        }
+        d[j] = dj;
+        inv[j] = 1.0 / dj;
+        for i in (j + 1)..N {
             let mut s = a[i][j];
             for k in 0..j {
-                s -= l[i][k] * l[j][k];
+                s -= l[i][k] * ld[k];
             }
-            if i == j {
-                if s.is_nan() || s <= 0.0 {
-                    return None;
-                }
-                let d = s.sqrt();
-                l[i][i] = d;
-                inv[i] = 1.0 / d;
-            } else {
-                l[i][j] = s * inv[j];
-            }
+            l[i][j] = s * inv[j];
         }
     }
     let mut y = [0.0; N];
@@ -405,15 +426,15 @@ fn cholesky_solve(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]> {
         for k in 0..i {
             s -= l[i][k] * y[k];
         }
-        y[i] = s * inv[i];
+        y[i] = s;
     }
     let mut x = [0.0; N];
     for i in (0..N).rev() {
-        let mut s = y[i];
+        let mut s = y[i] * inv[i];
         for k in (i + 1)..N {
             s -= l[k][i] * x[k];
         }
-        x[i] = s * inv[i];
+        x[i] = s;
     }
     Some(x)
 }
@@ -506,13 +527,13 @@ mod tests {
     }
 
     #[test]
-    fn cholesky_refuses_what_is_not_positive_definite() {
+    fn the_solve_refuses_what_is_not_positive_definite() {
         let mut a = [[0.0; N]; N];
-        assert!(cholesky_solve(&a, &[1.0; N]).is_none());
+        assert!(ldlt_solve(&a, &[1.0; N]).is_none());
         for i in 0..N {
             a[i][i] = 1.0;
         }
         a[2][2] = f64::NAN;
-        assert!(cholesky_solve(&a, &[1.0; N]).is_none());
+        assert!(ldlt_solve(&a, &[1.0; N]).is_none());
     }
 }

@@ -2,7 +2,7 @@
 
 use crate::dh::{DhConstants, DhRow};
 use legi_core::{LegId, JOINTS_PER_LEG};
-use nalgebra::{Isometry3, Matrix3, Matrix6x5, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6x5, Point3, Vector3};
 
 const N: usize = JOINTS_PER_LEG;
 
@@ -67,9 +67,7 @@ impl LegModel {
 
     /// Tip pose in base_link. The tip frame's x axis points along the tarsus.
     pub fn fk(&self, q: &[f64; N]) -> Isometry3<f64> {
-        let c = self.chain(q);
-        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(c.tip_rotation));
-        Isometry3::from_parts(Translation3::from(c.tip()), rot)
+        self.chain(q).tip_pose()
     }
 
     /// Geometric Jacobian of the tip in base_link: rows 0-2 linear velocity (m/s per rad/s),

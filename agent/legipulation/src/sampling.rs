@@ -283,8 +283,12 @@ impl<'a> LegSampler<'a> {
             step_ratios.push(step);
             let scale = if step > 1.0 { 1.0 / step } else { 1.0 };
             let limited = scale < 1.0;
-            let q_next = std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale));
-            let reached = leg.fk(&q_next);
+            let (q_next, reached) = if limited {
+                let q_next = std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale));
+                (q_next, leg.fk(&q_next))
+            } else {
+                (sol.q, sol.tip)
+            };
             let (position_residual, orientation_residual) = if limited {
                 ((p - reached.translation.vector).norm(), target.orientation.residual(&reached.rotation))
             } else {
