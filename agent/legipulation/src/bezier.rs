@@ -96,15 +96,17 @@ impl Bezier {
     /// any order.
     pub fn eval(&self, t: f64) -> Vector3<f64> {
         let t = t.clamp(0.0, 1.0);
-        let mut work: smallvec_like::Work = smallvec_like::Work::from(&self.points);
-        let pts = work.as_mut_slice();
-        let n = pts.len();
-        for r in 1..n {
-            for i in 0..n - r {
-                pts[i] = pts[i] * (1.0 - t) + pts[i + 1] * t;
-            }
+        // de Casteljau needs a scratch copy; the curves here are short, so it stays on the
+        // stack when it fits (this runs once per control tick of every plan).
+        const STACK: usize = 8;
+        let n = self.points.len();
+        if n <= STACK {
+            let mut a = [Vector3::zeros(); STACK];
+            a[..n].copy_from_slice(&self.points);
+            de_casteljau(&mut a[..n], t)
+        } else {
+            de_casteljau(&mut self.points.clone(), t)
         }
-        pts[0]
     }
 
     /// Position at `t` summed over the Bernstein basis (the paper's form; for checks).
@@ -299,32 +301,13 @@ fn exact_points_fixed(
     Ok(out)
 }
 
-/// de Casteljau needs a scratch copy; curves here are short, so keep it on the stack when
-/// it fits.
-mod smallvec_like {
-    use nalgebra::Vector3;
-
-    pub enum Work {
-        Stack([Vector3<f64>; 8], usize),
-        Heap(Vec<Vector3<f64>>),
-    }
-
-    impl Work {
-        pub fn from(points: &[Vector3<f64>]) -> Self {
-            if points.len() <= 8 {
-                let mut a = [Vector3::zeros(); 8];
-                a[..points.len()].copy_from_slice(points);
-                Work::Stack(a, points.len())
-            } else {
-                Work::Heap(points.to_vec())
-            }
-        }
-
-        pub fn as_mut_slice(&mut self) -> &mut [Vector3<f64>] {
-            match self {
-                Work::Stack(a, n) => &mut a[..*n],
-                Work::Heap(v) => v.as_mut_slice(),
-            }
+/// de Casteljau in place: the point at `t` of the curve with these control points.
+fn de_casteljau(pts: &mut [Vector3<f64>], t: f64) -> Vector3<f64> {
+    let n = pts.len();
+    for r in 1..n {
+        for i in 0..n - r {
+            pts[i] = pts[i] * (1.0 - t) + pts[i + 1] * t;
         }
     }
+    pts.first().copied().unwrap_or_else(Vector3::zeros)
 }
