@@ -14,6 +14,7 @@ pub const PUSH_ASIDE_TOML: &str = include_str!("../../behaviours/push_aside.toml
 pub const RETURN_TO_STANCE_TOML: &str = include_str!("../../behaviours/return_to_stance.toml");
 pub const DUAL_PUSH_TOML: &str = include_str!("../../behaviours/dual_push.toml");
 pub const PUSH_ASIDE_NEAR_TOML: &str = include_str!("../../behaviours/push_aside_near.toml");
+pub const PUSH_ASIDE_FREE_TOML: &str = include_str!("../../behaviours/push_aside_free.toml");
 
 /// Where a control point is measured from. Offsets are in base_link axes, except for
 /// `key_point:N`, whose offset is in the obstacle's axes (x away from its front face, y
@@ -224,13 +225,14 @@ impl Behaviour {
             "return_to_stance" => RETURN_TO_STANCE_TOML,
             "dual_push" => DUAL_PUSH_TOML,
             "push_aside_near" => PUSH_ASIDE_NEAR_TOML,
+            "push_aside_free" => PUSH_ASIDE_FREE_TOML,
             _ => return Err(BehaviourError::UnknownBuiltin(name.to_string())),
         };
         Self::from_toml_str(text)
     }
 
-    pub fn builtin_names() -> [&'static str; 4] {
-        ["push_aside", "return_to_stance", "dual_push", "push_aside_near"]
+    pub fn builtin_names() -> [&'static str; 5] {
+        ["push_aside", "return_to_stance", "dual_push", "push_aside_near", "push_aside_free"]
     }
 
     /// True if any point is relative to the obstacle.

@@ -8,10 +8,14 @@ use legi_legipulation::*;
 use legi_sim::{Scenario, SimRobot};
 
 fn run(scenario: &str, behaviour: &Behaviour) -> (ExecutionReport, SimRobot) {
+    run_on(scenario, behaviour, &ObstacleTarget::paper_box())
+}
+
+fn run_on(scenario: &str, behaviour: &Behaviour, target: &ObstacleTarget) -> (ExecutionReport, SimRobot) {
     let model = RobotModel::bullet();
     let mut robot = SimRobot::new(model.clone(), Scenario::builtin(scenario).unwrap(), 7).unwrap();
     let planner = Planner::new(&model, PlanConfig::default()).unwrap();
-    let plan = planner.plan(behaviour, Some(&ObstacleTarget::paper_box())).unwrap();
+    let plan = planner.plan(behaviour, Some(target)).unwrap();
     assert!(plan.accepted);
     let mut monitor = OverloadMonitor::new(model.motor.overload_threshold_ma);
     let report = execute(&plan, &planner, &mut robot, &mut monitor, None).unwrap();
@@ -50,4 +54,16 @@ fn the_papers_key_point_5_sweep_stops_short_of_the_box_on_this_robot() {
     println!("push_aside (key point 5): completed {}, box centre y {y:.3} m", report.completed);
     assert!(report.completed);
     assert!((y + 0.03).abs() < 0.01, "{y}");
+}
+
+#[test]
+fn object_1_is_pushed_aside_with_the_tarsus_free() {
+    let (report, robot) = run_on("object1_carpet", &Behaviour::builtin("push_aside_free").unwrap(), &ObstacleTarget::paper_cylinder());
+    let c = robot.object_states()[0].pose.translation;
+    println!("object 1 (push_aside_free): completed {} after {} ticks, cylinder centre ({:.3}, {:.3}, {:.4}) (was 0.393, -0.030, 0.0576)", report.completed, report.ticks, c[0], c[1], c[2]);
+    assert!(report.completed && report.overload.is_none());
+    assert!(!robot.any_shutdown());
+    assert!(c[1] < -0.03 - 0.015, "pushed to the right (-y): {c:?}");
+    // Still standing: its centre has not dropped (a fallen 66 x 115 mm cylinder's would).
+    assert!((c[2] - 0.0576).abs() < 0.005, "{c:?}");
 }

@@ -359,3 +359,31 @@ fn every_sample_reports_where_its_joints_put_the_tip() {
         }
     }
 }
+
+#[test]
+fn object_1_needs_the_tarsus_free_on_this_robot() {
+    let m = RobotModel::bullet();
+    let p = planner(&m);
+    let cylinder = ObstacleTarget::paper_cylinder();
+    // With the tarsus normal to the ground, AL cannot reach the cylinder's left face (key
+    // point 4) from any of the IK's restarts...
+    let kp = cylinder.key_point(4).unwrap().position;
+    let at = Vector3::new(kp[0], kp[1], kp[2] - m.body.clearance);
+    let opts = legi_kinematics::IkOptions { position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..Default::default() };
+    let al = m.leg(LegId::AL);
+    let down = al.ik(&legi_kinematics::TipTarget::pointing_down(at), &al.stance_joints(), &opts).unwrap();
+    assert!(!down.reachable, "{down:?}");
+    // ...so push_aside_near clamps, and the clamped poses put the tibia into the body.
+    let near = p.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&cylinder)).unwrap();
+    let body = check(&near, "collision_body", LegId::AL);
+    assert_eq!(body.status, CheckStatus::Fail);
+    assert!(body.detail.contains("tibia"), "{}", body.detail);
+    // With the orientation free the leg reaches round the corner: every check passes and
+    // the tarsus meets the cylinder.
+    let free = p.plan(&Behaviour::builtin("push_aside_free").unwrap(), Some(&cylinder)).unwrap();
+    assert!(free.accepted, "{:?}", free.failed_checks().collect::<Vec<_>>());
+    assert_eq!(check(&free, "contact_reached", LegId::AL).status, CheckStatus::Pass);
+    // And it is not only for the cylinder.
+    let boxed = p.plan(&Behaviour::builtin("push_aside_free").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
+    assert!(boxed.accepted, "{:?}", boxed.failed_checks().collect::<Vec<_>>());
+}
