@@ -40,6 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("push_aside", "cylinder (Object 1)", ObstacleTarget::paper_cylinder()),
         ("push_aside_near", "box (Object 2)", ObstacleTarget::paper_box()),
         ("push_aside_near", "cylinder (Object 1)", ObstacleTarget::paper_cylinder()),
+        ("push_aside_free", "cylinder (Object 1)", ObstacleTarget::paper_cylinder()),
         ("dual_push", "box (Object 2)", ObstacleTarget::paper_box()),
     ];
     println!("plan_bench ({runs} runs each, {}); times in ms", if cfg!(debug_assertions) { "debug" } else { "release" });

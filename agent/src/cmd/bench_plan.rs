@@ -1,9 +1,11 @@
 //! `agent bench plan [--json]`: median time to go from an obstacle target to a checked,
-//! sampled plan, and of one overload-monitor tick. Build with --release for real figures.
+//! sampled plan (and of each planning stage: sampling with IK, checks, effort), and of one
+//! overload-monitor tick. Build with --release for real figures.
 
-use legi_core::LegId;
+use crate::clock::WallClock;
+use legi_core::{Clock, LegId};
 use legi_kinematics::RobotModel;
-use legi_legipulation::{Behaviour, ObstacleTarget, OverloadMonitor, PlanConfig, Planner};
+use legi_legipulation::{Behaviour, ObstacleTarget, OverloadMonitor, PlanConfig, PlanProfile, Planner, StartJoints};
 use serde::Serialize;
 use std::hint::black_box;
 use std::process::ExitCode;
@@ -40,6 +42,15 @@ fn stats(mut v: Vec<f64>) -> Stats {
     Stats { runs: v.len(), median_s: q(0.5), p10_s: q(0.1), p90_s: q(0.9) }
 }
 
+/// Median time of each planning stage over the same runs, s (medians of parts need not add
+/// up to the median of the whole).
+#[derive(Serialize)]
+struct StageMedians {
+    sampling_s: f64,
+    checks_s: f64,
+    effort_s: f64,
+}
+
 #[derive(Serialize)]
 struct PlanCase {
     behaviour: String,
@@ -47,8 +58,53 @@ struct PlanCase {
     samples: usize,
     accepted: bool,
     time: Stats,
+    stages: StageMedians,
+    /// IK solves and iterations per plan (solves exceed samples when a segment is retimed).
+    ik_solves: usize,
+    ik_iterations: usize,
     /// Median time / the 1 ms target.
     ratio_to_1ms_target: f64,
+}
+
+/// Time `runs` plans after one untimed warm-up, whose plan and work counts are reported.
+fn time_case(
+    planner: &Planner,
+    behaviour: &Behaviour,
+    runs: usize,
+    target: impl Fn() -> ObstacleTarget,
+    behaviour_name: &str,
+    object: String,
+) -> anyhow::Result<PlanCase> {
+    let clock = WallClock::new();
+    let stance = StartJoints::stance(planner.model());
+    let (plan, work) = planner.plan_timed(behaviour, Some(&target()), &stance, &[], &clock)?;
+    let mut profiles: Vec<PlanProfile> = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        // The target is built inside the timed span: for a detection it is the adapter.
+        let t0 = clock.now();
+        let t = target();
+        let (p, mut prof) = planner.plan_timed(black_box(behaviour), black_box(Some(&t)), &stance, &[], &clock)?;
+        prof.total_us = (clock.now() - t0) * 1e6;
+        profiles.push(prof);
+        black_box(p);
+    }
+    let of = |f: fn(&PlanProfile) -> f64| stats(profiles.iter().map(|p| f(p) * 1e-6).collect());
+    let time = of(|p| p.total_us);
+    Ok(PlanCase {
+        behaviour: behaviour_name.to_string(),
+        object,
+        samples: plan.legs.iter().map(|l| l.samples.len()).sum(),
+        accepted: plan.accepted,
+        stages: StageMedians {
+            sampling_s: of(|p| p.sampling_us).median_s,
+            checks_s: of(|p| p.checks_us).median_s,
+            effort_s: of(|p| p.effort_us).median_s,
+        },
+        ik_solves: work.ik_solves,
+        ik_iterations: work.ik_iterations,
+        ratio_to_1ms_target: time.median_s / 1e-3,
+        time,
+    })
 }
 
 #[derive(Serialize)]
@@ -76,6 +132,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         ("push_aside", "paper box (Object 2)", ObstacleTarget::paper_box()),
         ("push_aside", "paper cylinder (Object 1)", ObstacleTarget::paper_cylinder()),
         ("push_aside_near", "paper box (Object 2)", ObstacleTarget::paper_box()),
+        ("push_aside_near", "paper cylinder (Object 1)", ObstacleTarget::paper_cylinder()),
+        ("push_aside_free", "paper cylinder (Object 1)", ObstacleTarget::paper_cylinder()),
         ("dual_push", "paper box (Object 2)", ObstacleTarget::paper_box()),
     ];
     let mut plan_cases = Vec::new();
@@ -85,46 +143,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     for (name, object, target) in cases {
         let behaviour = Behaviour::builtin(name)?;
-        // Warm-up run, also the one whose shape is reported.
-        let plan = planner.plan(&behaviour, Some(&target))?;
-        let mut times = Vec::with_capacity(runs);
-        for _ in 0..runs {
-            let t0 = Instant::now();
-            let p = planner.plan(black_box(&behaviour), black_box(Some(&target)))?;
-            times.push(t0.elapsed().as_secs_f64());
-            black_box(p);
-        }
-        let time = stats(times);
-        plan_cases.push(PlanCase {
-            behaviour: name.to_string(),
-            object: object.to_string(),
-            samples: plan.legs.iter().map(|l| l.samples.len()).sum(),
-            accepted: plan.accepted,
-            ratio_to_1ms_target: time.median_s / 1e-3,
-            time,
-        });
+        plan_cases.push(time_case(&planner, &behaviour, runs, || target.clone(), name, object.to_string())?);
     }
 
     if let Some((path, d)) = &detection {
         let behaviour = Behaviour::builtin("push_aside")?;
-        let plan = planner.plan(&behaviour, Some(&super::plan::target_from_detection(d)))?;
-        let mut times = Vec::with_capacity(runs);
-        for _ in 0..runs {
-            let t0 = Instant::now();
-            let target = super::plan::target_from_detection(black_box(d));
-            let p = planner.plan(black_box(&behaviour), Some(&target))?;
-            times.push(t0.elapsed().as_secs_f64());
-            black_box(p);
-        }
-        let time = stats(times);
-        plan_cases.push(PlanCase {
-            behaviour: "push_aside".into(),
-            object: format!("detection in {path}"),
-            samples: plan.legs.iter().map(|l| l.samples.len()).sum(),
-            accepted: plan.accepted,
-            ratio_to_1ms_target: time.median_s / 1e-3,
-            time,
-        });
+        let target = || super::plan::target_from_detection(black_box(d));
+        plan_cases.push(time_case(&planner, &behaviour, runs, target, "push_aside", format!("detection in {path}"))?);
     }
 
     let mut monitor = OverloadMonitor::new(model.motor.overload_threshold_ma);
@@ -148,14 +173,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         println!("bench plan ({})", report.build);
         for c in &report.plan {
             println!(
-                "  {} on {}: median {:.3} ms (p10 {:.3}, p90 {:.3}; {} runs), {} samples, accepted {}; {:.1}x the 1 ms target",
+                "  {} on {}: median {:.3} ms (p10 {:.3}, p90 {:.3}; {} runs); stages sampling {:.3} / checks {:.3} / effort {:.3} ms; {} samples, {} IK solves ({:.2} iterations each), accepted {}; {:.2}x the 1 ms target",
                 c.behaviour,
                 c.object,
                 c.time.median_s * 1e3,
                 c.time.p10_s * 1e3,
                 c.time.p90_s * 1e3,
                 c.time.runs,
+                c.stages.sampling_s * 1e3,
+                c.stages.checks_s * 1e3,
+                c.stages.effort_s * 1e3,
                 c.samples,
+                c.ik_solves,
+                c.ik_iterations as f64 / c.ik_solves.max(1) as f64,
                 c.accepted,
                 c.ratio_to_1ms_target
             );
