@@ -307,3 +307,83 @@ fn the_plan_serialises_to_json_and_back() {
     let summary = |p: &Plan| p.checks.iter().map(|c| (c.name.clone(), c.leg, c.status, c.failures)).collect::<Vec<_>>();
     assert_eq!(summary(&back), summary(&plan));
 }
+
+#[test]
+fn a_timed_plan_is_the_same_plan_and_counts_its_ik_work() {
+    let m = RobotModel::bullet();
+    let p = planner(&m);
+    let b = Behaviour::builtin("push_aside").unwrap();
+    let target = ObstacleTarget::paper_box();
+    let stance = StartJoints::stance(&m);
+    let plan = p.plan(&b, Some(&target)).unwrap();
+    let clock = legi_core::ManualClock::new();
+    let (timed, profile) = p.plan_timed(&b, Some(&target), &stance, &[], &clock).unwrap();
+    assert_eq!(plan, timed);
+    // A clock that does not move times nothing.
+    assert_eq!(profile.stages_us(), [0.0; 3]);
+    assert_eq!(profile.total_us, 0.0);
+    // The sweep is retimed, so more solves than samples (the start sample needs none), and
+    // the first segment is not solved again.
+    let samples = plan.legs[0].samples.len();
+    let first = (plan.legs[0].segments[0].duration / plan.time_delta).round() as usize;
+    assert!(plan.legs[0].segments[1].retimed);
+    assert!(profile.ik_solves > samples - 1, "{profile:?}");
+    assert!(profile.ik_solves < 2 * (samples - 1) - first, "{profile:?}");
+    assert!(profile.ik_iterations >= profile.ik_solves);
+}
+
+#[test]
+fn every_sample_reports_where_its_joints_put_the_tip() {
+    let m = RobotModel::bullet();
+    let p = planner(&m);
+    let tol = PlanConfig::default().ik_position_tolerance;
+    for (name, target) in [
+        ("push_aside", ObstacleTarget::paper_box()),
+        ("push_aside", ObstacleTarget::paper_cylinder()),
+        ("push_aside_near", ObstacleTarget::paper_box()),
+        ("dual_push", ObstacleTarget::paper_box()),
+    ] {
+        let plan = p.plan(&Behaviour::builtin(name).unwrap(), Some(&target)).unwrap();
+        for leg in &plan.legs {
+            let lm = m.leg(leg.leg);
+            for s in &leg.samples {
+                let fk = lm.fk(&s.joints).translation.vector;
+                let reached = Vector3::from(s.reached);
+                assert!((fk - reached).norm() < 1e-12, "{name} {} t={}: reached is not fk(joints)", leg.leg, s.time);
+                let gap = (Vector3::from(s.tip.translation) - reached).norm();
+                assert!((gap - s.position_residual).abs() < 1e-9, "{name} {} t={}: residual {} but gap {gap}", leg.leg, s.time, s.position_residual);
+                if !s.clamped {
+                    assert!(gap <= tol, "{name} {} t={}: reached but {gap} m away", leg.leg, s.time);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn object_1_needs_the_tarsus_free_on_this_robot() {
+    let m = RobotModel::bullet();
+    let p = planner(&m);
+    let cylinder = ObstacleTarget::paper_cylinder();
+    // With the tarsus normal to the ground, AL cannot reach the cylinder's left face (key
+    // point 4) from any of the IK's restarts...
+    let kp = cylinder.key_point(4).unwrap().position;
+    let at = Vector3::new(kp[0], kp[1], kp[2] - m.body.clearance);
+    let opts = legi_kinematics::IkOptions { position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..Default::default() };
+    let al = m.leg(LegId::AL);
+    let down = al.ik(&legi_kinematics::TipTarget::pointing_down(at), &al.stance_joints(), &opts).unwrap();
+    assert!(!down.reachable, "{down:?}");
+    // ...so push_aside_near clamps, and the clamped poses put the tibia into the body.
+    let near = p.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&cylinder)).unwrap();
+    let body = check(&near, "collision_body", LegId::AL);
+    assert_eq!(body.status, CheckStatus::Fail);
+    assert!(body.detail.contains("tibia"), "{}", body.detail);
+    // With the orientation free the leg reaches round the corner: every check passes and
+    // the tarsus meets the cylinder.
+    let free = p.plan(&Behaviour::builtin("push_aside_free").unwrap(), Some(&cylinder)).unwrap();
+    assert!(free.accepted, "{:?}", free.failed_checks().collect::<Vec<_>>());
+    assert_eq!(check(&free, "contact_reached", LegId::AL).status, CheckStatus::Pass);
+    // And it is not only for the cylinder.
+    let boxed = p.plan(&Behaviour::builtin("push_aside_free").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
+    assert!(boxed.accepted, "{:?}", boxed.failed_checks().collect::<Vec<_>>());
+}
