@@ -154,48 +154,59 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
                 std::thread::sleep(wait);
             }
         }
-        let clearance = self.model.body.clearance;
-        let mut tips_cmd = Vec::new();
-        let mut tips_act = Vec::new();
-        let mut efforts = Vec::new();
         for leg in LegId::ALL {
             let tr = robot.tip_report(leg);
-            if !tr.manipulating {
-                continue;
-            }
-            let e = tick.state.leg_efforts(leg);
-            self.traces.effort.push((tick.time, leg, e));
-            self.traces.tip_error.push((tick.time, leg, tr.tracking_error_m));
-            tips_cmd.push([tr.desired[0], tr.desired[1], tr.desired[2] + clearance]);
-            tips_act.push([tr.actual[0], tr.actual[1], tr.actual[2] + clearance]);
-            for j in JointId::ALL {
-                efforts.push((leg.to_string(), j.to_string(), e[j.index()]));
+            if tr.manipulating {
+                self.traces.effort.push((tick.time, leg, tick.state.leg_efforts(leg)));
+                self.traces.tip_error.push((tick.time, leg, tr.tracking_error_m));
             }
         }
         if self.viz.is_on() {
-            let legs = LegId::ALL
-                .iter()
-                .map(|l| {
-                    let q = tick.state.leg_positions(*l);
-                    let frames = self.model.leg(*l).link_frames(&q);
-                    frames.iter().map(|f| lift(&f.translation.vector, clearance)).collect()
-                })
-                .collect();
-            self.viz.send(VizMsg::Tick(Box::new(TickViz {
-                time: tick.time,
-                body: body_outline(self.model),
-                legs,
-                tips_commanded: tips_cmd,
-                tips_actual: tips_act,
-                efforts,
-                threshold_ma: self.model.motor.overload_threshold_ma,
-                shutdown_ma: self.model.motor.shutdown_ma,
-            })));
+            self.viz.send(VizMsg::Tick(Box::new(tick_viz(self.model, robot, tick))));
         }
     }
 
     fn event(&mut self, time: f64, level: &'static str, text: &str) {
         self.viz.send(VizMsg::Event { time, level, text: text.to_string() });
+    }
+}
+
+/// What one control tick shows in Rerun: the body and legs by forward kinematics, commanded
+/// and actual tips and the efforts of the manipulating legs.
+pub(crate) fn tick_viz(model: &RobotModel, robot: &SimRobot, tick: &TickRecord) -> TickViz {
+    let clearance = model.body.clearance;
+    let mut tips_cmd = Vec::new();
+    let mut tips_act = Vec::new();
+    let mut efforts = Vec::new();
+    for leg in LegId::ALL {
+        let tr = robot.tip_report(leg);
+        if !tr.manipulating {
+            continue;
+        }
+        let e = tick.state.leg_efforts(leg);
+        tips_cmd.push([tr.desired[0], tr.desired[1], tr.desired[2] + clearance]);
+        tips_act.push([tr.actual[0], tr.actual[1], tr.actual[2] + clearance]);
+        for j in JointId::ALL {
+            efforts.push((leg.to_string(), j.to_string(), e[j.index()]));
+        }
+    }
+    let legs = LegId::ALL
+        .iter()
+        .map(|l| {
+            let q = tick.state.leg_positions(*l);
+            let frames = model.leg(*l).link_frames(&q);
+            frames.iter().map(|f| lift(&f.translation.vector, clearance)).collect()
+        })
+        .collect();
+    TickViz {
+        time: tick.time,
+        body: body_outline(model),
+        legs,
+        tips_commanded: tips_cmd,
+        tips_actual: tips_act,
+        efforts,
+        threshold_ma: model.motor.overload_threshold_ma,
+        shutdown_ma: model.motor.shutdown_ma,
     }
 }
 

@@ -17,6 +17,8 @@ enum Which {
     Sim(super::bench_sim::Args),
     /// The fleet link on loopback: detection and approval latency, robots carried.
     Fleet(super::bench_fleet::Args),
+    /// What Rerun logging costs: tick time and perception rate, off / save / serve / connect.
+    Viz(super::bench_viz::Args),
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -25,5 +27,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Which::Plan(a) => super::bench_plan::run(a),
         Which::Sim(a) => super::bench_sim::run(a),
         Which::Fleet(a) => super::bench_fleet::run(a),
+        Which::Viz(a) => super::bench_viz::run(a),
     }
 }

@@ -5,6 +5,7 @@ pub mod bench_fleet;
 pub mod bench_perception;
 pub mod bench_plan;
 pub mod bench_sim;
+pub mod bench_viz;
 pub mod detect;
 pub mod experiment;
 pub mod plan;
