@@ -299,7 +299,7 @@ pub(crate) fn frame_viz(depth: &DepthFrame, detector: &Detector, frame: &Frame, 
     }
 }
 
-fn plan_viz(plan: &Plan, plan_id: &str, time: f64, clearance: f64) -> PlanViz {
+pub(crate) fn plan_viz(plan: &Plan, plan_id: &str, time: f64, clearance: f64) -> PlanViz {
     let up = |p: &[f64; 3]| [p[0], p[1], p[2] + clearance];
     let mut segments = Vec::new();
     let mut failed = Vec::new();

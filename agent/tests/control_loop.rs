@@ -46,6 +46,7 @@ fn rig(scenario: &str, mode: Mode, tweak: impl FnOnce(&mut AgentConfig)) -> Rig 
         wall_ns: Box::new(|| 0),
         outbox: Box::new(out_tx),
         inbox,
+        observer: None,
     })
     .unwrap();
     Rig { lp, out, _inbox: inbox_tx, seen: Vec::new() }

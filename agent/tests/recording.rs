@@ -250,3 +250,29 @@ fn serve_sink_lets_a_viewer_attach_while_the_robot_runs() {
     assert_eq!(rows(&s, "/robot1/camera/depth"), 0, "no depth image unless asked for");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn agent_run_records_under_its_robot_id() {
+    if !rerun_reader_available() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("legi-run-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let rrd = dir.join("run.rrd");
+    // Alone on loopback (no router, nobody to meet), as fast as the simulation goes, for 8 s of
+    // robot time: long enough for an autonomous push and the return to stance.
+    let out = Command::new(env!("CARGO_BIN_EXE_agent"))
+        .args(["run", "--robot-id", "rec-7", "--mode", "autonomous", "--no-realtime", "--duration", "8"])
+        .args(["--camera-decimation", "2", "--rerun"])
+        .arg(format!("save:{}", rrd.display()))
+        .output()
+        .expect("run agent run");
+    assert!(out.status.success(), "agent run failed: {}", String::from_utf8_lossy(&out.stderr));
+    let s = summary_of(&rrd);
+    for e in ["camera", "perception/voxels", "perception/key_points", "plan/segment_0", "robot/legs", "events"] {
+        assert!(rows(&s, &format!("/rec-7/{e}")) >= 1, "/rec-7/{e} missing: {s}");
+    }
+    assert!(rows(&s, "/rec-7/robot/legs") > 100, "a push's ticks: {s}");
+    assert_eq!(rows(&s, "/robot1/robot/legs"), 0, "nothing under another robot's id");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -12,7 +12,7 @@ use legi_sim::SimRobot;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -48,6 +48,13 @@ pub struct Args {
     /// Stop (as on Ctrl-C) after this many seconds of robot time.
     #[arg(long)]
     duration: Option<f64>,
+    /// Rerun sinks, repeatable: save, save:PATH, connect:URL, serve[:PORT][,LIMIT]. Off by
+    /// default. Entities go under the robot id, so one viewer shows a fleet.
+    #[arg(long = "rerun", value_name = "SINK")]
+    rerun: Vec<crate::viz::SinkSpec>,
+    /// Also log each frame's depth image.
+    #[arg(long)]
+    rerun_depth: bool,
     #[command(flatten)]
     zenoh: ZenohOptions,
 }
@@ -128,6 +135,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))?;
     }
     let realtime = cfg.robot.realtime;
+    let mut viz = crate::viz::Viz::open(
+        &args.rerun,
+        &cfg.robot_id,
+        &PathBuf::from("recordings"),
+        &format!("run-{}.rrd", cfg.robot_id),
+        4096,
+    )?;
+    viz.depth_image = args.rerun_depth;
+    let viz = Arc::new(Mutex::new(viz));
+    let observer: Option<Box<dyn crate::service::LoopObserver<SimRobot>>> = if args.rerun.is_empty() {
+        None
+    } else {
+        Some(Box::new(VizObserver { viz: Arc::clone(&viz), model: model.clone(), frame: 0 }))
+    };
     let mut lp = ControlLoop::new(Parts {
         robot,
         robot_name,
@@ -140,6 +161,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         wall_ns: Box::new(legi_link::wall_time_ns),
         outbox: Box::new(outbox),
         inbox,
+        observer,
     })?;
 
     let (wall0, t0) = (Instant::now(), legi_core::RobotIo::time(&lp.robot));
@@ -160,8 +182,55 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     drop(lp);
     link.close();
+    if let Ok(mut v) = viz.lock() {
+        let stats = v.close();
+        for f in &v.files {
+            eprintln!("recording: {} ({} messages, {} dropped)", f.display(), stats.sent, stats.dropped);
+        }
+    }
     match result {
         Ok(()) => Ok(ExitCode::SUCCESS),
         Err(e) => Err(anyhow::anyhow!("the control loop stopped: {e}")),
+    }
+}
+
+/// Rerun logging of the control loop, off its thread (the Viz queue).
+struct VizObserver {
+    viz: Arc<Mutex<crate::viz::Viz>>,
+    model: RobotModel,
+    frame: i64,
+}
+
+impl crate::service::LoopObserver<SimRobot> for VizObserver {
+    fn frame(&mut self, _robot: &SimRobot, depth: &legi_core::DepthFrame, detector: &Detector, frame: &legi_perception::Frame) {
+        self.frame += 1;
+        if let Ok(v) = self.viz.lock() {
+            v.send(crate::viz::VizMsg::Frame(Box::new(crate::trial::frame_viz(depth, detector, frame, self.frame, v.depth_image))));
+        }
+    }
+
+    fn plan(&mut self, robot: &SimRobot, plan: &legi_legipulation::Plan, plan_id: &str) {
+        let msg = crate::trial::plan_viz(plan, plan_id, legi_core::RobotIo::time(robot), self.model.body.clearance);
+        if let Ok(v) = self.viz.lock() {
+            v.send(crate::viz::VizMsg::Plan(Box::new(msg)));
+        }
+    }
+
+    fn tick(&mut self, robot: &SimRobot, tick: &crate::runtime::TickRecord) {
+        let msg = crate::trial::tick_viz(&self.model, robot, tick);
+        if let Ok(v) = self.viz.lock() {
+            v.send(crate::viz::VizMsg::Tick(Box::new(msg)));
+        }
+    }
+
+    fn event(&mut self, event: &legi_protocol::Event) {
+        let level = match event.level {
+            legi_protocol::Level::Info => "INFO",
+            legi_protocol::Level::Warn => "WARN",
+            legi_protocol::Level::Error => "ERROR",
+        };
+        if let Ok(v) = self.viz.lock() {
+            v.send(crate::viz::VizMsg::Event { time: event.header.robot_time, level, text: event.text.clone() });
+        }
     }
 }

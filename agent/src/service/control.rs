@@ -56,6 +56,15 @@ pub enum Inbound {
     Refused { request_id: Option<String>, error: RequestError },
 }
 
+/// Watches the loop from the side (Rerun): sees every frame, plan, tick and event. Default
+/// methods do nothing; an observer must not block.
+pub trait LoopObserver<R>: Send {
+    fn frame(&mut self, _robot: &R, _depth: &legi_core::DepthFrame, _detector: &Detector, _frame: &legi_perception::Frame) {}
+    fn plan(&mut self, _robot: &R, _plan: &Plan, _plan_id: &str) {}
+    fn tick(&mut self, _robot: &R, _tick: &TickRecord) {}
+    fn event(&mut self, _event: &Event) {}
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum ControlError {
     #[error("robot: {0}")]
@@ -106,6 +115,7 @@ pub struct ControlLoop<'m, R: RobotIo> {
     wall_ns: Box<dyn Fn() -> u64 + Send>,
     out: Box<dyn Outbox>,
     inbox: Receiver<Inbound>,
+    observer: Option<Box<dyn LoopObserver<R>>>,
     threshold_ma: f64,
     corridor: Corridor,
     motion: Option<ActiveMotion>,
@@ -138,6 +148,7 @@ pub struct Parts<'m, R: RobotIo> {
     pub wall_ns: Box<dyn Fn() -> u64 + Send>,
     pub outbox: Box<dyn Outbox>,
     pub inbox: Receiver<Inbound>,
+    pub observer: Option<Box<dyn LoopObserver<R>>>,
 }
 
 impl<'m, R: RobotIo> ControlLoop<'m, R> {
@@ -160,6 +171,7 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             wall_ns: p.wall_ns,
             out: p.outbox,
             inbox: p.inbox,
+            observer: p.observer,
             threshold_ma,
             corridor,
             motion: None,
@@ -226,7 +238,11 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
 
     fn event(&mut self, level: Level, text: String, kind: EventKind) {
         let header = self.header(|s| &mut s.event);
-        self.out.send(Outgoing::Event(Box::new(Event { header, level, text, kind })));
+        let e = Event { header, level, text, kind };
+        if let Some(o) = self.observer.as_mut() {
+            o.event(&e);
+        }
+        self.out.send(Outgoing::Event(Box::new(e)));
     }
 
     fn status(&mut self) -> Status {
@@ -642,6 +658,9 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
     }
 
     fn record_tick(&mut self, m: &mut ActiveMotion, r: &TickRecord) {
+        if let Some(o) = self.observer.as_mut() {
+            o.tick(&self.robot, r);
+        }
         let legs = m.motion.legs().to_vec();
         m.samples.push(EffortSample {
             tick: r.tick as u64,
@@ -660,6 +679,9 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
     fn perceive(&mut self) -> Result<(), ControlError> {
         let depth = self.robot.depth_frame()?;
         let frame = self.detector.detect(&depth.cloud, &depth.camera_pose, self.clock.as_ref());
+        if let Some(o) = self.observer.as_mut() {
+            o.frame(&self.robot, &depth, &self.detector, &frame);
+        }
         let header = self.header(|s| &mut s.detection);
         let result = match &frame.outcome {
             Ok(d) => DetectionResult::Found { detection: Box::new(d.clone()) },
@@ -756,6 +778,9 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
         if accepted && self.sup.mode() == legi_protocol::Mode::Supervised {
             published.awaiting_approval = true;
             published.expires_at = Some(now + self.cfg.supervisor.approval_timeout_s);
+        }
+        if let Some(o) = self.observer.as_mut() {
+            o.plan(&self.robot, &plan, &id);
         }
         self.out.send(Outgoing::Plan(Box::new(published)));
         let text = if accepted {

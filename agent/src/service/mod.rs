@@ -5,5 +5,5 @@ pub mod control;
 pub mod link;
 
 pub use config::AgentConfig;
-pub use control::{ControlLoop, Inbound, Outbox, Outgoing, Parts};
+pub use control::{ControlLoop, Inbound, LoopObserver, Outbox, Outgoing, Parts};
 pub use link::{Link, LinkOutbox};
