@@ -274,3 +274,45 @@ fn a_requested_shutdown_mid_push_returns_to_stance_first() {
     let m = model();
     assert!(r.leg_at_stance(LegId::AL, m));
 }
+
+#[test]
+fn a_plan_is_superseded_when_the_obstacle_moves_and_withdrawn_when_it_goes() {
+    let mut r = rig("object2_carpet", Mode::Supervised, |_| {});
+    r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
+    let first = r.pending();
+    r.cmd("ann", Command::LeaseTake { force: false });
+    // Someone slides the box 4 cm to the right: the waiting plan no longer fits it.
+    assert!(r.lp.robot.displace_object(0, [0.0, -0.04, 0.0]));
+    r.run_until(2.0, |r| r.state() == State::AwaitingApproval && r.pending() != first);
+    match r.cmd("ann", Command::Approve { plan_id: first.clone() }) {
+        ReplyResult::Error { error: RequestError::StalePlan { reason, .. }, .. } => assert!(reason.contains("superseded"), "{reason}"),
+        other => panic!("expected stale_plan, got {other:?}"),
+    }
+    // Then it is carried out of view: the plan is withdrawn and the robot is idle.
+    let second = r.pending();
+    assert!(r.lp.robot.displace_object(0, [0.0, -2.0, 0.0]));
+    r.run_until(2.0, |r| r.state() == State::Idle);
+    assert!(r.event_texts().iter().any(|t| t.contains("no longer in the path")), "{:?}", r.event_texts());
+    assert!(matches!(
+        r.cmd("ann", Command::Approve { plan_id: second }),
+        ReplyResult::Error { error: RequestError::StalePlan { .. }, .. }
+    ));
+}
+
+#[test]
+fn the_mode_switches_at_run_time_with_the_lease() {
+    let mut r = rig("object2_carpet", Mode::Supervised, |_| {});
+    r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
+    assert_eq!(error_code(&r.cmd("ann", Command::SetMode { mode: Mode::Autonomous })), "lease_required");
+    r.cmd("ann", Command::LeaseTake { force: false });
+    assert_eq!(error_code(&r.cmd("ann", Command::SetMode { mode: Mode::Autonomous })), "ack");
+    // The plan shown for approval is not silently run by the switch; the next one runs at once.
+    assert_eq!(r.state(), State::Idle);
+    r.run_until(2.0, |r| r.state() == State::Executing);
+    assert_eq!(r.lp.supervisor().mode(), Mode::Autonomous);
+    // Someone else takes the lease over explicitly and switches back; the push goes on.
+    assert_eq!(error_code(&r.cmd("bob", Command::LeaseTake { force: true })), "ack");
+    assert_eq!(error_code(&r.cmd("ann", Command::SetMode { mode: Mode::Supervised })), "lease_held_by");
+    assert_eq!(error_code(&r.cmd("bob", Command::SetMode { mode: Mode::Supervised })), "ack");
+    assert_eq!(r.state(), State::Executing);
+}

@@ -249,6 +249,12 @@ impl SimRobot {
         &self.stability
     }
 
+    /// Moves object `index` by `delta` m without the robot touching it (a person's hand, a
+    /// test's disturbance). False if there is no such movable object.
+    pub fn displace_object(&mut self, index: usize, delta: [f64; 3]) -> bool {
+        self.world.displace_object(index, &nalgebra::Vector3::from(delta))
+    }
+
     pub fn object_states(&self) -> Vec<ObjectState> {
         self.world.object_states()
     }

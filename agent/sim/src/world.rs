@@ -316,6 +316,20 @@ impl World {
         self.objects.iter().find(|o| o.collider == collider).map(|o| o.spec.name.as_str())
     }
 
+    /// Slides object `index` by `delta` (m, base_footprint), as a hand moving it would; false
+    /// if there is no such object or it is fixed.
+    pub fn displace_object(&mut self, index: usize, delta: &Vector3<f64>) -> bool {
+        let Some(o) = self.objects.get(index) else { return false };
+        if o.spec.fixed {
+            return false;
+        }
+        let Some(b) = self.pw.bodies.get_mut(o.body) else { return false };
+        let p = nv(b.translation()) + delta;
+        b.set_translation(rv(&p), true);
+        b.set_linvel(RVec::ZERO, true);
+        true
+    }
+
     pub fn object_states(&self) -> Vec<ObjectState> {
         self.objects
             .iter()
