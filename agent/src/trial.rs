@@ -96,6 +96,8 @@ pub struct TrialResult {
     pub plan_accepted: Option<bool>,
     pub path_clear: bool,
     pub returned_to_stance: bool,
+    /// Largest distance of a manipulating leg's tip from its stance at the end, m.
+    pub stance_error_m: f64,
     pub fallen: bool,
     pub motor_shutdowns: usize,
     pub success: bool,
@@ -395,11 +397,15 @@ pub fn run_trial(
         .fold(0.0, f64::max);
 
     let manip: Vec<LegId> = report.plan.as_ref().map(|p| p.legs.iter().map(|l| l.leg).collect()).unwrap_or_default();
-    let returned = manip.iter().all(|leg| {
-        let q = robot.joint_states().map(|s| s.leg_positions(*leg)).unwrap_or([f64::NAN; 5]);
-        let stance = model.leg(*leg).fk(&model.leg(*leg).stance_joints()).translation.vector;
-        (model.leg(*leg).fk(&q).translation.vector - stance).norm() < 0.01
-    });
+    let stance_error_m = manip
+        .iter()
+        .map(|leg| {
+            let q = robot.joint_states().map(|s| s.leg_positions(*leg)).unwrap_or([f64::NAN; 5]);
+            let stance = model.leg(*leg).fk(&model.leg(*leg).stance_joints()).translation.vector;
+            (model.leg(*leg).fk(&q).translation.vector - stance).norm()
+        })
+        .fold(0.0, f64::max);
+    let returned = stance_error_m < 0.01;
     // Over the ticks the legs were manipulating, as the paper's figures show them (the
     // standing phase before and after is the stance legs' business).
     let mut peak = [0.0f64; 5];
@@ -447,6 +453,7 @@ pub fn run_trial(
         outcome: report.outcome.clone(),
         path_clear,
         returned_to_stance: returned,
+        stance_error_m,
         fallen: snapshot.fallen,
         motor_shutdowns: shutdowns,
         success: failure.is_none(),

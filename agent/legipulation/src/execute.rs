@@ -8,7 +8,8 @@ use crate::overload::{Overload, OverloadMonitor};
 use crate::plan::Plan;
 use crate::planner::{Planner, StartJoints};
 use crate::target::ObstacleTarget;
-use legi_core::{LegId, LegJointCommand, RobotError, RobotIo};
+use crate::motion::{run_trajectory, ExecOutcome, JointTrajectory, StopReason};
+use legi_core::{LegId, RobotError, RobotIo, RobotState};
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -36,7 +37,8 @@ pub struct ExecutionReport {
     pub final_joints: Vec<(LegId, [f64; 5])>,
 }
 
-/// Command each sample in turn; after every tick read the efforts of the legs in use and
+/// Command each sample in turn (through [`run_trajectory`], the workspace's one executor);
+/// after every tick read the efforts of the legs in use and
 /// feed them to `monitor`. On overload, abandon the plan at that tick, plan the recovery
 /// from the joint angles reached (return-to-stance unless `alternative`), and follow it
 /// (the monitor is not re-armed: the recovery must run to protect the motors).
@@ -47,58 +49,45 @@ pub fn execute(
     monitor: &mut OverloadMonitor,
     alternative: Option<&Behaviour>,
 ) -> Result<ExecutionReport, ExecuteError> {
-    let legs: Vec<LegId> = plan.legs.iter().map(|l| l.leg).collect();
-    let ticks = plan.legs.iter().map(|l| l.samples.len()).max().unwrap_or(0);
+    let push = JointTrajectory::from_plan(plan);
+    let legs = push.legs.clone();
     let mut overload = None;
-    let mut done = 0;
-    for tick in 1..ticks {
-        follow(plan, tick, robot)?;
-        done = tick;
-        let state = robot.joint_states()?;
-        if state.any_shutdown() {
-            return Err(ExecuteError::Shutdown { tick });
-        }
-        let efforts: Vec<(LegId, [f64; 5])> = legs.iter().map(|&l| (l, state.leg_efforts(l))).collect();
-        if let Some(o) = monitor.tick(&efforts) {
-            overload = Some(o);
-            break;
-        }
+    let report = {
+        let mut check = |s: &RobotState| {
+            let efforts: Vec<(LegId, [f64; 5])> = legs.iter().map(|&l| (l, s.leg_efforts(l))).collect();
+            monitor.tick(&efforts).map(|o| {
+                overload = Some(o);
+                StopReason::Overload { leg: o.leg, joint: o.joint.index(), effort_ma: o.effort_ma }
+            })
+        };
+        run_trajectory(robot, &push, &mut check, &mut |_, _| {})?
+    };
+    if let ExecOutcome::Stopped { reason: StopReason::MotorShutdown { .. }, at_tick } = report.outcome {
+        return Err(ExecuteError::Shutdown { tick: at_tick + 1 });
     }
-    let state = robot.joint_states()?;
-    let reached: Vec<(LegId, [f64; 5])> = legs.iter().map(|&l| (l, state.leg_positions(l))).collect();
+    let reached: Vec<(LegId, [f64; 5])> = legs.iter().copied().zip(report.reached.iter().copied()).collect();
     let Some(o) = overload else {
-        return Ok(ExecutionReport { completed: true, ticks: done, overload: None, recovery: None, recovery_ticks: 0, final_joints: reached });
+        return Ok(ExecutionReport { completed: true, ticks: report.ticks, overload: None, recovery: None, recovery_ticks: 0, final_joints: reached });
     };
 
+    let state = robot.joint_states()?;
     let mut start = StartJoints::stance(planner.model());
     for l in LegId::ALL {
         start.set(l, state.leg_positions(l));
     }
     let target: Option<&ObstacleTarget> = plan.target.as_ref();
     let recovery = planner.plan_recovery(&reached, &start, alternative, target)?;
-    let rticks = recovery.legs.iter().map(|l| l.samples.len()).max().unwrap_or(0);
-    let mut rdone = 0;
-    for tick in 1..rticks {
-        follow(&recovery, tick, robot)?;
-        rdone = tick;
-        if robot.joint_states()?.any_shutdown() {
-            return Err(ExecuteError::Shutdown { tick: done + tick });
-        }
+    let back = run_trajectory(robot, &JointTrajectory::from_plan(&recovery), &mut |_| None, &mut |_, _| {})?;
+    if let ExecOutcome::Stopped { reason: StopReason::MotorShutdown { .. }, at_tick } = back.outcome {
+        return Err(ExecuteError::Shutdown { tick: report.ticks + at_tick + 1 });
     }
-    let state = robot.joint_states()?;
-    let final_joints = legs.iter().map(|&l| (l, state.leg_positions(l))).collect();
-    Ok(ExecutionReport { completed: false, ticks: done, overload: Some(o), recovery: Some(recovery), recovery_ticks: rdone, final_joints })
-}
-
-/// Command sample `tick` of every leg (a leg whose motion has ended holds its last sample)
-/// and let the control period pass.
-fn follow(plan: &Plan, tick: usize, robot: &mut dyn RobotIo) -> Result<(), RobotError> {
-    let commands: Vec<LegJointCommand> = plan
-        .legs
-        .iter()
-        .filter_map(|l| l.samples.get(tick.min(l.samples.len().saturating_sub(1))).map(|s| LegJointCommand { leg: l.leg, positions: s.joints }))
-        .collect();
-    robot.command_joints(&commands)?;
-    robot.wait_tick()?;
-    Ok(())
+    let final_joints = legs.iter().copied().zip(back.reached.iter().copied()).collect();
+    Ok(ExecutionReport {
+        completed: false,
+        ticks: report.ticks,
+        overload: Some(o),
+        recovery: Some(recovery),
+        recovery_ticks: back.ticks,
+        final_joints,
+    })
 }

@@ -23,6 +23,7 @@ pub mod config;
 mod effort;
 pub mod error;
 mod execute;
+pub mod motion;
 pub mod overload;
 pub mod plan;
 mod planner;

@@ -149,6 +149,7 @@ impl<'m> Planner<'m> {
 
         let sampling_us = watch.lap();
         let ik_solves = runs.iter().map(|r| r.ik_solves).sum();
+        let ik_retries = runs.iter().map(|r| r.ik_retries).sum();
         let ik_iterations = runs.iter().map(|r| r.ik_iterations).sum();
 
         let checks = checks::run(self.model, &self.config, &runs, start, target.as_ref());
@@ -184,7 +185,7 @@ impl<'m> Planner<'m> {
             effort,
         };
         watch.lap();
-        let profile = PlanProfile { sampling_us, checks_us, effort_us, total_us: watch.total(), ik_solves, ik_iterations };
+        let profile = PlanProfile { sampling_us, checks_us, effort_us, total_us: watch.total(), ik_solves, ik_retries, ik_iterations };
         Ok((plan, profile))
     }
 

@@ -16,6 +16,9 @@ pub struct PlanProfile {
     pub total_us: f64,
     /// IK solves over every pass (more than the plan's samples when a segment was retimed).
     pub ik_solves: usize,
+    /// Second solves from the stance pose, for samples the first solve missed (included in
+    /// `ik_solves`).
+    pub ik_retries: usize,
     pub ik_iterations: usize,
 }
 

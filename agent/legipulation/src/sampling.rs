@@ -56,6 +56,7 @@ pub(crate) struct LegRun {
     pub join_gaps: Vec<f64>,
     /// IK solves and their iterations, over every sampling pass.
     pub ik_solves: usize,
+    pub ik_retries: usize,
     pub ik_iterations: usize,
 }
 
@@ -91,6 +92,7 @@ pub(crate) struct LegSampler<'a> {
     /// Scratch for the per-tick speed ratios of one segment.
     step_ratios: Vec<f64>,
     ik_solves: usize,
+    ik_retries: usize,
     ik_iterations: usize,
 }
 
@@ -137,6 +139,7 @@ impl<'a> LegSampler<'a> {
             cursors: vec![cursor],
             step_ratios: Vec::new(),
             ik_solves: 0,
+            ik_retries: 0,
             ik_iterations: 0,
         })
     }
@@ -173,6 +176,7 @@ impl<'a> LegSampler<'a> {
             velocity_ratio: self.peak.iter().copied().fold(0.0, f64::max),
             join_gaps: self.join_gaps,
             ik_solves: self.ik_solves,
+            ik_retries: self.ik_retries,
             ik_iterations: self.ik_iterations,
         }
     }
@@ -271,11 +275,27 @@ impl<'a> LegSampler<'a> {
                 Some(qb) => std::array::from_fn(|i| q[i] + (q[i] - qb[i])),
                 None => q,
             };
-            let sol = leg
-                .ik(&target, &seed, self.ik)
-                .map_err(|source| PlanError::Kinematics { leg: leg.id, segment: seg.name.clone(), source })?;
+            let ik_err = |source| PlanError::Kinematics { leg: leg.id, segment: seg.name.clone(), source };
+            let mut sol = leg.ik(&target, &seed, self.ik).map_err(ik_err)?;
             self.ik_solves += 1;
             self.ik_iterations += sol.iterations;
+            let missed = |s: &legi_kinematics::IkSolution| {
+                s.clamped || s.position_residual > self.ik.position_tolerance || s.orientation_residual > self.ik.orientation_tolerance
+            };
+            if missed(&sol) {
+                // Near the straight-knee singularity a solver seeded from the last pose can
+                // stay on a branch that never reaches the target (a return to stance once ended
+                // 9 cm short). The stance pose is on the branch the leg works in: try from there
+                // and keep the closer result (a branch change then shows as a fast step, which
+                // retiming slows down).
+                let alt = leg.ik(&target, &leg.stance_joints(), self.ik).map_err(ik_err)?;
+                self.ik_solves += 1;
+                self.ik_retries += 1;
+                self.ik_iterations += alt.iterations;
+                if !missed(&alt) || alt.position_residual + 1e-9 < sol.position_residual {
+                    sol = alt;
+                }
+            }
             // Joint speed this step asks for, as a fraction of the limits. Above 1 the
             // step is scaled down as a whole (the tip lags along the same joint-space
             // direction) and the segment gets stretched on the next pass.

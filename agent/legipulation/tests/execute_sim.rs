@@ -47,13 +47,16 @@ fn a_light_box_is_pushed_aside_and_the_plan_completes() {
 }
 
 #[test]
-fn the_papers_key_point_5_sweep_stops_short_of_the_box_on_this_robot() {
-    // Documented limitation: with the Bullet proxy the clamped tip never meets the box.
+fn the_papers_key_point_5_sweep_is_clamped_but_still_meets_the_box() {
+    // Key point 5 is out of the Bullet proxy leg's reach: the sweep follows the nearest
+    // reachable poses. Seeded from the stance branch where the last pose misses, those come
+    // close enough to the box's left face to push it (with the last pose as the only seed
+    // they stopped 4 mm short and it never moved).
     let (report, robot) = run("object2_carpet", &Behaviour::builtin("push_aside").unwrap());
     let y = robot.object_states()[0].pose.translation[1];
     println!("push_aside (key point 5): completed {}, box centre y {y:.3} m", report.completed);
     assert!(report.completed);
-    assert!((y + 0.03).abs() < 0.01, "{y}");
+    assert!(y < -0.03 - 0.01, "pushed to the right (-y): {y}");
 }
 
 #[test]
@@ -66,4 +69,42 @@ fn object_1_is_pushed_aside_with_the_tarsus_free() {
     assert!(c[1] < -0.03 - 0.015, "pushed to the right (-y): {c:?}");
     // Still standing: its centre has not dropped (a fallen 66 x 115 mm cylinder's would).
     assert!((c[2] - 0.0576).abs() < 0.005, "{c:?}");
+}
+
+/// Wherever a push is stopped (abort, E-Stop released, lease lost, overload), the return to
+/// stance planned from the joints the simulated leg reached must end at stance: the planner
+/// once ended such a plan 9 cm short near the straight-knee singularity.
+#[test]
+fn recovery_from_anywhere_on_the_push_ends_at_stance() {
+    use legi_core::{LegJointCommand, RobotIo};
+    let model = RobotModel::bullet();
+    let planner = Planner::new(&model, PlanConfig::default()).unwrap();
+    let plan = planner.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
+    let leg = &plan.legs[0];
+    let l = model.leg(leg.leg);
+    let stance = l.fk(&l.stance_joints()).translation.vector;
+    let mut robot = SimRobot::new(model.clone(), Scenario::builtin("object2_carpet").unwrap(), 1).unwrap();
+    for _ in 0..50 {
+        robot.wait_tick().unwrap();
+    }
+    let mut worst = (0usize, 0.0f64);
+    for k in 1..leg.samples.len() {
+        robot.command_joints(&[LegJointCommand { leg: leg.leg, positions: leg.samples[k].joints }]).unwrap();
+        robot.wait_tick().unwrap();
+        if k % 10 != 0 {
+            continue;
+        }
+        let s = robot.joint_states().unwrap();
+        let mut start = StartJoints::stance(&model);
+        for id in LegId::ALL {
+            start.set(id, s.leg_positions(id));
+        }
+        let rec = planner.plan_recovery(&[(leg.leg, s.leg_positions(leg.leg))], &start, None, plan.target.as_ref()).unwrap();
+        let end = rec.legs[0].samples.last().unwrap().joints;
+        let err = (l.fk(&end).translation.vector - stance).norm();
+        if err > worst.1 {
+            worst = (k, err);
+        }
+    }
+    assert!(worst.1 < 1e-3, "the return planned from tick {} ends {:.4} m from stance", worst.0, worst.1);
 }

@@ -328,7 +328,7 @@ fn a_timed_plan_is_the_same_plan_and_counts_its_ik_work() {
     let first = (plan.legs[0].segments[0].duration / plan.time_delta).round() as usize;
     assert!(plan.legs[0].segments[1].retimed);
     assert!(profile.ik_solves > samples - 1, "{profile:?}");
-    assert!(profile.ik_solves < 2 * (samples - 1) - first, "{profile:?}");
+    assert!(profile.ik_solves - profile.ik_retries < 2 * (samples - 1) - first, "{profile:?}");
     assert!(profile.ik_iterations >= profile.ik_solves);
 }
 

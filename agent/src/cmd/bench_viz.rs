@@ -6,7 +6,7 @@
 //! repeats run interleaved, and each mode's cost against off. Build with --release.
 
 use crate::runtime::adapt::{target_from_detection, trajectory_from_plan};
-use crate::runtime::execute;
+use crate::runtime::run_trajectory;
 use crate::trial::{frame_viz, tick_viz};
 use crate::viz::{SinkSpec, Viz, VizMsg};
 use legi_core::{LegId, ManualClock, RobotIo};
@@ -113,7 +113,7 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize) -> anyhow::Res
     let trajectory = trajectory_from_plan(&plan);
     let mut ticks_ms = Vec::with_capacity(trajectory.rows.len());
     let mut last = Instant::now();
-    execute(&mut robot, &trajectory, &mut |_| None, &mut |r: &SimRobot, t| {
+    run_trajectory(&mut robot, &trajectory, &mut |_| None, &mut |r: &SimRobot, t| {
         if viz.is_on() {
             viz.send(VizMsg::Tick(Box::new(tick_viz(model, r, t))));
         }

@@ -20,17 +20,7 @@ pub fn target_from_detection(d: &Detection) -> ObstacleTarget {
     .with_standard_key_points()
 }
 
-/// One row per control tick; a leg whose samples end early holds its last pose. The first
-/// sample is the start pose the legs already hold, so it is skipped.
+/// The plan's samples as the executor's rows (see [`JointTrajectory::from_plan`]).
 pub fn trajectory_from_plan(plan: &Plan) -> JointTrajectory {
-    let len = plan.legs.iter().map(|l| l.samples.len()).max().unwrap_or(0);
-    let rows = (1..len)
-        .map(|k| {
-            plan.legs
-                .iter()
-                .filter_map(|l| l.samples.get(k).or_else(|| l.samples.last()).map(|s| s.joints))
-                .collect()
-        })
-        .collect();
-    JointTrajectory { dt: plan.time_delta, legs: plan.legs.iter().map(|l| l.leg).collect(), rows }
+    JointTrajectory::from_plan(plan)
 }

@@ -2,7 +2,7 @@
 //! overload monitoring -> back to stance. The robot is anything behind [`RobotIo`].
 
 use super::adapt::{target_from_detection, trajectory_from_plan};
-use super::executor::{execute, ExecOutcome, ExecReport, StopReason, TickRecord};
+use super::executor::{run_trajectory, ExecOutcome, ExecReport, StopReason, TickRecord};
 use legi_core::{Clock, DepthFrame, JointId, LegId, RobotError, RobotIo};
 use legi_kinematics::RobotModel;
 use legi_legipulation::{Behaviour, Overload, OverloadMonitor, Plan, PlanError, Planner, StartJoints};
@@ -150,7 +150,7 @@ impl<'m> Mission<'m> {
                 })
             };
             let mut observe = |r: &R, t: &TickRecord| hooks.tick(r, Phase::Push, t);
-            execute(robot, &trajectory, &mut check, &mut observe)?
+            run_trajectory(robot, &trajectory, &mut check, &mut observe)?
         };
 
         let mut outcome = match &push.outcome {
@@ -186,7 +186,7 @@ impl<'m> Mission<'m> {
         let recovery_traj = trajectory_from_plan(&recovery_plan);
         let recovery = {
             let mut observe = |r: &R, t: &TickRecord| hooks.tick(r, Phase::Recovery, t);
-            execute(robot, &recovery_traj, &mut |_| None, &mut observe)?
+            run_trajectory(robot, &recovery_traj, &mut |_| None, &mut observe)?
         };
         if let ExecOutcome::Stopped { reason: StopReason::MotorShutdown { leg, joint }, .. } = &recovery.outcome {
             if !matches!(outcome, MissionOutcome::MotorShutdown { .. }) {

@@ -4,5 +4,5 @@ pub mod adapt;
 pub mod executor;
 pub mod mission;
 
-pub use executor::{execute, ExecOutcome, ExecReport, JointTrajectory, Motion, Step, StopReason, TickRecord};
+pub use executor::{run_trajectory, ExecOutcome, ExecReport, JointTrajectory, Motion, Step, StopReason, TickRecord};
 pub use mission::{Mission, MissionHooks, MissionOutcome, MissionReport, NoHooks, Phase};
