@@ -17,8 +17,13 @@ fn python_has_client() -> bool {
 #[test]
 fn a_python_zenoh_client_validates_every_message_and_commands_the_robot() {
     if !python_has_client() {
-        eprintln!("SKIPPED: Python eclipse-zenoh / jsonschema not installed (pip install -r tests/python/requirements.txt; .ci/run does)");
-        return;
+        // A missing client fails the test unless skipping is asked for: a silent skip would
+        // hide a broken install on CI.
+        if std::env::var_os("LEGI_SKIP_PYTHON").is_some() {
+            eprintln!("SKIPPED: Python eclipse-zenoh / jsonschema not installed and LEGI_SKIP_PYTHON is set");
+            return;
+        }
+        panic!("Python eclipse-zenoh / jsonschema missing: pip install -r tests/python/requirements.txt (or set LEGI_SKIP_PYTHON=1)");
     }
     let port = free_port();
     let mut router = router(port);
