@@ -349,6 +349,7 @@ fn settle(robot: &mut SimRobot, seconds: f64) -> Result<(), legi_core::RobotErro
 }
 
 /// Runs one trial of `scenario` and judges it.
+#[allow(clippy::too_many_arguments)] // each is one independent input of the trial; a struct would only rename them
 pub fn run_trial(
     model: &RobotModel,
     scenario: Scenario,

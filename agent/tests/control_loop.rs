@@ -23,9 +23,7 @@ fn model() -> &'static RobotModel {
 
 fn rig(scenario: &str, mode: Mode, tweak: impl FnOnce(&mut AgentConfig)) -> Rig {
     let model = model();
-    let mut cfg = AgentConfig::default();
-    cfg.robot_id = "t1".into();
-    cfg.mode = mode;
+    let mut cfg = AgentConfig { robot_id: "t1".into(), mode, ..Default::default() };
     cfg.robot.realtime = false;
     tweak(&mut cfg);
     let mut sc = legi_sim::Scenario::builtin(scenario).unwrap();

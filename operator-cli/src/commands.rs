@@ -252,7 +252,7 @@ fn robots(client: &FleetClient, json: bool) -> ExitCode {
         println!("no robots alive (is an agent running, and connected to the same router as this CLI?)");
         return ExitCode::SUCCESS;
     }
-    println!("{:<16} {:<20} {:<11} {:<24} {}", "ROBOT", "STATE", "MODE", "LEASE", "PLAN");
+    println!("{:<16} {:<20} {:<11} {:<24} PLAN", "ROBOT", "STATE", "MODE", "LEASE");
     for r in &list {
         match &r.status {
             Some(s) => println!(

@@ -139,7 +139,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         modes.push(("connect".into(), vec![SinkSpec::Connect(url.clone())]));
     }
     // Interleaved, so a change in the machine's load hits every mode alike.
-    let mut per_mode: Vec<(Vec<f64>, Vec<f64>, Vec<f64>, u64, u64)> = vec![(vec![], vec![], vec![], 0, 0); modes.len()];
+    // Per mode: tick medians, tick p99s, frame medians (one per repeat), messages sent, dropped.
+    type Acc = (Vec<f64>, Vec<f64>, Vec<f64>, u64, u64);
+    let mut per_mode: Vec<Acc> = vec![(vec![], vec![], vec![], 0, 0); modes.len()];
     let mut ticks = 0;
     for _ in 0..args.repeats {
         for (i, (_, sinks)) in modes.iter().enumerate() {

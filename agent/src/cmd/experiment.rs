@@ -77,8 +77,8 @@ fn perturbed(mut s: Scenario, rng: &mut ChaCha8Rng, jitter_m: f64, jitter_rad: f
 fn summarise(name: &str, trials: &[TrialResult]) -> ScenarioSummary {
     let mut peak = [0.0f64; 5];
     for t in trials {
-        for j in 0..5 {
-            peak[j] = peak[j].max(t.peak_effort_ma[j]);
+        for (p, e) in peak.iter_mut().zip(t.peak_effort_ma) {
+            *p = p.max(e);
         }
     }
     let n = trials.len().max(1) as f64;

@@ -164,7 +164,8 @@ impl AgentConfig {
             }
         }
         let l = &self.legipulation;
-        if !(l.corridor_margin_m.is_finite() && l.corridor_margin_m >= 0.0) || !pos(l.replan_distance_m) || !pos(l.replan_yaw_deg) {
+        let margin_ok = l.corridor_margin_m.is_finite() && l.corridor_margin_m >= 0.0;
+        if !(margin_ok && pos(l.replan_distance_m) && pos(l.replan_yaw_deg)) {
             return bad("legipulation tolerances", format!("{l:?}"), "must be finite and positive");
         }
         if let Some(d) = self.robot.camera_decimation {
@@ -191,8 +192,7 @@ mod tests {
     #[test]
     fn unknown_keys_and_bad_values_are_refused() {
         assert!(toml::from_str::<AgentConfig>("robot_idd = \"x\"").is_err());
-        let mut c = AgentConfig::default();
-        c.robot_id = "a/b".into();
+        let c = AgentConfig { robot_id: "a/b".into(), ..Default::default() };
         assert!(c.validate().is_err());
         let mut c = AgentConfig::default();
         c.legipulation.overload_threshold_ma = Some(3600.0);
