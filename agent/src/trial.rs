@@ -135,7 +135,7 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
             return;
         }
         self.frame_seq += 1;
-        self.viz.send(VizMsg::Frame(Box::new(frame_viz(depth, detector, frame, self.frame_seq, self.viz.depth_image))));
+        self.viz.send(VizMsg::Frame(Box::new(frame_viz(depth, detector, frame, self.frame_seq, &self.viz.frames))));
     }
 
     fn plan(&mut self, robot: &SimRobot, plan: &Plan, plan_id: &str) {
@@ -246,14 +246,13 @@ fn depth_image_mm(cloud: &legi_core::PointCloud) -> Vec<u16> {
         .collect()
 }
 
-pub(crate) fn frame_viz(depth: &DepthFrame, detector: &Detector, frame: &Frame, seq: i64, with_depth: bool) -> FrameViz {
+pub(crate) fn frame_viz(depth: &DepthFrame, detector: &Detector, frame: &Frame, seq: i64, opts: &crate::viz::FrameOptions) -> FrameViz {
     let iso = depth.camera_pose.to_isometry();
-    // Every 4th valid point keeps the raw cloud readable and the log small.
     let raw = depth
         .cloud
         .points
         .iter()
-        .step_by(4)
+        .step_by(opts.raw_every.max(1))
         .filter(|p| legi_core::PointCloud::is_valid_point(p))
         .map(|p| {
             let q = iso * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
@@ -297,7 +296,7 @@ pub(crate) fn frame_viz(depth: &DepthFrame, detector: &Detector, frame: &Frame, 
         clusters,
         obstacle,
         no_target: frame.outcome.as_ref().err().map(|e| e.to_string()),
-        depth_mm: (with_depth && h > 1).then(|| (depth_image_mm(&depth.cloud), [w, h])),
+        depth_mm: (opts.depth_image && h > 1).then(|| (depth_image_mm(&depth.cloud), [w, h])),
     }
 }
 

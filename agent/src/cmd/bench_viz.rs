@@ -94,7 +94,7 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize) -> anyhow::Res
         let depth = robot.depth_frame()?;
         let frame = detector.detect(&depth.cloud, &depth.camera_pose, &clock);
         if viz.is_on() {
-            viz.send(VizMsg::Frame(Box::new(frame_viz(&depth, &detector, &frame, k as i64, viz.depth_image))));
+            viz.send(VizMsg::Frame(Box::new(frame_viz(&depth, &detector, &frame, k as i64, &viz.frames))));
         }
         frames_ms.push(t.elapsed().as_secs_f64() * 1e3);
         if detection.is_none() {

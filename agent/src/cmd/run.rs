@@ -55,6 +55,9 @@ pub struct Args {
     /// Also log each frame's depth image.
     #[arg(long)]
     rerun_depth: bool,
+    /// Log every n-th point of the raw cloud (1 = all of it).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1024))]
+    rerun_raw_every: u64,
     #[command(flatten)]
     zenoh: ZenohOptions,
 }
@@ -142,7 +145,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &format!("run-{}.rrd", cfg.robot_id),
         4096,
     )?;
-    viz.depth_image = args.rerun_depth;
+    viz.frames = crate::viz::FrameOptions { raw_every: args.rerun_raw_every as usize, depth_image: args.rerun_depth };
     let viz = Arc::new(Mutex::new(viz));
     let observer: Option<Box<dyn crate::service::LoopObserver<SimRobot>>> = if args.rerun.is_empty() {
         None
@@ -205,7 +208,7 @@ impl crate::service::LoopObserver<SimRobot> for VizObserver {
     fn frame(&mut self, _robot: &SimRobot, depth: &legi_core::DepthFrame, detector: &Detector, frame: &legi_perception::Frame) {
         self.frame += 1;
         if let Ok(v) = self.viz.lock() {
-            v.send(crate::viz::VizMsg::Frame(Box::new(crate::trial::frame_viz(depth, detector, frame, self.frame, v.depth_image))));
+            v.send(crate::viz::VizMsg::Frame(Box::new(crate::trial::frame_viz(depth, detector, frame, self.frame, &v.frames))));
         }
     }
 

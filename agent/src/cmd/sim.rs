@@ -46,6 +46,9 @@ pub struct Args {
     /// Also log each frame's depth image (16-bit mm, as the D435 streams it) under ROBOT/camera/depth.
     #[arg(long, conflicts_with = "no_rerun")]
     rerun_depth: bool,
+    /// Log every n-th point of the raw cloud (1 = all of it).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1024))]
+    rerun_raw_every: u64,
     /// Corridor margin on each side of the body, m.
     #[arg(long, default_value_t = 0.10)]
     corridor_margin: f64,
@@ -113,7 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let file_name = format!("sim-{}-seed{}.rrd", scenario.name, args.seed);
     let mut viz = Viz::open(&sinks, "robot1", &PathBuf::from("recordings"), &file_name, 4096)?;
-    viz.depth_image = args.rerun_depth;
+    viz.frames = crate::viz::FrameOptions { raw_every: args.rerun_raw_every as usize, depth_image: args.rerun_depth };
     let options = TrialOptions {
         seed: args.seed,
         supervised: args.mode == Mode::Supervised,

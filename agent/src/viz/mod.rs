@@ -11,7 +11,7 @@
 //! |---|---|---|
 //! | `ROBOT/camera` | Transform3D + Pinhole | per frame |
 //! | `ROBOT/camera/depth` | DepthImage (16-bit mm, meter = 1000), with `--rerun-depth` | per frame |
-//! | `ROBOT/perception/raw` | Points3D (decimated raw cloud) | per frame |
+//! | `ROBOT/perception/raw` | Points3D (every n-th raw point, `--rerun-raw-every`, default 4) | per frame |
 //! | `ROBOT/perception/voxels` | Points3D | per frame |
 //! | `ROBOT/perception/ground` | Points3D (ground-plane inliers) | per frame |
 //! | `ROBOT/perception/clusters` | Points3D, class id = cluster | per frame |
@@ -33,4 +33,4 @@ mod log;
 mod sink;
 
 pub use log::{FrameViz, ObstacleViz, PlanViz, SegmentViz, TickViz, VizMsg};
-pub use sink::{SinkSpec, Viz, VizStats};
+pub use sink::{FrameOptions, SinkSpec, Viz, VizStats};

@@ -74,14 +74,29 @@ pub struct Viz {
     worker: Option<JoinHandle<()>>,
     /// Files written, for the caller to report.
     pub files: Vec<PathBuf>,
-    /// Log each frame's depth image too (16-bit mm, as the D435 streams it).
+    /// What each camera frame's log holds.
+    pub frames: FrameOptions,
+}
+
+/// What each camera frame's log holds beyond the perception results.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameOptions {
+    /// Log every n-th point of the raw cloud (the full 640x480 cloud is 300k points a frame).
+    pub raw_every: usize,
+    /// Log the depth image too (16-bit mm, as the D435 streams it).
     pub depth_image: bool,
+}
+
+impl Default for FrameOptions {
+    fn default() -> Self {
+        Self { raw_every: 4, depth_image: false }
+    }
 }
 
 impl Viz {
     /// No sink: every `send` is a no-op.
     pub fn off() -> Self {
-        Self { tx: None, sent: Arc::default(), dropped: Arc::default(), worker: None, files: Vec::new(), depth_image: false }
+        Self { tx: None, sent: Arc::default(), dropped: Arc::default(), worker: None, files: Vec::new(), frames: FrameOptions::default() }
     }
 
     /// Opens every sink and starts the logging thread. `default_dir` is where `save` without a
@@ -141,7 +156,7 @@ impl Viz {
                 eprintln!("warning: rerun flush failed: {e}");
             }
         })?;
-        Ok(Self { tx: Some(tx), sent: Arc::default(), dropped: Arc::default(), worker: Some(worker), files, depth_image: false })
+        Ok(Self { tx: Some(tx), sent: Arc::default(), dropped: Arc::default(), worker: Some(worker), files, frames: FrameOptions::default() })
     }
 
     pub fn is_on(&self) -> bool {
