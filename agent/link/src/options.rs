@@ -122,13 +122,14 @@ mod tests {
     #[test]
     fn defaults_open_nothing_unasked() {
         let c = ZenohOptions::default().to_config(Role::Peer).unwrap();
-        let v: serde_json::Value = serde_json::from_str(&format!("{}", c)).unwrap_or_default();
-        // The rendered config is JSON in zenoh 1.x; if it is not, the insert calls above
-        // still succeeded, which is what this test is about.
-        if v.is_object() {
-            assert_eq!(v["scouting"]["multicast"]["enabled"], false);
-            assert_eq!(v["listen"]["endpoints"], serde_json::json!(["tcp/127.0.0.1:0"]));
-        }
+        assert_eq!(c.get_json("mode").unwrap(), "\"peer\"");
+        assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
+        assert_eq!(c.get_json("listen/endpoints").unwrap().replace(' ', ""), "[\"tcp/127.0.0.1:0\"]");
+        let r = ZenohOptions::default().to_config(Role::Router).unwrap();
+        assert_eq!(r.get_json("mode").unwrap(), "\"router\"");
+        assert_eq!(r.get_json("listen/endpoints").unwrap().replace(' ', ""), "[]", "a router listens only where told");
+        let m = ZenohOptions { multicast_scouting: true, ..Default::default() }.to_config(Role::Peer).unwrap();
+        assert_eq!(m.get_json("scouting/multicast/enabled").unwrap(), "true");
     }
 
     #[test]
@@ -139,6 +140,26 @@ mod tests {
         }
         let o = ZenohOptions::loopback(Some(7001), &[7002]);
         assert!(o.to_config(Role::Router).is_ok());
+    }
+
+    #[test]
+    fn a_zenoh_config_file_passes_through_and_flags_add_to_it() {
+        let path = std::env::temp_dir().join(format!("legi-zenoh-{}.json5", std::process::id()));
+        std::fs::write(
+            &path,
+            "{ mode: 'client', connect: { endpoints: ['tcp/127.0.0.1:7999'] },\n  // a comment, as JSON5 allows\n  scouting: { multicast: { enabled: false } } }",
+        )
+        .unwrap();
+        let o = ZenohOptions { zenoh_config: Some(path.clone()), listen: vec!["tcp/127.0.0.1:7998".into()], ..Default::default() };
+        let c = o.to_config(Role::Peer).unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"client\"", "the file's mode is kept");
+        assert!(c.get_json("connect/endpoints").unwrap().contains("7999"));
+        assert!(c.get_json("listen/endpoints").unwrap().contains("7998"), "--listen adds to the file");
+        // A router is a router whatever the file says.
+        assert_eq!(o.to_config(Role::Router).unwrap().get_json("mode").unwrap(), "\"router\"");
+        std::fs::write(&path, "{ mode: ").unwrap();
+        assert!(matches!(o.to_config(Role::Peer), Err(OptionsError::ConfigFile { .. })));
+        let _ = std::fs::remove_file(&path);
     }
 
     #[test]
