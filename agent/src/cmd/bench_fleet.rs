@@ -294,12 +294,14 @@ fn approvals(observer: &FleetClient, port: u16, args: &Args) -> anyhow::Result<(
     observer.command(&id, Command::LeaseTake { force: false })?;
     let mut to_command = Vec::new();
     let mut round_trip = Vec::new();
-    for _ in 0..args.approvals {
+    let mut approved = std::collections::BTreeSet::new();
+    while to_command.len() < args.approvals {
         let deadline = Instant::now() + Duration::from_secs(30);
         let plan_id = loop {
             let s = observer.status(&id)?;
+            // A status read just after the last abort can still show the plan approved then.
             if s.state == State::AwaitingApproval {
-                if let Some(p) = s.pending_plan {
+                if let Some(p) = s.pending_plan.filter(|p| !approved.contains(p)) {
                     break p;
                 }
             }
@@ -309,7 +311,13 @@ fn approvals(observer: &FleetClient, port: u16, args: &Args) -> anyhow::Result<(
         };
         let sent = wall_time_ns();
         let t = Instant::now();
-        observer.command(&id, Command::Approve { plan_id: plan_id.clone() })?;
+        approved.insert(plan_id.clone());
+        match observer.command(&id, Command::Approve { plan_id: plan_id.clone() }) {
+            Ok(_) => {}
+            // Expired or superseded between the status read and the approval: try the next.
+            Err(legi_link::ClientError::Refused { .. }) => continue,
+            Err(e) => return Err(e.into()),
+        }
         round_trip.push(t.elapsed().as_secs_f64() * 1e3);
         let deadline = Instant::now() + Duration::from_secs(5);
         let first = loop {

@@ -98,7 +98,18 @@ impl Link {
         let publisher = std::thread::Builder::new()
             .name("zenoh-publish".into())
             .spawn(move || {
-                for msg in out_rx {
+                for mut msg in out_rx {
+                    // The header says when the message was published: stamp it here, after the
+                    // queue, right before the put.
+                    let now = legi_link::wall_time_ns();
+                    match &mut msg {
+                        Outgoing::Status(m) => m.header.wall_time_ns = now,
+                        Outgoing::Detection(m) => m.header.wall_time_ns = now,
+                        Outgoing::Plan(m) => m.header.wall_time_ns = now,
+                        Outgoing::Efforts(m) => m.header.wall_time_ns = now,
+                        Outgoing::Event(m) => m.header.wall_time_ns = now,
+                        Outgoing::CurrentPlan(_) => {}
+                    }
                     let (publisher, bytes) = match &msg {
                         Outgoing::Status(s) => {
                             let b = serde_json::to_vec(s).unwrap_or_default();
