@@ -105,7 +105,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             totals.push(frame.times_us.total / 1e3);
         }
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        println!("{name}: total {:.3} ms (median of {runs}, {})", median(totals), if wall { "wall" } else { "thread CPU" });
+        let min = totals.iter().copied().fold(f64::INFINITY, f64::min);
+        println!("{name}: total {:.3} ms (median of {runs}, min {min:.3}, {})", median(totals), if wall { "wall" } else { "thread CPU" });
         for (n, s) in StageTimes::NAMES.iter().zip(stages) {
             println!("  {n:<18} {:.3}", median(s));
         }

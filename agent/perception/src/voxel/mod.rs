@@ -1,35 +1,37 @@
 //! Voxel-grid downsampling: one point per occupied cell, the centroid of its points, with cells
 //! aligned to multiples of the leaf as PCL's VoxelGrid aligns them (so counts compare).
 //!
-//! PCL sorts (cell, point) pairs; here a dense cell table over the points' bounds maps each cell
-//! to its accumulator in one pass, and only the cells touched are reset afterwards, so a frame
-//! costs one read of the points and no allocation once the buffers have grown.
+//! PCL sorts (cell, point) pairs; here a cell table over the crop box (dense, or hashed when the
+//! box is wide; see `slots`) maps each cell to its accumulator in one pass, fused with the
+//! transform and crop, so a frame costs one read of the points and no allocation once the
+//! buffers have grown. On x86-64 that pass runs as AVX2 code when the CPU has it.
 
 /// Above this many cells the dense table would cost more memory than it saves time; the grid
 /// then sorts packed cell keys instead (same result, slower).
 const MAX_DENSE_CELLS: usize = 1 << 19;
-/// Up to this many cells (u32 cell numbers), a hash table replaces the dense one: a wide box
-/// (e.g. an unlimited lateral axis) is mostly empty, and a dense table of megabytes misses the
-/// cache on every lookup.
+/// Up to this many cells (u32 cell numbers, one value kept as the reject marker) the hash table
+/// replaces the dense one.
 const MAX_HASHED_CELLS: u64 = u32::MAX as u64 - 1;
-const EMPTY: u32 = u32::MAX;
+
+mod slots;
+
+use slots::{Dense, Hashed, SlotTable};
 
 /// Reusable buffers for voxelisation.
 #[derive(Debug, Default)]
 pub struct VoxelGrid {
-    /// Dense cell -> accumulator slot; `u32::MAX` when empty. Kept all-empty between frames.
-    slots: Vec<u32>,
+    /// Cell -> accumulator slot when the box has at most `MAX_DENSE_CELLS` cells.
+    dense: Dense,
+    /// The same for wider boxes (e.g. an unlimited lateral axis), which are mostly empty: a
+    /// dense table of megabytes would miss the cache on every lookup.
+    hash: Hashed,
+    hashed: bool,
     /// Per occupied cell: sum of x, y, z and the count.
     sums: Vec<[f32; 4]>,
-    /// Dense cells touched this frame, to reset them.
+    /// Per slot, its cell number (to reset the dense table).
     touched: Vec<u32>,
     /// Fallback for huge extents: (packed cell key, point index).
     keyed: Vec<(u64, u32)>,
-    /// Open-addressing table (cell number -> slot) when the box is too large for `slots`;
-    /// `touched` then holds table positions.
-    hashed: bool,
-    keys: Vec<u32>,
-    values: Vec<u32>,
     /// Grid set up by `begin`: lowest cell, cells per axis, 1 / leaf.
     lo: [i64; 3],
     dims: [usize; 3],
@@ -78,13 +80,6 @@ fn to_cell(v: f32, max: f32) -> u32 {
     unsafe { f.to_int_unchecked::<i32>() as u32 }
 }
 
-/// Fibonacci hashing: the high bits of the product, for a table of `mask + 1` (a power of two).
-#[inline]
-fn bucket(c: u32, mask: usize) -> usize {
-    let bits = (mask + 1).trailing_zeros();
-    ((u64::from(c.wrapping_mul(0x9E37_79B1)) << bits) >> 32) as usize & mask
-}
-
 impl VoxelGrid {
     pub fn new() -> Self {
         Self::default()
@@ -128,12 +123,9 @@ impl VoxelGrid {
         }
         self.hashed = cells > MAX_DENSE_CELLS as u64;
         if self.hashed {
-            if self.keys.is_empty() {
-                self.keys = vec![EMPTY; 1 << 16];
-                self.values = vec![0; 1 << 16];
-            }
-        } else if self.slots.len() < cells as usize {
-            self.slots.resize(cells as usize, EMPTY);
+            self.hash.ensure();
+        } else {
+            self.dense.ensure(cells as usize);
         }
         self.lo = lo;
         self.dims = dims.map(|d| d as usize);
@@ -146,134 +138,55 @@ impl VoxelGrid {
     /// Returns (kept, invalid) where invalid counts NaN, inf, (0, 0, 0) and points beyond
     /// `max_abs`.
     ///
-    /// Works in chunks: a branch-free, vectorisable loop computes each point's cell (or a
-    /// reject marker), then a short scalar loop adds the kept points to their cells. Cells are
-    /// `trunc((v - lo * leaf) / leaf)`, the same leaf-aligned cells as `floor(v / leaf) - lo`
+    /// Cells are `trunc((v - lo * leaf) / leaf)`, the same leaf-aligned cells as `floor(v / leaf) - lo`
     /// except for rounding within a few ulps of a cell boundary.
     pub fn crop_accumulate(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
-        const CHUNK: usize = 128;
-        const REJECT: u32 = u32::MAX;
-        let [nx, ny, nz] = self.dims;
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { self.crop_accumulate_avx2(points, r, t, lim, max_abs) };
+        }
+        self.crop_accumulate_any(points, r, t, lim, max_abs)
+    }
+
+    /// The same loop compiled with AVX2 enabled: twice SSE2's lanes. The arithmetic is the
+    /// same IEEE operations in the same order (Rust never fuses a multiply and an add), so the
+    /// result is bit for bit the baseline one.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn crop_accumulate_avx2(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+        self.crop_accumulate_any(points, r, t, lim, max_abs)
+    }
+
+    #[inline(always)]
+    fn crop_accumulate_any(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+        let [nx, ny, _] = self.dims;
         if nx == 0 {
             return (0, points.len());
         }
-        let inv = self.inv;
-        let leaf = 1.0 / f64::from(inv);
-        let origin = [0, 1, 2].map(|a| (self.lo[a] as f64 * leaf) as f32);
-        let maxf = [nx, ny, nz].map(|n| (n - 1) as f32);
-        let (nxu, nyu) = (nx as u32, ny as u32);
-        let [lx, ly, lz] = lim;
-        let (mut kept, mut invalid) = (0usize, 0usize);
-        let mut cells = [REJECT; CHUNK];
-        // Structure of arrays per chunk: the compiler vectorises the per-point arithmetic
-        // without shuffles; on the interleaved [x, y, z] input it did not, at ~2x the cost.
-        let (mut xs, mut ys, mut zs) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
-        for chunk in points.chunks(CHUNK) {
-            let n = chunk.len();
-            for (i, p) in chunk.iter().enumerate() {
-                xs[i] = p[0];
-                ys[i] = p[1];
-                zs[i] = p[2];
-            }
-            let mut bad = 0u32;
-            // Whole chunk, so the loop has a fixed trip count; lanes past `n` hold stale values,
-            // are masked out of `bad` and never read below.
-            for i in 0..CHUNK {
-                let (x, y, z) = (xs[i], ys[i], zs[i]);
-                let qx = r[0][0] * x + r[0][1] * y + r[0][2] * z + t[0];
-                let qy = r[1][0] * x + r[1][1] * y + r[1][2] * z + t[1];
-                let qz = r[2][0] * x + r[2][1] * y + r[2][2] * z + t[2];
-                // NaN and inf fail every comparison (inf * 0 gives NaN).
-                let zero = (x == 0.0) & (y == 0.0) & (z == 0.0);
-                let small = (qx.abs() <= max_abs) & (qy.abs() <= max_abs) & (qz.abs() <= max_abs);
-                let inside = (qx >= lx[0]) & (qx <= lx[1]) & (qy >= ly[0]) & (qy <= ly[1]) & (qz >= lz[0]) & (qz <= lz[1]) & !zero;
-                bad += u32::from(zero | !small) & u32::from(i < n);
-                let ix = to_cell((qx - origin[0]) * inv, maxf[0]);
-                let iy = to_cell((qy - origin[1]) * inv, maxf[1]);
-                let iz = to_cell((qz - origin[2]) * inv, maxf[2]);
-                cells[i] = if inside { (iz * nyu + iy) * nxu + ix } else { REJECT };
-                xs[i] = qx;
-                ys[i] = qy;
-                zs[i] = qz;
-            }
-            invalid += bad as usize;
-            for i in 0..n {
-                let c = cells[i];
-                if c == REJECT {
-                    continue;
-                }
-                kept += 1;
-                self.accumulate(c, [xs[i], ys[i], zs[i]]);
-            }
-        }
-        (kept, invalid)
-    }
-
-    #[inline]
-    fn accumulate(&mut self, c: u32, q: [f32; 3]) {
-        let slot = if self.hashed {
-            let mask = self.keys.len() - 1;
-            let mut h = bucket(c, mask);
-            loop {
-                let k = self.keys[h];
-                if k == c {
-                    break self.values[h];
-                }
-                if k == EMPTY {
-                    self.keys[h] = c;
-                    self.values[h] = self.sums.len() as u32;
-                    self.touched.push(h as u32);
-                    self.sums.push([q[0], q[1], q[2], 1.0]);
-                    if self.sums.len() * 2 > self.keys.len() {
-                        self.grow();
-                    }
-                    return;
-                }
-                h = (h + 1) & mask;
-            }
-        } else {
-            let slot = self.slots[c as usize];
-            if slot == EMPTY {
-                self.slots[c as usize] = self.sums.len() as u32;
-                self.touched.push(c);
-                self.sums.push([q[0], q[1], q[2], 1.0]);
-                return;
-            }
-            slot
+        let leaf = 1.0 / f64::from(self.inv);
+        let geometry = Geometry {
+            origin: [0, 1, 2].map(|a| (self.lo[a] as f64 * leaf) as f32),
+            inv: self.inv,
+            max: self.dims.map(|n| (n - 1) as f32),
+            nx: nx as u32,
+            ny: ny as u32,
         };
-        let s = &mut self.sums[slot as usize];
-        s[0] += q[0];
-        s[1] += q[1];
-        s[2] += q[2];
-        s[3] += 1.0;
-    }
-
-    /// Doubles the hash table, keeping it at most half full.
-    fn grow(&mut self) {
-        let old: Vec<(u32, u32)> = self.touched.iter().map(|&h| (self.keys[h as usize], self.values[h as usize])).collect();
-        let n = self.keys.len() * 2;
-        self.keys.clear();
-        self.keys.resize(n, EMPTY);
-        self.values.resize(n, 0);
-        self.touched.clear();
-        let mask = n - 1;
-        for (k, v) in old {
-            let mut h = bucket(k, mask);
-            while self.keys[h] != EMPTY {
-                h = (h + 1) & mask;
-            }
-            self.keys[h] = k;
-            self.values[h] = v;
-            self.touched.push(h as u32);
+        let (sums, touched) = (&mut self.sums, &mut self.touched);
+        if self.hashed {
+            crop_into(&mut self.hash, sums, touched, &geometry, points, r, t, lim, max_abs)
+        } else {
+            crop_into(&mut self.dense, sums, touched, &geometry, points, r, t, lim, max_abs)
         }
     }
 
     /// Writes the centroids of the cells filled since `begin` and resets the table.
     pub fn finish(&mut self, out: &mut Vec<[f32; 3]>) {
         out.clear();
-        let table = if self.hashed { &mut self.keys } else { &mut self.slots };
-        for &c in &self.touched {
-            table[c as usize] = EMPTY;
+        if self.hashed {
+            self.hash.reset(&self.touched);
+        } else {
+            self.dense.reset(&self.touched);
         }
         self.touched.clear();
         out.extend(self.sums.iter().map(|s| [s[0] / s[3], s[1] / s[3], s[2] / s[3]]));
@@ -303,6 +216,130 @@ impl VoxelGrid {
             out.push([s[0] / s[3], s[1] / s[3], s[2] / s[3]]);
         }
     }
+}
+
+const CHUNK: usize = 128;
+const REJECT: u32 = u32::MAX;
+
+/// The cell numbering set up by `begin`: cell `(ix, iy, iz)` is `(iz * ny + iy) * nx + ix`.
+struct Geometry {
+    /// Corner of cell (0, 0, 0).
+    origin: [f32; 3],
+    inv: f32,
+    /// Highest cell index per axis, as f32.
+    max: [f32; 3],
+    nx: u32,
+    ny: u32,
+}
+
+/// The loop of [`VoxelGrid::crop_accumulate`] for one kind of slot table.
+///
+/// Works in chunks: a branch-free, vectorisable loop computes each point's cell (or a reject
+/// marker), then a short scalar loop adds the kept points to their cells' sums. `sums` and
+/// `touched` are indexed by slot and grown ahead of each chunk, so the scalar loop neither
+/// pushes nor calls: otherwise the compiler reloads every vector's length and pointer per point.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn crop_into<T: SlotTable>(
+    table: &mut T,
+    sums: &mut Vec<[f32; 4]>,
+    touched: &mut Vec<u32>,
+    g: &Geometry,
+    points: &[[f32; 3]],
+    r: [[f32; 3]; 3],
+    t: [f32; 3],
+    lim: [[f32; 2]; 3],
+    max_abs: f32,
+) -> (usize, usize) {
+    let [lx, ly, lz] = lim;
+    let (mut kept, mut invalid) = (0usize, 0usize);
+    let mut used = sums.len();
+    let mut cells = [REJECT; CHUNK];
+    // Structure of arrays per chunk: the compiler vectorises the per-point arithmetic (and the
+    // de-interleaving copy); on the interleaved [x, y, z] input it did not, at ~2x the cost.
+    let (mut xs, mut ys, mut zs) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
+    for chunk in points.chunks(CHUNK) {
+        let n = chunk.len();
+        for (i, p) in chunk.iter().enumerate() {
+            xs[i] = p[0];
+            ys[i] = p[1];
+            zs[i] = p[2];
+        }
+        // The last chunk's spare lanes become (0, 0, 0): rejected, and counted as invalid
+        // below, which is cheaper than masking every lane of every chunk.
+        let padding = CHUNK - n;
+        xs[n..].fill(0.0);
+        ys[n..].fill(0.0);
+        zs[n..].fill(0.0);
+        let mut bad = 0u32;
+        for i in 0..CHUNK {
+            let (x, y, z) = (xs[i], ys[i], zs[i]);
+            let qx = r[0][0] * x + r[0][1] * y + r[0][2] * z + t[0];
+            let qy = r[1][0] * x + r[1][1] * y + r[1][2] * z + t[1];
+            let qz = r[2][0] * x + r[2][1] * y + r[2][2] * z + t[2];
+            // NaN and inf fail every comparison (inf * 0 gives NaN).
+            let zero = (x == 0.0) & (y == 0.0) & (z == 0.0);
+            let small = (qx.abs() <= max_abs) & (qy.abs() <= max_abs) & (qz.abs() <= max_abs);
+            let inside = (qx >= lx[0]) & (qx <= lx[1]) & (qy >= ly[0]) & (qy <= ly[1]) & (qz >= lz[0]) & (qz <= lz[1]) & !zero;
+            bad += u32::from(zero | !small);
+            let ix = to_cell((qx - g.origin[0]) * g.inv, g.max[0]);
+            let iy = to_cell((qy - g.origin[1]) * g.inv, g.max[1]);
+            let iz = to_cell((qz - g.origin[2]) * g.inv, g.max[2]);
+            cells[i] = if inside { (iz * g.ny + iy) * g.nx + ix } else { REJECT };
+            xs[i] = qx;
+            ys[i] = qy;
+            zs[i] = qz;
+        }
+        invalid += bad as usize - padding;
+        if sums.len() < used + CHUNK {
+            sums.resize(used + CHUNK, [0.0; 4]);
+            touched.resize(used + CHUNK, 0);
+        }
+        table.reserve(CHUNK);
+        let (k, u) = add_chunk(table, sums, touched, used, &cells[..n], &xs, &ys, &zs);
+        kept += k;
+        used = u;
+    }
+    sums.truncate(used);
+    touched.truncate(used);
+    (kept, invalid)
+}
+
+/// Adds one chunk's kept points to their cells; slots from `used` on are new. Returns the
+/// points kept and the new `used`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn add_chunk<T: SlotTable>(
+    table: &mut T,
+    sums: &mut [[f32; 4]],
+    touched: &mut [u32],
+    mut used: usize,
+    cells: &[u32],
+    xs: &[f32; CHUNK],
+    ys: &[f32; CHUNK],
+    zs: &[f32; CHUNK],
+) -> (usize, usize) {
+    let mut kept = 0;
+    for i in 0..cells.len().min(CHUNK) {
+        let c = cells[i];
+        if c == REJECT {
+            continue;
+        }
+        kept += 1;
+        let slot = table.slot(c, used as u32) as usize;
+        if slot == used {
+            sums[slot] = [xs[i], ys[i], zs[i], 1.0];
+            touched[slot] = c;
+            used += 1;
+        } else {
+            let s = &mut sums[slot];
+            s[0] += xs[i];
+            s[1] += ys[i];
+            s[2] += zs[i];
+            s[3] += 1.0;
+        }
+    }
+    (kept, used)
 }
 
 #[cfg(test)]
@@ -399,5 +436,47 @@ mod tests {
         let mut out = vec![[1.0; 3]];
         g.downsample(&[], &Bounds::EMPTY, 0.01, &mut out);
         assert!(out.is_empty());
+    }
+
+    #[test]
+    fn dispatched_and_baseline_first_pass_agree_bit_for_bit() {
+        // Valid, NaN, inf, (0, 0, 0) and far points, in a rotated frame, through both tables;
+        // 1,000 points is not a multiple of the chunk, so the padded tail is exercised too.
+        let frac = |v: f64| (v - v.floor()) as f32;
+        let pts: Vec<[f32; 3]> = (0..1_000)
+            .map(|i| match i % 50 {
+                0 => [f32::NAN, 0.1, 0.2],
+                1 => [0.0, 0.0, 0.0],
+                2 => [f32::INFINITY, 0.0, 1.0],
+                3 => [5e3, 0.0, 0.0],
+                _ => {
+                    let f = f64::from(i);
+                    [frac(f * 0.618_034) - 0.5, frac(f * 0.414_214) - 0.5, frac(f * 0.732_051) * 1.5]
+                }
+            })
+            .collect();
+        let (c, s) = (0.8f32, 0.6f32);
+        let r = [[0.0, -s, c], [-1.0, 0.0, 0.0], [0.0, -c, -s]];
+        let t = [0.1, 0.0, 0.3];
+        for (lim, hashed) in [([[0.2, 0.9], [-0.4, 0.4], [-0.3, 0.1]], false), ([[0.0, 1.5], [-2.0, 2.0], [-2.0, 2.0]], true)] {
+            let bounds = Bounds { min: lim.map(|l| l[0]), max: lim.map(|l| l[1]) };
+            let run = |dispatch: bool| {
+                let mut g = VoxelGrid::new();
+                assert!(g.begin(&bounds, 0.01));
+                let counts = if dispatch {
+                    g.crop_accumulate(&pts, r, t, lim, 1e3)
+                } else {
+                    g.crop_accumulate_any(&pts, r, t, lim, 1e3)
+                };
+                let mut out = Vec::new();
+                g.finish(&mut out);
+                (counts, g.hashed, out.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u32>>())
+            };
+            let (a, b) = (run(true), run(false));
+            assert_eq!(a, b);
+            assert_eq!(a.1, hashed);
+            assert_eq!(a.0 .1, 4 * 20, "NaN, inf, zero and far points are invalid");
+            assert!(a.0 .0 > 100 && a.2.len() > 300, "{:?} kept, {} centroid values", a.0, a.2.len());
+        }
     }
 }

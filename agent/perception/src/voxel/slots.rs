@@ -1,0 +1,187 @@
+//! Cell number -> accumulator slot for the voxel grid: a dense table when the crop box has few
+//! enough cells, open addressing when it is wide and mostly empty. Slots are numbered in the
+//! order cells are first seen, so the centroids come out in that order whichever table is used.
+
+const EMPTY: u32 = u32::MAX;
+
+/// Where a cell's accumulator is. Generic, so the first pass's per-point loop is compiled once
+/// per table kind with no per-point "which table" test.
+pub(super) trait SlotTable {
+    /// Makes room for `extra` more cells, so `slot` never reallocates: with no call in the
+    /// per-point loop the compiler keeps the table's pointer and size in registers.
+    fn reserve(&mut self, extra: usize);
+
+    /// The slot of cell `c`; a cell not seen since the last reset gets `next`. At most
+    /// `extra` (of the last `reserve`) new cells.
+    fn slot(&mut self, c: u32, next: u32) -> u32;
+
+    /// Forgets every cell; `cells` are those seen since the last reset, by slot.
+    fn reset(&mut self, cells: &[u32]);
+}
+
+#[derive(Debug, Default)]
+pub(super) struct Dense {
+    /// Kept all-empty between frames by resetting only the cells a frame saw.
+    slots: Vec<u32>,
+}
+
+impl Dense {
+    pub(super) fn ensure(&mut self, cells: usize) {
+        if self.slots.len() < cells {
+            self.slots.resize(cells, EMPTY);
+        }
+    }
+}
+
+impl SlotTable for Dense {
+    /// Every cell of the box already has an entry.
+    fn reserve(&mut self, _extra: usize) {}
+
+    #[inline(always)]
+    fn slot(&mut self, c: u32, next: u32) -> u32 {
+        let s = &mut self.slots[c as usize];
+        if *s == EMPTY {
+            *s = next;
+        }
+        *s
+    }
+
+    fn reset(&mut self, cells: &[u32]) {
+        for &c in cells {
+            self.slots[c as usize] = EMPTY;
+        }
+    }
+}
+
+/// Open addressing with linear probing, at most half full. An entry belongs to the current
+/// frame only if its stamp is the current one, so a reset is one increment instead of a pass
+/// over the table.
+#[derive(Debug, Default)]
+pub(super) struct Hashed {
+    /// (cell, stamp, slot); a power-of-two length.
+    entries: Vec<[u32; 3]>,
+    /// log2 of `entries.len()`.
+    bits: u32,
+    stamp: u32,
+    len: usize,
+}
+
+/// Fibonacci hashing: the high `bits` bits of the 32-bit product.
+#[inline(always)]
+fn bucket(c: u32, bits: u32) -> usize {
+    ((u64::from(c.wrapping_mul(0x9E37_79B1)) << bits) >> 32) as usize
+}
+
+impl Hashed {
+    pub(super) fn ensure(&mut self) {
+        if self.entries.is_empty() {
+            self.bits = 16;
+            self.entries = vec![[0, 0, 0]; 1 << self.bits];
+            self.stamp = 1;
+            self.len = 0;
+        }
+    }
+
+    fn insert(&mut self, c: u32, slot: u32) {
+        let mask = self.entries.len() - 1;
+        let mut h = bucket(c, self.bits);
+        while self.entries[h][1] == self.stamp {
+            h = (h + 1) & mask;
+        }
+        self.entries[h] = [c, self.stamp, slot];
+    }
+
+    /// Doubles the table, keeping this frame's entries.
+    #[cold]
+    fn grow(&mut self) {
+        let stamp = self.stamp;
+        let live: Vec<[u32; 3]> = self.entries.iter().copied().filter(|e| e[1] == stamp).collect();
+        self.bits += 1;
+        self.entries.clear();
+        self.entries.resize(1 << self.bits, [0, 0, 0]);
+        for e in live {
+            self.insert(e[0], e[2]);
+        }
+    }
+}
+
+impl SlotTable for Hashed {
+    fn reserve(&mut self, extra: usize) {
+        while (self.len + extra) * 2 > self.entries.len() {
+            self.grow();
+        }
+    }
+
+    #[inline(always)]
+    fn slot(&mut self, c: u32, next: u32) -> u32 {
+        let mask = self.entries.len() - 1;
+        let mut h = bucket(c, self.bits);
+        loop {
+            let [k, s, v] = self.entries[h];
+            if s != self.stamp {
+                break;
+            }
+            if k == c {
+                return v;
+            }
+            h = (h + 1) & mask;
+        }
+        self.entries[h] = [c, self.stamp, next];
+        self.len += 1;
+        next
+    }
+
+    fn reset(&mut self, _cells: &[u32]) {
+        self.len = 0;
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            // Wrapped after 2^32 frames: stamp 0 is what empty entries hold.
+            self.entries.fill([0, 0, 0]);
+            self.stamp = 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_tables_number_cells_in_first_seen_order_and_reset() {
+        // 200,003 is prime, so these 100,000 cells are distinct; enough to grow the hash table.
+        let cells: Vec<u32> = (0..100_000u32).map(|i| (i * 7919) % 200_003).collect();
+        let mut dense = Dense::default();
+        dense.ensure(200_003);
+        let mut hashed = Hashed::default();
+        hashed.ensure();
+        for frame in 0..3 {
+            let mut seen = Vec::new();
+            // A different subset per frame, each cell twice.
+            let subset = &cells[frame * 10_000..];
+            hashed.reserve(subset.len());
+            for &c in subset.iter().chain(subset) {
+                let next = seen.len() as u32;
+                let d = dense.slot(c, next);
+                let h = hashed.slot(c, next);
+                assert_eq!(d, h, "cell {c}");
+                if d == next {
+                    seen.push(c);
+                }
+            }
+            assert_eq!(seen.len(), subset.len());
+            dense.reset(&seen);
+            hashed.reset(&seen);
+        }
+    }
+
+    #[test]
+    fn hash_stamp_wrap_clears_the_table() {
+        let mut hashed = Hashed::default();
+        hashed.ensure();
+        assert_eq!(hashed.slot(5, 0), 0);
+        hashed.stamp = u32::MAX;
+        hashed.reset(&[]);
+        assert_eq!(hashed.stamp, 1);
+        assert_eq!(hashed.slot(5, 7), 7, "an entry of an old frame is gone");
+    }
+}
