@@ -117,6 +117,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         det.voxel_centroids().iter().flatten().for_each(|v| h.add(u64::from(v.to_bits())));
         det.ground_mask().iter().for_each(|&g| h.add(u64::from(g)));
         det.cluster_labels().iter().for_each(|&l| h.add(l as u64));
+        (0..frame.clusters.len()).flat_map(|k| det.cluster_members(k)).for_each(|&m| h.add(u64::from(m)));
         println!("  intermediates hash {:016x}", h.0);
         if let Some(dir) = &dump {
             let mut f = frame.clone();

@@ -15,6 +15,46 @@ pub struct Clusterer {
     /// `members[spans[k].0 .. spans[k].1]`.
     pub members: Vec<u32>,
     pub spans: Vec<(u32, u32)>,
+    /// Per occupied grid cell, its points not labelled yet.
+    unseen: Vec<u32>,
+}
+
+const UNSEEN: i32 = i32::MIN;
+
+/// One step of the flood fill: labelling the unseen neighbours of `p` in a grid cell.
+struct Flood<'a> {
+    points: &'a [[f32; 3]],
+    grid: &'a GridIndex,
+    labels: &'a mut [i32],
+    /// The queue: `members[..tail]`; one spare slot past the last point.
+    members: &'a mut [u32],
+    tail: usize,
+    unseen: &'a mut [u32],
+    label: i32,
+    p: [f32; 3],
+    tol2: f32,
+}
+
+impl Flood<'_> {
+    #[inline(always)]
+    fn visit(&mut self, c: u32) {
+        let mut left = self.unseen[c as usize];
+        if left == 0 {
+            return;
+        }
+        // Without branches: whether a point joins is data-dependent and unpredictable, and
+        // mispredictions cost more than the few instructions saved.
+        for &j in self.grid.cell_points(c) {
+            let ju = j as usize;
+            let l = self.labels[ju];
+            let hit = (l == UNSEEN) & (dist2(&self.points[ju], &self.p) <= self.tol2);
+            self.labels[ju] = if hit { self.label } else { l };
+            self.members[self.tail] = j;
+            self.tail += usize::from(hit);
+            left -= u32::from(hit);
+        }
+        self.unseen[c as usize] = left;
+    }
 }
 
 impl Clusterer {
@@ -26,44 +66,59 @@ impl Clusterer {
     /// fewer than `min_points` become [`NOISE`]; all others are kept, however large (the
     /// caller decides what is too large to move).
     pub fn extract(&mut self, points: &[[f32; 3]], grid: &GridIndex, tolerance: f32, min_points: usize) {
-        const UNSEEN: i32 = i32::MIN;
         self.labels.clear();
         self.labels.resize(points.len(), UNSEEN);
         self.members.clear();
+        self.members.resize(points.len() + 1, 0);
         self.spans.clear();
+        // Per occupied cell, its points not yet labelled: a cell the flood has emptied is
+        // skipped without looking at its points. That visits the same points in the same order
+        // minus ones already labelled, so the result is that of the plain flood fill.
+        self.unseen.clear();
+        self.unseen.extend((0..grid.cells() as u32).map(|c| grid.cell_points(c).len() as u32));
         let tol2 = tolerance * tolerance;
+        let mut tail = 0;
         for seed in 0..points.len() {
             if self.labels[seed] != UNSEEN {
                 continue;
             }
             let label = self.spans.len() as i32;
-            let start = self.members.len();
+            let start = tail;
             self.labels[seed] = label;
-            self.members.push(seed as u32);
+            self.members[tail] = seed as u32;
+            tail += 1;
+            if let Some(u) = self.unseen.get_mut(grid.cell_of(seed as u32) as usize) {
+                *u -= 1;
+            }
             // The member list doubles as the flood-fill queue.
             let mut head = start;
-            while head < self.members.len() {
-                let p = points[self.members[head] as usize];
+            while head < tail {
+                let i = self.members[head];
+                let p = points[i as usize];
                 head += 1;
-                let labels = &mut self.labels;
-                let members = &mut self.members;
-                grid.for_each_near(&p, tolerance, |j| {
-                    let ju = j as usize;
-                    if labels[ju] == UNSEEN && dist2(&points[ju], &p) <= tol2 {
-                        labels[ju] = label;
-                        members.push(j);
+                let mut flood = Flood { points, grid, labels: &mut self.labels, members: &mut self.members, tail, unseen: &mut self.unseen, label, p, tol2 };
+                match grid.block(i, &p, tolerance) {
+                    Some((cells, mask)) => {
+                        for &[c, offset] in cells {
+                            if mask >> offset & 1 == 1 {
+                                flood.visit(c);
+                            }
+                        }
                     }
-                });
+                    None => grid.for_each_cell_near(&p, tolerance, |c| flood.visit(c)),
+                }
+                tail = flood.tail;
             }
-            if self.members.len() - start >= min_points {
-                self.spans.push((start as u32, self.members.len() as u32));
+            if tail - start >= min_points {
+                self.spans.push((start as u32, tail as u32));
             } else {
-                for &m in &self.members[start..] {
+                for &m in &self.members[start..tail] {
                     self.labels[m as usize] = NOISE;
                 }
-                self.members.truncate(start);
+                tail = start;
             }
         }
+        self.members.truncate(tail);
     }
 
     pub fn cluster(&self, k: usize) -> &[u32] {
@@ -117,4 +172,67 @@ mod tests {
         c.extract(&pts, &g, 0.01, 1);
         assert_eq!(c.len(), 100);
     }
+
+    /// The flood fill before per-cell bookkeeping: every point of the query cube, checked.
+    fn plain_flood(points: &[[f32; 3]], grid: &GridIndex, tol: f32, min_points: usize) -> (Vec<i32>, Vec<u32>, Vec<(u32, u32)>) {
+        let mut labels = vec![UNSEEN; points.len()];
+        let (mut members, mut spans) = (Vec::new(), Vec::new());
+        for seed in 0..points.len() {
+            if labels[seed] != UNSEEN {
+                continue;
+            }
+            let (label, start) = (spans.len() as i32, members.len());
+            labels[seed] = label;
+            members.push(seed as u32);
+            let mut head = start;
+            while head < members.len() {
+                let p = points[members[head] as usize];
+                head += 1;
+                grid.for_each_near(&p, tol, |j| {
+                    if labels[j as usize] == UNSEEN && dist2(&points[j as usize], &p) <= tol * tol {
+                        labels[j as usize] = label;
+                        members.push(j);
+                    }
+                });
+            }
+            if members.len() - start >= min_points {
+                spans.push((start as u32, members.len() as u32));
+            } else {
+                members[start..].iter().for_each(|&m| labels[m as usize] = NOISE);
+                members.truncate(start);
+            }
+        }
+        (labels, members, spans)
+    }
+
+    #[test]
+    fn same_clusters_in_the_same_order_as_the_plain_flood_fill() {
+        // Noisy blobs, a chain and scattered points; tolerance at and below the cell size.
+        let frac = |v: f64| (v - v.floor()) as f32;
+        let mut pts: Vec<[f32; 3]> = Vec::new();
+        for b in 0..6 {
+            let c = [b as f32 * 0.13, (b % 2) as f32 * 0.1, 0.0];
+            pts.extend((0..300).map(|i| {
+                let f = f64::from(i + 300 * b);
+                [c[0] + frac(f * 0.618_034) * 0.08, c[1] + frac(f * 0.414_214) * 0.08, frac(f * 0.732_051) * 0.05]
+            }));
+        }
+        pts.extend((0..60).map(|i| [i as f32 * 0.017, -0.2, 0.1]));
+        pts.extend((0..200).map(|i| {
+            let f = f64::from(i);
+            [frac(f * 0.236_068) * 0.8, frac(f * 0.577_215) * 0.5 - 0.25, frac(f * 0.645_751) * 0.3]
+        }));
+        for (tol, cell) in [(0.02f32, 0.02f32), (0.015, 0.02), (0.02, 0.05)] {
+            let mut g = GridIndex::new();
+            g.build(&pts, cell);
+            let mut c = Clusterer::new();
+            c.extract(&pts, &g, tol, 10);
+            let (labels, members, spans) = plain_flood(&pts, &g, tol, 10);
+            assert!(spans.len() > 3, "tol {tol}: {} clusters", spans.len());
+            assert_eq!(c.labels, labels, "tol {tol} cell {cell}");
+            assert_eq!(c.members, members, "tol {tol} cell {cell}");
+            assert_eq!(c.spans, spans, "tol {tol} cell {cell}");
+        }
+    }
 }
+
