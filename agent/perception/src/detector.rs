@@ -6,7 +6,7 @@ use crate::bbox::{Aabb, BoxFitter, KeyPoint, OrientedBox};
 use crate::cluster::{Clusterer, NOISE};
 use crate::config::{ConfigError, PerceptionConfig, SeedPoint, MAX_COORDINATE};
 use crate::grid::{dist2, GridIndex};
-use crate::ground::{fit_ground, mark_inliers, Plane};
+use crate::ground::{mark_inliers, GroundFitter, Plane};
 use crate::voxel::{Bounds, VoxelGrid};
 use legi_core::{Clock, PointCloud, Pose};
 use nalgebra::Vector3;
@@ -171,6 +171,7 @@ pub struct Detector {
     cropped: Vec<[f32; 3]>,
     voxel: VoxelGrid,
     centroids: Vec<[f32; 3]>,
+    ground_fitter: GroundFitter,
     ground_mask: Vec<bool>,
     non_plane: Vec<[f32; 3]>,
     grid: GridIndex,
@@ -216,6 +217,7 @@ impl Detector {
             cropped: Vec::new(),
             voxel: VoxelGrid::new(),
             centroids: Vec::new(),
+            ground_fitter: GroundFitter::new(),
             ground_mask: Vec::new(),
             non_plane: Vec::new(),
             grid: GridIndex::new(),
@@ -315,7 +317,7 @@ impl Detector {
             return frame_out(Err(why), counts, times, &sw, None, Vec::new());
         }
 
-        let Some(fit) = fit_ground(&self.centroids, &self.config.ground) else {
+        let Some(fit) = self.ground_fitter.fit(&self.centroids, &self.config.ground) else {
             times.ground_plane = sw.lap();
             return frame_out(Err(NoTarget::NoPlane { voxels: counts.voxels }), counts, times, &sw, None, Vec::new());
         };

@@ -64,107 +64,156 @@ fn plane_through(a: &[f32; 3], b: &[f32; 3], c: &[f32; 3], min_cos: f64) -> Opti
     Some((n, -n.dot(&pa)))
 }
 
+/// The ground fit with its reusable buffer: the inliers of a refit.
+#[derive(Debug, Default)]
+pub struct GroundFitter {
+    inliers: Vec<u32>,
+}
+
+impl GroundFitter {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Finds the dominant near-horizontal plane among `points`, or `None` when no plane within
+    /// the tilt gathers `min_inliers`.
+    pub fn fit(&mut self, points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { self.fit_avx2(points, cfg) };
+        }
+        self.fit_any(points, cfg)
+    }
+
+    /// The same code with AVX2 enabled for its loops: the same IEEE operations in the same
+    /// order, so the same plane bit for bit.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn fit_avx2(&mut self, points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
+        self.fit_any(points, cfg)
+    }
+
+    #[inline(always)]
+    fn fit_any(&mut self, points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
+        let n_pts = points.len();
+        if n_pts < 3 || n_pts < cfg.min_inliers as usize {
+            return None;
+        }
+        let min_cos = cfg.max_tilt_deg.to_radians().cos();
+        let thr = cfg.distance_threshold;
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.rng_seed);
+        let mut best: Option<(Vector3<f64>, f64, usize)> = None;
+        // PCL's adaptive count: stop once P(no all-inlier sample so far) < 1 - probability.
+        let log_fail = (1.0 - cfg.probability).ln();
+        let mut needed = f64::from(cfg.max_iterations);
+        let mut iterations = 0u32;
+        while iterations < cfg.max_iterations && f64::from(iterations) < needed {
+            iterations += 1;
+            let i = rng.random_range(0..n_pts);
+            let j = rng.random_range(0..n_pts);
+            let k = rng.random_range(0..n_pts);
+            if i == j || j == k || i == k {
+                continue;
+            }
+            let Some((n, d)) = plane_through(&points[i], &points[j], &points[k], min_cos) else {
+                continue;
+            };
+            let c = count_inliers(points, &n, d, thr);
+            if best.is_none_or(|b| c > b.2) {
+                best = Some((n, d, c));
+                let w = c as f64 / n_pts as f64;
+                let p_good = w * w * w;
+                needed = if p_good >= 1.0 {
+                    0.0
+                } else {
+                    let denom = (1.0 - p_good).ln();
+                    if denom < 0.0 { log_fail / denom } else { f64::from(cfg.max_iterations) }
+                };
+            }
+        }
+        let (n, d, _) = best?;
+        // Refine by least squares on the inliers, as PCL's optimised coefficients do; twice, since
+        // the first inlier band comes from a three-point sample and may be slightly off.
+        let (mut n, mut d) = (n, d);
+        for _ in 0..2 {
+            match self.refit(points, &n, d, thr) {
+                Some((m, e)) if m.z >= min_cos => (n, d) = (m, e),
+                _ => break,
+            }
+        }
+        let c = count_inliers(points, &n, d, thr);
+        if c < cfg.min_inliers as usize || !spans(points, &n, d, thr, cfg.min_extent) {
+            return None;
+        }
+        Some(PlaneFit { plane: Plane { normal: [n.x, n.y, n.z], offset: d }, inliers: c, iterations })
+    }
+
+    /// Least-squares plane through the points within `thr` of (n, d): the eigenvector of the
+    /// smallest eigenvalue of their covariance. The inlier test runs once; the sums add the
+    /// inliers in point order, as summing over the points twice did.
+    #[inline(always)]
+    fn refit(&mut self, points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> Option<(Vector3<f64>, f64)> {
+        let point = |i: usize| {
+            let p = points[i];
+            Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+        };
+        self.inliers.clear();
+        for i in 0..points.len() {
+            if (n.dot(&point(i)) + d).abs() <= thr {
+                self.inliers.push(i as u32);
+            }
+        }
+        if self.inliers.len() < 3 {
+            return None;
+        }
+        let mut sum = Vector3::zeros();
+        for &i in &self.inliers {
+            sum += point(i as usize);
+        }
+        let mean = sum / self.inliers.len() as f64;
+        // The six distinct entries of the sum of r r^T (a product is the same either way round).
+        let mut c = [0.0f64; 6];
+        for &i in &self.inliers {
+            let r = point(i as usize) - mean;
+            c[0] += r.x * r.x;
+            c[1] += r.x * r.y;
+            c[2] += r.x * r.z;
+            c[3] += r.y * r.y;
+            c[4] += r.y * r.z;
+            c[5] += r.z * r.z;
+        }
+        let cov = Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]);
+        let eig = SymmetricEigen::new(cov);
+        let i = eig.eigenvalues.imin();
+        let mut m: Vector3<f64> = eig.eigenvectors.column(i).into_owned();
+        let len = m.norm();
+        if !(len > 1e-12) || !m.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        m /= len;
+        if m.z < 0.0 {
+            m = -m;
+        }
+        Some((m, -m.dot(&mean)))
+    }
+
+}
+
+/// Points within `thr` of the plane (n, d), in f32 as the ground mask decides.
+#[inline(always)]
 fn count_inliers(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> usize {
     let (nx, ny, nz, d, t) = (n.x as f32, n.y as f32, n.z as f32, d as f32, thr as f32);
-    points.iter().filter(|p| (nx * p[0] + ny * p[1] + nz * p[2] + d).abs() <= t).count()
-}
-
-/// Least-squares plane through the points within `thr` of (n, d): the eigenvector of the
-/// smallest eigenvalue of their covariance.
-fn refit(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> Option<(Vector3<f64>, f64)> {
-    let mut count = 0.0;
-    let mut sum = Vector3::zeros();
+    let mut count = 0u32;
     for p in points {
-        let v = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        if (n.dot(&v) + d).abs() <= thr {
-            sum += v;
-            count += 1.0;
-        }
+        count += u32::from((nx * p[0] + ny * p[1] + nz * p[2] + d).abs() <= t);
     }
-    if count < 3.0 {
-        return None;
-    }
-    let mean = sum / count;
-    let mut cov = Matrix3::zeros();
-    for p in points {
-        let v = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        if (n.dot(&v) + d).abs() <= thr {
-            let r = v - mean;
-            cov += r * r.transpose();
-        }
-    }
-    let eig = SymmetricEigen::new(cov);
-    let i = eig.eigenvalues.imin();
-    let mut m: Vector3<f64> = eig.eigenvectors.column(i).into_owned();
-    let len = m.norm();
-    if !(len > 1e-12) || !m.iter().all(|v| v.is_finite()) {
-        return None;
-    }
-    m /= len;
-    if m.z < 0.0 {
-        m = -m;
-    }
-    Some((m, -m.dot(&mean)))
-}
-
-/// Finds the dominant near-horizontal plane among `points`, or `None` when no plane within the
-/// tilt gathers `min_inliers`.
-pub fn fit_ground(points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
-    let n_pts = points.len();
-    if n_pts < 3 || n_pts < cfg.min_inliers as usize {
-        return None;
-    }
-    let min_cos = cfg.max_tilt_deg.to_radians().cos();
-    let thr = cfg.distance_threshold;
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.rng_seed);
-    let mut best: Option<(Vector3<f64>, f64, usize)> = None;
-    // PCL's adaptive count: stop once P(no all-inlier sample so far) < 1 - probability.
-    let log_fail = (1.0 - cfg.probability).ln();
-    let mut needed = f64::from(cfg.max_iterations);
-    let mut iterations = 0u32;
-    while iterations < cfg.max_iterations && f64::from(iterations) < needed {
-        iterations += 1;
-        let i = rng.random_range(0..n_pts);
-        let j = rng.random_range(0..n_pts);
-        let k = rng.random_range(0..n_pts);
-        if i == j || j == k || i == k {
-            continue;
-        }
-        let Some((n, d)) = plane_through(&points[i], &points[j], &points[k], min_cos) else {
-            continue;
-        };
-        let c = count_inliers(points, &n, d, thr);
-        if best.is_none_or(|b| c > b.2) {
-            best = Some((n, d, c));
-            let w = c as f64 / n_pts as f64;
-            let p_good = w * w * w;
-            needed = if p_good >= 1.0 {
-                0.0
-            } else {
-                let denom = (1.0 - p_good).ln();
-                if denom < 0.0 { log_fail / denom } else { f64::from(cfg.max_iterations) }
-            };
-        }
-    }
-    let (n, d, _) = best?;
-    // Refine by least squares on the inliers, as PCL's optimised coefficients do; twice, since
-    // the first inlier band comes from a three-point sample and may be slightly off.
-    let (mut n, mut d) = (n, d);
-    for _ in 0..2 {
-        match refit(points, &n, d, thr) {
-            Some((m, e)) if m.z >= min_cos => (n, d) = (m, e),
-            _ => break,
-        }
-    }
-    let c = count_inliers(points, &n, d, thr);
-    if c < cfg.min_inliers as usize || !spans(points, &n, d, thr, cfg.min_extent) {
-        return None;
-    }
-    Some(PlaneFit { plane: Plane { normal: [n.x, n.y, n.z], offset: d }, inliers: c, iterations })
+    count as usize
 }
 
 /// True when the inliers extend at least `min_extent` along both in-plane axes: a thin
 /// horizontal slice through a wall gathers many inliers but is no floor.
+#[inline(always)]
 fn spans(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64, min_extent: f64) -> bool {
     let mut u = Vector3::x() - n * n.x;
     if u.norm() < 1e-6 {
@@ -184,6 +233,11 @@ fn spans(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64, min_extent: f6
         }
     }
     (0..2).all(|k| hi[k] - lo[k] >= min_extent)
+}
+
+/// [`GroundFitter::fit`] with fresh buffers.
+pub fn fit_ground(points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
+    GroundFitter::new().fit(points, cfg)
 }
 
 /// Marks each point as ground (within `thr` of the plane) in `mask`; returns the count.
@@ -244,4 +298,28 @@ mod tests {
         assert!(fit_ground(&pts, &cfg).is_some());
         assert!(fit_ground(&pts[..2], &cfg).is_none());
     }
+
+    #[test]
+    fn dispatched_and_baseline_fits_agree_bit_for_bit() {
+        // A noisy tilted floor with clutter above it, so RANSAC, both refits and the extent
+        // check all have work; the dispatched fit (AVX2 where the CPU has it) and the baseline
+        // code must give the same plane to the last bit.
+        let frac = |v: f64| v - v.floor();
+        let mut pts = grid_plane(7.0, 0.02);
+        for p in pts.iter_mut().enumerate() {
+            p.1[2] += (frac(p.0 as f64 * 0.618_034) * 0.01 - 0.005) as f32;
+        }
+        pts.extend((0..400).map(|i| {
+            let f = f64::from(i);
+            [(frac(f * 0.414_214) * 0.4) as f32, (frac(f * 0.732_051) * 0.4 - 0.2) as f32, (0.05 + frac(f * 0.236_068) * 0.2) as f32]
+        }));
+        let cfg = GroundConfig::default();
+        let a = GroundFitter::new().fit(&pts, &cfg).expect("a plane");
+        let b = GroundFitter::new().fit_any(&pts, &cfg).expect("a plane");
+        assert_eq!(a.plane.normal.map(f64::to_bits), b.plane.normal.map(f64::to_bits));
+        assert_eq!(a.plane.offset.to_bits(), b.plane.offset.to_bits());
+        assert_eq!((a.inliers, a.iterations), (b.inliers, b.iterations));
+        assert!((a.plane.tilt_deg() - 7.0).abs() < 0.5, "{:?}", a.plane);
+    }
 }
+
