@@ -1,8 +1,8 @@
 //! Voxel-grid downsampling: one point per occupied cell, the centroid of its points, with cells
 //! aligned to multiples of the leaf as PCL's VoxelGrid aligns them (so counts compare).
 //!
-//! PCL sorts (cell, point) pairs; here a cell table over the crop box (dense, or hashed when the
-//! box is wide; see `slots`) maps each cell to its accumulator in one pass, fused with the
+//! PCL sorts (cell, point) pairs; here a cell table over the crop box (dense, or bricks or a hash
+//! table when the box is wide; see `slots`) maps each cell to its accumulator in one pass, fused with the
 //! transform and crop, so a frame costs one read of the points and no allocation once the
 //! buffers have grown. On x86-64 that pass runs as AVX2 code when the CPU has it.
 
@@ -15,7 +15,16 @@ const MAX_HASHED_CELLS: u64 = u32::MAX as u64 - 1;
 
 mod slots;
 
-use slots::{Dense, Hashed, SlotTable};
+use slots::{Bricked, Dense, Hashed, SlotTable, BRICK_BITS, MAX_BRICKS};
+
+/// Which slot table `begin` chose.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+enum Table {
+    #[default]
+    Dense,
+    Bricked,
+    Hashed,
+}
 
 /// Reusable buffers for voxelisation.
 #[derive(Debug, Default)]
@@ -23,9 +32,11 @@ pub struct VoxelGrid {
     /// Cell -> accumulator slot when the box has at most `MAX_DENSE_CELLS` cells.
     dense: Dense,
     /// The same for wider boxes (e.g. an unlimited lateral axis), which are mostly empty: a
-    /// dense table of megabytes would miss the cache on every lookup.
+    /// dense table of megabytes would miss the cache on every lookup. Bricks while their
+    /// directory is small enough, else a hash table.
+    bricks: Bricked,
     hash: Hashed,
-    hashed: bool,
+    table: Table,
     /// Per occupied cell: sum of x, y, z and the count.
     sums: Vec<[f32; 4]>,
     /// Per slot, its cell number (to reset the dense table).
@@ -121,12 +132,19 @@ impl VoxelGrid {
         if cells > MAX_HASHED_CELLS {
             return false;
         }
-        self.hashed = cells > MAX_DENSE_CELLS as u64;
-        if self.hashed {
-            self.hash.ensure();
-        } else {
+        let side = 1u64 << BRICK_BITS;
+        let bricks = dims.map(|d| d.div_ceil(side));
+        let n_bricks = bricks[0] * bricks[1] * bricks[2];
+        self.table = if cells <= MAX_DENSE_CELLS as u64 {
             self.dense.ensure(cells as usize);
-        }
+            Table::Dense
+        } else if n_bricks <= MAX_BRICKS {
+            self.bricks.ensure(n_bricks as usize);
+            Table::Bricked
+        } else {
+            self.hash.ensure();
+            Table::Hashed
+        };
         self.lo = lo;
         self.dims = dims.map(|d| d as usize);
         self.inv = inv;
@@ -171,22 +189,34 @@ impl VoxelGrid {
             max: self.dims.map(|n| (n - 1) as f32),
             nx: nx as u32,
             ny: ny as u32,
+            bricks: [nx, ny].map(|n| n.div_ceil(1 << BRICK_BITS) as u32),
         };
         let (sums, touched) = (&mut self.sums, &mut self.touched);
-        if self.hashed {
-            crop_into(&mut self.hash, sums, touched, &geometry, points, r, t, lim, max_abs)
-        } else {
-            crop_into(&mut self.dense, sums, touched, &geometry, points, r, t, lim, max_abs)
-        }
+        let counts = match self.table {
+            Table::Dense => crop_into(&mut self.dense, sums, touched, &geometry, points, r, t, lim, max_abs),
+            Table::Bricked => crop_into(&mut self.bricks, sums, touched, &geometry, points, r, t, lim, max_abs),
+            Table::Hashed => crop_into(&mut self.hash, sums, touched, &geometry, points, r, t, lim, max_abs),
+        };
+        counts.unwrap_or_else(|| {
+            // Only the bricks refuse, when the points open more than their memory cap: start
+            // over with the hash table, whose size follows the cells.
+            self.bricks.reset(&[]);
+            self.sums.clear();
+            self.touched.clear();
+            self.table = Table::Hashed;
+            self.hash.ensure();
+            let (sums, touched) = (&mut self.sums, &mut self.touched);
+            crop_into(&mut self.hash, sums, touched, &geometry, points, r, t, lim, max_abs).unwrap_or((0, 0))
+        })
     }
 
     /// Writes the centroids of the cells filled since `begin` and resets the table.
     pub fn finish(&mut self, out: &mut Vec<[f32; 3]>) {
         out.clear();
-        if self.hashed {
-            self.hash.reset(&self.touched);
-        } else {
-            self.dense.reset(&self.touched);
+        match self.table {
+            Table::Dense => self.dense.reset(&self.touched),
+            Table::Bricked => self.bricks.reset(&self.touched),
+            Table::Hashed => self.hash.reset(&self.touched),
         }
         self.touched.clear();
         out.extend(self.sums.iter().map(|s| [s[0] / s[3], s[1] / s[3], s[2] / s[3]]));
@@ -221,7 +251,8 @@ impl VoxelGrid {
 const CHUNK: usize = 128;
 const REJECT: u32 = u32::MAX;
 
-/// The cell numbering set up by `begin`: cell `(ix, iy, iz)` is `(iz * ny + iy) * nx + ix`.
+/// The cell numbering set up by `begin`: cell `(ix, iy, iz)` is `(iz * ny + iy) * nx + ix`;
+/// for bricks, `brick * 64 + local`, with bricks and cells within a brick numbered the same way.
 struct Geometry {
     /// Corner of cell (0, 0, 0).
     origin: [f32; 3],
@@ -230,6 +261,21 @@ struct Geometry {
     max: [f32; 3],
     nx: u32,
     ny: u32,
+    /// Bricks along x and y.
+    bricks: [u32; 2],
+}
+
+impl Geometry {
+    #[inline(always)]
+    fn number<T: SlotTable>(&self, ix: u32, iy: u32, iz: u32) -> u32 {
+        if T::BRICKED {
+            let (b, m) = (BRICK_BITS, (1 << BRICK_BITS) - 1);
+            let brick = ((iz >> b) * self.bricks[1] + (iy >> b)) * self.bricks[0] + (ix >> b);
+            (brick << (3 * b)) | ((iz & m) << (2 * b)) | ((iy & m) << b) | (ix & m)
+        } else {
+            (iz * self.ny + iy) * self.nx + ix
+        }
+    }
 }
 
 /// The loop of [`VoxelGrid::crop_accumulate`] for one kind of slot table.
@@ -250,7 +296,7 @@ fn crop_into<T: SlotTable>(
     t: [f32; 3],
     lim: [[f32; 2]; 3],
     max_abs: f32,
-) -> (usize, usize) {
+) -> Option<(usize, usize)> {
     let [lx, ly, lz] = lim;
     let (mut kept, mut invalid) = (0usize, 0usize);
     let mut used = sums.len();
@@ -285,7 +331,7 @@ fn crop_into<T: SlotTable>(
             let ix = to_cell((qx - g.origin[0]) * g.inv, g.max[0]);
             let iy = to_cell((qy - g.origin[1]) * g.inv, g.max[1]);
             let iz = to_cell((qz - g.origin[2]) * g.inv, g.max[2]);
-            cells[i] = if inside { (iz * g.ny + iy) * g.nx + ix } else { REJECT };
+            cells[i] = if inside { g.number::<T>(ix, iy, iz) } else { REJECT };
             xs[i] = qx;
             ys[i] = qy;
             zs[i] = qz;
@@ -295,14 +341,16 @@ fn crop_into<T: SlotTable>(
             sums.resize(used + CHUNK, [0.0; 4]);
             touched.resize(used + CHUNK, 0);
         }
-        table.reserve(CHUNK);
+        if !table.reserve(CHUNK) {
+            return None;
+        }
         let (k, u) = add_chunk(table, sums, touched, used, &cells[..n], &xs, &ys, &zs);
         kept += k;
         used = u;
     }
     sums.truncate(used);
     touched.truncate(used);
-    (kept, invalid)
+    Some((kept, invalid))
 }
 
 /// Adds one chunk's kept points to their cells; slots from `used` on are new. Returns the
@@ -396,7 +444,7 @@ mod tests {
     }
 
     #[test]
-    fn hashed_table_gives_the_same_centroids() {
+    fn wide_box_tables_give_the_same_centroids() {
         let frac = |v: f64| (v - v.floor()) as f32;
         let pts: Vec<[f32; 3]> = (0..40_000)
             .map(|i| {
@@ -405,29 +453,48 @@ mod tests {
             })
             .collect();
         let tight = bounds_of(&pts);
-        // Far wider bounds: more cells than the dense table takes.
-        let wide = Bounds { min: [-2.0, -2.0, -2.0], max: [2.0, 2.0, 2.0] };
         let mut g = VoxelGrid::new();
-        let (mut a, mut b) = (Vec::new(), Vec::new());
+        let mut a = Vec::new();
         g.downsample(&pts, &tight, 0.01, &mut a);
-        assert!(!g.hashed);
-        g.downsample(&pts, &wide, 0.01, &mut b);
-        assert!(g.hashed);
-        assert!(a.len() > 5_000, "enough cells to grow the hash table: {}", a.len());
-        let key = |p: &[f32; 3]| p.map(|v| (v * 1e5).round() as i64);
-        let mut ka: Vec<_> = a.iter().map(key).collect();
-        let mut kb: Vec<_> = b.iter().map(key).collect();
-        ka.sort();
-        kb.sort();
-        // The same cells, except where f32 rounding of (v - origin) / leaf differs between the
-        // two origins within a few ulps of a cell boundary.
-        let common = ka.iter().filter(|k| kb.binary_search(k).is_ok()).count();
-        assert!(ka.len().abs_diff(kb.len()) <= ka.len() / 200, "{} vs {} cells", ka.len(), kb.len());
-        assert!(common as f64 >= 0.99 * ka.len() as f64, "{common} of {} centroids shared", ka.len());
-        // And the table is clean for the next frame.
-        let first = b.clone();
-        g.downsample(&pts, &wide, 0.01, &mut b);
-        assert_eq!(b, first);
+        assert_eq!(g.table, Table::Dense);
+        assert!(a.len() > 5_000, "enough cells to open many bricks and grow the hash table: {}", a.len());
+        // Far wider bounds: more cells than the dense table takes; wider still, more bricks
+        // than their directory takes.
+        for (half, table) in [(2.0, Table::Bricked), (3.5, Table::Hashed)] {
+            let wide = Bounds { min: [-half; 3], max: [half; 3] };
+            let mut b = Vec::new();
+            g.downsample(&pts, &wide, 0.01, &mut b);
+            assert_eq!(g.table, table);
+            let key = |p: &[f32; 3]| p.map(|v| (v * 1e5).round() as i64);
+            let mut ka: Vec<_> = a.iter().map(key).collect();
+            let mut kb: Vec<_> = b.iter().map(key).collect();
+            ka.sort();
+            kb.sort();
+            // The same cells, except where f32 rounding of (v - origin) / leaf differs between
+            // the two origins within a few ulps of a cell boundary.
+            let common = ka.iter().filter(|k| kb.binary_search(k).is_ok()).count();
+            assert!(ka.len().abs_diff(kb.len()) <= ka.len() / 200, "{} vs {} cells", ka.len(), kb.len());
+            assert!(common as f64 >= 0.99 * ka.len() as f64, "{common} of {} centroids shared", ka.len());
+            // And the table is clean for the next frame.
+            let first = b.clone();
+            g.downsample(&pts, &wide, 0.01, &mut b);
+            assert_eq!(b, first);
+        }
+    }
+
+    #[test]
+    fn points_opening_too_many_bricks_fall_back_to_the_hash_table() {
+        // One point per brick over a 2 m cube (125,000 bricks, above the cap on open ones).
+        let pts: Vec<[f32; 3]> = (0..50u32 * 50 * 50)
+            .map(|i| [(i % 50) as f32 * 0.04 - 0.98, (i / 50 % 50) as f32 * 0.04 - 0.98, (i / 2500) as f32 * 0.04 - 0.98])
+            .collect();
+        let wide = Bounds { min: [-1.0; 3], max: [1.0; 3] };
+        let mut g = VoxelGrid::new();
+        let mut out = Vec::new();
+        g.downsample(&pts, &wide, 0.01, &mut out);
+        assert_eq!(g.table, Table::Hashed);
+        assert_eq!(out.len(), pts.len());
+        assert_eq!(out, pts, "one point per cell is its own centroid, in input order");
     }
 
     #[test]
@@ -458,7 +525,7 @@ mod tests {
         let (c, s) = (0.8f32, 0.6f32);
         let r = [[0.0, -s, c], [-1.0, 0.0, 0.0], [0.0, -c, -s]];
         let t = [0.1, 0.0, 0.3];
-        for (lim, hashed) in [([[0.2, 0.9], [-0.4, 0.4], [-0.3, 0.1]], false), ([[0.0, 1.5], [-2.0, 2.0], [-2.0, 2.0]], true)] {
+        for (lim, table) in [([[0.2, 0.9], [-0.4, 0.4], [-0.3, 0.1]], Table::Dense), ([[0.0, 1.5], [-2.0, 2.0], [-2.0, 2.0]], Table::Bricked), ([[-3.5, 3.5], [-3.5, 3.5], [-3.5, 3.5]], Table::Hashed)] {
             let bounds = Bounds { min: lim.map(|l| l[0]), max: lim.map(|l| l[1]) };
             let run = |dispatch: bool| {
                 let mut g = VoxelGrid::new();
@@ -470,11 +537,11 @@ mod tests {
                 };
                 let mut out = Vec::new();
                 g.finish(&mut out);
-                (counts, g.hashed, out.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u32>>())
+                (counts, g.table, out.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u32>>())
             };
             let (a, b) = (run(true), run(false));
             assert_eq!(a, b);
-            assert_eq!(a.1, hashed);
+            assert_eq!(a.1, table);
             assert_eq!(a.0 .1, 4 * 20, "NaN, inf, zero and far points are invalid");
             assert!(a.0 .0 > 100 && a.2.len() > 300, "{:?} kept, {} centroid values", a.0, a.2.len());
         }

@@ -1,15 +1,20 @@
 //! Cell number -> accumulator slot for the voxel grid: a dense table when the crop box has few
-//! enough cells, open addressing when it is wide and mostly empty. Slots are numbered in the
-//! order cells are first seen, so the centroids come out in that order whichever table is used.
+//! enough cells, bricks when it is wide and mostly empty, open addressing when it is wider
+//! still. Slots are numbered in the order cells are first seen, so the centroids come out in
+//! that order whichever table is used.
 
 const EMPTY: u32 = u32::MAX;
 
 /// Where a cell's accumulator is. Generic, so the first pass's per-point loop is compiled once
 /// per table kind with no per-point "which table" test.
 pub(super) trait SlotTable {
+    /// Cells are numbered brick by brick ([`Bricked`]) rather than row by row.
+    const BRICKED: bool;
+
     /// Makes room for `extra` more cells, so `slot` never reallocates: with no call in the
-    /// per-point loop the compiler keeps the table's pointer and size in registers.
-    fn reserve(&mut self, extra: usize);
+    /// per-point loop the compiler keeps the table's pointer and size in registers. False
+    /// when that would take the table over its memory cap.
+    fn reserve(&mut self, extra: usize) -> bool;
 
     /// The slot of cell `c`; a cell not seen since the last reset gets `next`. At most
     /// `extra` (of the last `reserve`) new cells.
@@ -34,8 +39,12 @@ impl Dense {
 }
 
 impl SlotTable for Dense {
+    const BRICKED: bool = false;
+
     /// Every cell of the box already has an entry.
-    fn reserve(&mut self, _extra: usize) {}
+    fn reserve(&mut self, _extra: usize) -> bool {
+        true
+    }
 
     #[inline(always)]
     fn slot(&mut self, c: u32, next: u32) -> u32 {
@@ -106,10 +115,13 @@ impl Hashed {
 }
 
 impl SlotTable for Hashed {
-    fn reserve(&mut self, extra: usize) {
+    const BRICKED: bool = false;
+
+    fn reserve(&mut self, extra: usize) -> bool {
         while (self.len + extra) * 2 > self.entries.len() {
             self.grow();
         }
+        true
     }
 
     #[inline(always)]
@@ -142,6 +154,85 @@ impl SlotTable for Hashed {
     }
 }
 
+/// log2 of the cells per brick side: bricks of 4 x 4 x 4 cells.
+pub(super) const BRICK_BITS: u32 = 2;
+const BRICK_CELLS: usize = 1 << (3 * BRICK_BITS);
+/// Bricks a directory may cover (16 MB of directory).
+pub(super) const MAX_BRICKS: u64 = 1 << 22;
+/// Bricks a frame may open (16 MB of slots). A depth image is a surface and opens a few
+/// thousand; points scattered through a whole wide box could open them all.
+const MAX_OPEN: usize = 1 << 16;
+
+/// For a box too wide for a dense table of cells (e.g. unlimited lateral axes): a dense
+/// directory of 4 x 4 x 4-cell bricks, and slots only for the bricks the frame's points open.
+/// Neighbouring pixels mostly share a brick, so the directory entry and the brick's slots stay
+/// in cache, and a lookup is two loads where open addressing per cell hashed, probed and
+/// scattered neighbouring cells over the whole table.
+#[derive(Debug, Default)]
+pub(super) struct Bricked {
+    /// Brick -> its block in `pool`; kept all-empty between frames by resetting only the
+    /// bricks a frame opened.
+    dir: Vec<u32>,
+    /// The bricks opened this frame, `opened[..open]`; by index, so `slot` never pushes.
+    opened: Vec<u32>,
+    open: usize,
+    /// `BRICK_CELLS` slots per open brick.
+    pool: Vec<u32>,
+}
+
+impl Bricked {
+    pub(super) fn ensure(&mut self, bricks: usize) {
+        if self.dir.len() < bricks {
+            self.dir.resize(bricks, EMPTY);
+        }
+    }
+}
+
+impl SlotTable for Bricked {
+    const BRICKED: bool = true;
+
+    fn reserve(&mut self, extra: usize) -> bool {
+        let open = self.open + extra;
+        if open > MAX_OPEN {
+            return false;
+        }
+        if self.opened.len() < open {
+            self.opened.resize(open, 0);
+        }
+        if self.pool.len() < open * BRICK_CELLS {
+            self.pool.resize(open * BRICK_CELLS, EMPTY);
+        }
+        true
+    }
+
+    #[inline(always)]
+    fn slot(&mut self, c: u32, next: u32) -> u32 {
+        let brick = (c >> (3 * BRICK_BITS)) as usize;
+        let mut block = self.dir[brick];
+        if block == EMPTY {
+            block = self.open as u32;
+            self.dir[brick] = block;
+            self.opened[self.open] = brick as u32;
+            self.open += 1;
+            // The block may hold an earlier frame's slots.
+            let base = block as usize * BRICK_CELLS;
+            self.pool[base..base + BRICK_CELLS].fill(EMPTY);
+        }
+        let s = &mut self.pool[block as usize * BRICK_CELLS + (c as usize & (BRICK_CELLS - 1))];
+        if *s == EMPTY {
+            *s = next;
+        }
+        *s
+    }
+
+    fn reset(&mut self, _cells: &[u32]) {
+        for &b in &self.opened[..self.open] {
+            self.dir[b as usize] = EMPTY;
+        }
+        self.open = 0;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -154,16 +245,20 @@ mod tests {
         dense.ensure(200_003);
         let mut hashed = Hashed::default();
         hashed.ensure();
+        // Any u32 is a cell number to the bricks too: brick c / 64, cell c % 64 in it.
+        let mut bricked = Bricked::default();
+        bricked.ensure(200_003 / BRICK_CELLS + 1);
         for frame in 0..3 {
             let mut seen = Vec::new();
             // A different subset per frame, each cell twice.
             let subset = &cells[frame * 10_000..];
-            hashed.reserve(subset.len());
+            assert!(hashed.reserve(subset.len()));
+            assert!(bricked.reserve(200_003 / BRICK_CELLS + 1));
             for &c in subset.iter().chain(subset) {
                 let next = seen.len() as u32;
                 let d = dense.slot(c, next);
-                let h = hashed.slot(c, next);
-                assert_eq!(d, h, "cell {c}");
+                assert_eq!(d, hashed.slot(c, next), "cell {c}");
+                assert_eq!(d, bricked.slot(c, next), "cell {c}");
                 if d == next {
                     seen.push(c);
                 }
@@ -171,7 +266,15 @@ mod tests {
             assert_eq!(seen.len(), subset.len());
             dense.reset(&seen);
             hashed.reset(&seen);
+            bricked.reset(&seen);
         }
+    }
+
+    #[test]
+    fn opening_too_many_bricks_is_refused() {
+        let mut bricked = Bricked::default();
+        assert!(bricked.reserve(MAX_OPEN));
+        assert!(!bricked.reserve(MAX_OPEN + 1));
     }
 
     #[test]
