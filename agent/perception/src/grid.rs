@@ -7,7 +7,7 @@
 //! thousand spread over a box of ~10^6 cells, and a directory per cell cost three passes over
 //! all of them per frame.
 
-use crate::voxel::Bounds;
+use crate::voxel::{to_cell, Bounds};
 
 /// Cap on cells; beyond it cells grow (still correct for neighbour queries, just coarser).
 const MAX_CELLS: usize = 1 << 21;
@@ -155,10 +155,11 @@ impl GridIndex {
     }
 
     /// The cell of `p`: `floor((p - origin) / cell)`, which is the truncation since `p` is not
-    /// below `origin` (and a plain cast avoids a libm `floor` call on baseline x86-64).
+    /// below `origin` (a libm `floor` call on baseline x86-64, and a saturating cast to usize
+    /// is several instructions per axis).
     #[inline]
     fn cell_coords(&self, p: &[f32; 3]) -> [usize; 3] {
-        [0, 1, 2].map(|a| (((p[a] - self.origin[a]) / self.cell) as usize).min(self.dims[a] - 1))
+        [0, 1, 2].map(|a| to_cell((p[a] - self.origin[a]) / self.cell, (self.dims[a] - 1) as f32) as usize)
     }
 
     /// Number of occupied cells.
@@ -256,18 +257,26 @@ impl GridIndex {
             }
             t
         };
-        let (lo, hi) = self.cube(q, r)?;
+        if !(r >= 0.0) || !q.iter().all(|v| v.is_finite()) {
+            return None;
+        }
         let c = *self.point_cell.get(i as usize)? as usize;
-        let at = self.cell_xyz[c].map(|v| v as usize);
+        let at = self.cell_xyz[c];
         let mut mask = u32::MAX;
         for a in 0..3 {
-            if lo[a] + 1 < at[a] || hi[a] > at[a] + 1 {
+            // The cube's cells are floor(l) ..= floor(h) as in `cube`, compared with the
+            // point's cell `at` in float (exact for these integers) instead of converting:
+            // floor(l) <= at - 1 iff l < at, floor(h) >= at + 1 iff h >= at + 1, and offset 0
+            // is always in (l <= (q - origin) / cell <= h). At the grid's edge the float test
+            // may admit offset -1 or +1 where clamping would not, but no cell lies there.
+            let l = (q[a] - r - self.origin[a]) / self.cell;
+            let h = (q[a] + r - self.origin[a]) / self.cell;
+            let at = at[a] as f32;
+            if h < 0.0 || l >= self.dims[a] as f32 || l < at - 1.0 || h >= at + 2.0 {
                 return None;
             }
-            // Offsets lo - at ..= hi - at, as bits of (offset + 1).
-            let (from, to) = (lo[a] + 1 - at[a], hi[a] + 1 - at[a]);
-            let set = (0b111 >> (2 - (to - from))) << from;
-            mask &= SPREAD[a][set & 7];
+            let set = 0b010 | usize::from(l < at) | usize::from(h >= at + 1.0) << 2;
+            mask &= SPREAD[a][set];
         }
         let (s, e) = (self.neighbour_start[c] as usize, self.neighbour_start[c + 1] as usize);
         Some((&self.neighbours[s..e], mask))

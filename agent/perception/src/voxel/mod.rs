@@ -1,10 +1,11 @@
 //! Voxel-grid downsampling: one point per occupied cell, the centroid of its points, with cells
 //! aligned to multiples of the leaf as PCL's VoxelGrid aligns them (so counts compare).
 //!
-//! PCL sorts (cell, point) pairs; here a cell table over the crop box (dense, or bricks or a hash
-//! table when the box is wide; see `slots`) maps each cell to its accumulator in one pass, fused with the
-//! transform and crop, so a frame costs one read of the points and no allocation once the
-//! buffers have grown. On x86-64 that pass runs as AVX2 code when the CPU has it.
+//! PCL sorts (cell, point) pairs; here a cell table over the crop box (dense, or bricks or a
+//! hash table when the box is wide; see `slots`) maps each cell to its accumulator in one pass,
+//! fused with the transform and crop, so a frame costs one read of the points and no
+//! allocation once the buffers have grown. On x86-64 that pass runs as AVX2 code when the CPU
+//! has it.
 
 /// Above this many cells the dense table would cost more memory than it saves time; the grid
 /// then sorts packed cell keys instead (same result, slower).
@@ -85,7 +86,7 @@ fn cell_of(v: f32, inv_leaf: f32) -> i64 {
 /// instructions per lane on baseline x86-64; clamping in float first (NaN becomes 0, since
 /// `f32::max` returns the non-NaN operand) makes the plain truncating conversion exact.
 #[inline(always)]
-fn to_cell(v: f32, max: f32) -> u32 {
+pub(crate) fn to_cell(v: f32, max: f32) -> u32 {
     let f = v.max(0.0).min(max);
     // SAFETY: `f` is finite and within [0, max], max < 2^31, so it is representable as i32.
     unsafe { f.to_int_unchecked::<i32>() as u32 }
