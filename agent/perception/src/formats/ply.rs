@@ -127,6 +127,55 @@ fn parse_header(lines: &[(usize, &str)]) -> Result<(Format, Vec<Element>), Forma
     Ok((format, elements))
 }
 
+/// Where element values come from. The ascii and binary bodies are walked the same way
+/// (elements in order, items, properties, lists skipped) and differ only here.
+trait ValueSource {
+    /// The next scalar of type `ty`, for item `item` of the current element.
+    fn scalar(&mut self, ty: Scalar, item: usize) -> Result<f64, FormatError>;
+
+    /// The length of a list whose count has type `count`.
+    fn list_len(&mut self, count: Scalar, item: usize) -> Result<usize, FormatError>;
+
+    /// Skips `len` list entries of type `ty`.
+    fn skip(&mut self, ty: Scalar, len: usize, item: usize) -> Result<(), FormatError>;
+}
+
+/// Whitespace-separated numbers; the types in the header do not change how they are read.
+struct Ascii<'a> {
+    tokens: std::str::SplitWhitespace<'a>,
+    /// The vertex count, reported when the tokens run out.
+    vertices: usize,
+}
+
+impl Ascii<'_> {
+    fn next(&mut self, item: usize) -> Result<f64, FormatError> {
+        let t = self.tokens.next().ok_or(FormatError::Truncated { needed: self.vertices as u64, have: item as u64 })?;
+        t.parse::<f64>().map_err(|_| FormatError::BadData { point: item, why: format!("{t:?} is not a number") })
+    }
+}
+
+impl ValueSource for Ascii<'_> {
+    fn scalar(&mut self, _ty: Scalar, item: usize) -> Result<f64, FormatError> {
+        self.next(item)
+    }
+
+    fn list_len(&mut self, _count: Scalar, item: usize) -> Result<usize, FormatError> {
+        // Skipping costs a token per entry, so a bound keeps a lying count from looping long.
+        let c = self.next(item)?;
+        if !(0.0..=1e6).contains(&c) {
+            return Err(FormatError::BadData { point: item, why: format!("list length {c}") });
+        }
+        Ok(c as usize)
+    }
+
+    fn skip(&mut self, _ty: Scalar, len: usize, item: usize) -> Result<(), FormatError> {
+        for _ in 0..len {
+            self.next(item)?;
+        }
+        Ok(())
+    }
+}
+
 /// A cursor over binary element data.
 struct Bin<'a> {
     data: &'a [u8],
@@ -137,16 +186,64 @@ struct Bin<'a> {
 impl Bin<'_> {
     fn take(&mut self, n: usize) -> Result<&[u8], FormatError> {
         let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len());
-        let end = end.ok_or(FormatError::Truncated { needed: (self.pos + n) as u64, have: self.data.len() as u64 })?;
+        let end = end.ok_or(FormatError::Truncated { needed: (self.pos as u64).saturating_add(n as u64), have: self.data.len() as u64 })?;
         let s = &self.data[self.pos..end];
         self.pos = end;
         Ok(s)
     }
+}
 
-    fn scalar(&mut self, t: Scalar) -> Result<f64, FormatError> {
+impl ValueSource for Bin<'_> {
+    fn scalar(&mut self, ty: Scalar, _item: usize) -> Result<f64, FormatError> {
         let big = self.big;
-        Ok(t.read(self.take(t.size())?, big))
+        Ok(ty.read(self.take(ty.size())?, big))
     }
+
+    fn list_len(&mut self, count: Scalar, item: usize) -> Result<usize, FormatError> {
+        // Skipping is one bounds-checked step, so any count is cheap; a negative one is empty.
+        let c = self.scalar(count, item)?;
+        Ok(if c >= 0.0 { c as usize } else { 0 })
+    }
+
+    fn skip(&mut self, ty: Scalar, len: usize, _item: usize) -> Result<(), FormatError> {
+        self.take(len.saturating_mul(ty.size())).map(|_| ())
+    }
+}
+
+/// Walks the elements up to and including the vertices (`elements[vi]`), skipping the others,
+/// and collects the vertices' points and colours.
+fn read_vertices(
+    src: &mut impl ValueSource,
+    elements: &[Element],
+    vi: usize,
+    lay: &VertexLayout,
+    pts: &mut Vec<[f32; 3]>,
+    mut colours: Option<&mut Vec<[u8; 3]>>,
+) -> Result<(), FormatError> {
+    let mut values = Vec::new();
+    for e in &elements[..=vi] {
+        let is_vertex = e.name == "vertex";
+        if e.props.is_empty() {
+            continue; // zero bytes per item: nothing to skip, however many there are
+        }
+        for k in 0..e.count {
+            values.clear();
+            for p in &e.props {
+                match *p {
+                    Property::Scalar { ty, .. } => values.push(src.scalar(ty, k)?),
+                    Property::List { count, item } => {
+                        let len = src.list_len(count, k)?;
+                        src.skip(item, len, k)?;
+                        values.push(f64::NAN);
+                    }
+                }
+            }
+            if is_vertex {
+                push_vertex(&values, lay, pts, colours.as_deref_mut());
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Positions of x, y, z, red, green, blue among the vertex's scalar properties.
@@ -198,68 +295,15 @@ pub fn parse(bytes: &[u8]) -> Result<CloudFile, FormatError> {
     }
     let mut pts = Vec::with_capacity(n);
     let mut colours: Option<Vec<[u8; 3]>> = lay.rgb.map(|_| Vec::with_capacity(n));
-    let mut values = Vec::new();
     match format {
         Format::Ascii => {
             let text = std::str::from_utf8(data).map_err(|_| FormatError::BadData { point: 0, why: "ascii data is not text".into() })?;
-            let mut toks = text.split_whitespace();
-            let mut next = |point: usize| -> Result<f64, FormatError> {
-                let t = toks.next().ok_or(FormatError::Truncated { needed: n as u64, have: point as u64 })?;
-                t.parse::<f64>().map_err(|_| FormatError::BadData { point, why: format!("{t:?} is not a number") })
-            };
-            for e in &elements[..=vi] {
-                let is_vertex = e.name == "vertex";
-                if e.props.is_empty() {
-                    continue; // zero bytes per item: nothing to skip, however many there are
-                }
-                for k in 0..e.count {
-                    values.clear();
-                    for p in &e.props {
-                        match p {
-                            Property::Scalar { .. } => values.push(next(k)?),
-                            Property::List { .. } => {
-                                let c = next(k)?;
-                                if !(0.0..=1e6).contains(&c) {
-                                    return Err(FormatError::BadData { point: k, why: format!("list length {c}") });
-                                }
-                                for _ in 0..c as usize {
-                                    next(k)?;
-                                }
-                                values.push(f64::NAN);
-                            }
-                        }
-                    }
-                    if is_vertex {
-                        push_vertex(&values, &lay, &mut pts, colours.as_mut());
-                    }
-                }
-            }
+            let mut src = Ascii { tokens: text.split_whitespace(), vertices: n };
+            read_vertices(&mut src, &elements, vi, &lay, &mut pts, colours.as_mut())?;
         }
         Format::Little | Format::Big => {
-            let mut cur = Bin { data, pos: 0, big: format == Format::Big };
-            for e in &elements[..=vi] {
-                let is_vertex = e.name == "vertex";
-                if e.props.is_empty() {
-                    continue; // zero bytes per item: nothing to skip, however many there are
-                }
-                for _ in 0..e.count {
-                    values.clear();
-                    for p in &e.props {
-                        match *p {
-                            Property::Scalar { ty, .. } => values.push(cur.scalar(ty)?),
-                            Property::List { count, item } => {
-                                let c = cur.scalar(count)?;
-                                let c = if c >= 0.0 { c as usize } else { 0 };
-                                cur.take(c.saturating_mul(item.size()))?;
-                                values.push(f64::NAN);
-                            }
-                        }
-                    }
-                    if is_vertex {
-                        push_vertex(&values, &lay, &mut pts, colours.as_mut());
-                    }
-                }
-            }
+            let mut src = Bin { data, pos: 0, big: format == Format::Big };
+            read_vertices(&mut src, &elements, vi, &lay, &mut pts, colours.as_mut())?;
         }
     }
     Ok(CloudFile { cloud: PointCloud::unorganised(pts), colours, viewpoint: None })
@@ -318,4 +362,28 @@ mod tests {
         assert!(matches!(parse(b"ply\nformat ascii 1.0\nelement vertex 1\n"), Err(FormatError::MissingHeader(_))));
         assert!(parse(b"ply\nformat ascii 1.0\nelement vertex 9999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n").is_err());
     }
+
+    #[test]
+    fn ascii_skips_elements_and_lists_before_the_vertices() {
+        // Both readers walk elements the same way; this is the ascii side of the binary test's
+        // camera element: a list and a scalar to skip before the vertices.
+        let head = "ply\nformat ascii 1.0\nelement camera 2\nproperty list uchar float view\nproperty int id\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n";
+        let f = parse(format!("{head}2 9 9 1\n0 2\n1 2 3\n4 5 6\n").as_bytes()).unwrap();
+        assert_eq!(f.cloud.points, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
+        assert!(f.colours.is_none());
+        assert!(matches!(parse(format!("{head}2 9 9 1\n0 2\n1 2 3\n4 5").as_bytes()), Err(FormatError::Truncated { .. })));
+        assert!(matches!(parse(format!("{head}2 9 9 1\n0 2\n1 x 3\n4 5 6\n").as_bytes()), Err(FormatError::BadData { point: 0, .. })));
+        assert!(matches!(parse(format!("{head}-1 1\n0 2\n1 2 3\n4 5 6\n").as_bytes()), Err(FormatError::BadData { .. })));
+    }
+
+    #[test]
+    fn binary_negative_list_count_is_an_empty_list() {
+        let mut b = b"ply\nformat binary_little_endian 1.0\nelement camera 1\nproperty list char float view\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n".to_vec();
+        b.push(-1i8 as u8);
+        for v in [1.0f32, 2.0, 3.0] {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        assert_eq!(parse(&b).unwrap().cloud.points, vec![[1.0, 2.0, 3.0]]);
+    }
 }
+
