@@ -119,7 +119,7 @@ impl GroundFitter {
             let Some((n, d)) = plane_through(&points[i], &points[j], &points[k], min_cos) else {
                 continue;
             };
-            let c = count_inliers(points, &n, d, thr);
+            let c = count_inliers(points, &n, d, thr, best.map(|b| b.2));
             if best.is_none_or(|b| c > b.2) {
                 best = Some((n, d, c));
                 let w = c as f64 / n_pts as f64;
@@ -142,7 +142,7 @@ impl GroundFitter {
                 _ => break,
             }
         }
-        let c = count_inliers(points, &n, d, thr);
+        let c = count_inliers(points, &n, d, thr, None);
         if c < cfg.min_inliers as usize || !spans(points, &n, d, thr, cfg.min_extent) {
             return None;
         }
@@ -200,15 +200,28 @@ impl GroundFitter {
 
 }
 
-/// Points within `thr` of the plane (n, d), in f32 as the ground mask decides.
+/// Points within `thr` of the plane (n, d), in f32 as the ground mask decides. With `to_beat`,
+/// counting stops once the count cannot exceed it, and a value not above it comes back: a
+/// RANSAC candidate that cannot beat the best is dropped either way, and most candidates are
+/// far worse, so this skips most of their points.
 #[inline(always)]
-fn count_inliers(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> usize {
+fn count_inliers(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64, to_beat: Option<usize>) -> usize {
+    const BLOCK: usize = 1024;
     let (nx, ny, nz, d, t) = (n.x as f32, n.y as f32, n.z as f32, d as f32, thr as f32);
-    let mut count = 0u32;
-    for p in points {
-        count += u32::from((nx * p[0] + ny * p[1] + nz * p[2] + d).abs() <= t);
+    let mut count = 0usize;
+    let mut left = points.len();
+    for block in points.chunks(BLOCK) {
+        let mut c = 0u32;
+        for p in block {
+            c += u32::from((nx * p[0] + ny * p[1] + nz * p[2] + d).abs() <= t);
+        }
+        count += c as usize;
+        left -= block.len();
+        if to_beat.is_some_and(|b| count + left <= b) {
+            break;
+        }
     }
-    count as usize
+    count
 }
 
 /// True when the inliers extend at least `min_extent` along both in-plane axes: a thin
@@ -320,6 +333,18 @@ mod tests {
         assert_eq!(a.plane.offset.to_bits(), b.plane.offset.to_bits());
         assert_eq!((a.inliers, a.iterations), (b.inliers, b.iterations));
         assert!((a.plane.tilt_deg() - 7.0).abs() < 0.5, "{:?}", a.plane);
+    }
+
+    #[test]
+    fn counting_stops_only_when_the_best_cannot_be_beaten() {
+        // 3,000 points, every third on z = 0: 1,000 inliers of the plane z = 0.
+        let pts: Vec<[f32; 3]> = (0..3_000).map(|i| [i as f32 * 1e-3, 0.0, if i % 3 == 0 { 0.0 } else { 0.5 }]).collect();
+        let (n, d, thr) = (Vector3::z(), 0.0, 0.015);
+        assert_eq!(count_inliers(&pts, &n, d, thr, None), 1_000);
+        assert_eq!(count_inliers(&pts, &n, d, thr, Some(999)), 1_000, "a count that beats the best is exact");
+        for best in [1_000, 2_000, 2_999] {
+            assert!(count_inliers(&pts, &n, d, thr, Some(best)) <= best, "best {best}");
+        }
     }
 }
 
