@@ -1,0 +1,550 @@
+//! Voxel-grid downsampling: one point per occupied cell, the centroid of its points, with cells
+//! aligned to multiples of the leaf as PCL's VoxelGrid aligns them (so counts compare).
+//!
+//! PCL sorts (cell, point) pairs; here a cell table over the crop box (dense, or bricks or a
+//! hash table when the box is wide; see `slots`) maps each cell to its accumulator in one pass,
+//! fused with the transform and crop, so a frame costs one read of the points and no
+//! allocation once the buffers have grown. On x86-64 that pass runs as AVX2 code when the CPU
+//! has it.
+
+/// Above this many cells the dense table would cost more memory than it saves time; the grid
+/// then sorts packed cell keys instead (same result, slower).
+const MAX_DENSE_CELLS: usize = 1 << 19;
+/// Up to this many cells (u32 cell numbers, one value kept as the reject marker) the hash table
+/// replaces the dense one.
+const MAX_HASHED_CELLS: u64 = u32::MAX as u64 - 1;
+
+mod slots;
+
+use slots::{Bricked, Dense, Hashed, SlotTable, BRICK_BITS, MAX_BRICKS};
+
+/// Which slot table `begin` chose.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+enum Table {
+    #[default]
+    Dense,
+    Bricked,
+    Hashed,
+}
+
+/// Reusable buffers for voxelisation.
+#[derive(Debug, Default)]
+pub struct VoxelGrid {
+    /// Cell -> accumulator slot when the box has at most `MAX_DENSE_CELLS` cells.
+    dense: Dense,
+    /// The same for wider boxes (e.g. an unlimited lateral axis), which are mostly empty: a
+    /// dense table of megabytes would miss the cache on every lookup. Bricks while their
+    /// directory is small enough, else a hash table.
+    bricks: Bricked,
+    hash: Hashed,
+    table: Table,
+    /// Per occupied cell: sum of x, y, z and the count.
+    sums: Vec<[f32; 4]>,
+    /// Per slot, its cell number (to reset the dense table).
+    touched: Vec<u32>,
+    /// Fallback for huge extents: (packed cell key, point index).
+    keyed: Vec<(u64, u32)>,
+    /// Grid set up by `begin`: lowest cell, cells per axis, 1 / leaf.
+    lo: [i64; 3],
+    dims: [usize; 3],
+    inv: f32,
+}
+
+/// Inclusive bounds of a point set.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds {
+    pub min: [f32; 3],
+    pub max: [f32; 3],
+}
+
+impl Bounds {
+    pub const EMPTY: Bounds = Bounds { min: [f32::INFINITY; 3], max: [f32::NEG_INFINITY; 3] };
+
+    #[inline]
+    pub fn grow(&mut self, p: &[f32; 3]) {
+        for (a, v) in p.iter().enumerate() {
+            self.min[a] = self.min[a].min(*v);
+            self.max[a] = self.max[a].max(*v);
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        !(self.min[0] <= self.max[0])
+    }
+}
+
+#[inline]
+fn cell_of(v: f32, inv_leaf: f32) -> i64 {
+    // Same cell as PCL: floor(v * (1 / leaf)). Inputs are bounded by MAX_COORDINATE, so the
+    // product fits an i32; this floor avoids a libm call on baseline x86-64 (no SSE4.1).
+    let x = v * inv_leaf;
+    let t = x as i32;
+    i64::from(t - i32::from(x < t as f32))
+}
+
+/// Cell coordinate `trunc(v)` clamped to `[0, max]`. A saturating `as` cast costs several
+/// instructions per lane on baseline x86-64; clamping in float first (NaN becomes 0, since
+/// `f32::max` returns the non-NaN operand) makes the plain truncating conversion exact.
+#[inline(always)]
+pub(crate) fn to_cell(v: f32, max: f32) -> u32 {
+    let f = v.max(0.0).min(max);
+    // SAFETY: `f` is finite and within [0, max], max < 2^31, so it is representable as i32.
+    unsafe { f.to_int_unchecked::<i32>() as u32 }
+}
+
+impl VoxelGrid {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Writes the centroids of the occupied `leaf`-sized cells of `points` into `out`
+    /// (cleared first). `bounds` must contain every point; `leaf` must be positive.
+    pub fn downsample(&mut self, points: &[[f32; 3]], bounds: &Bounds, leaf: f32, out: &mut Vec<[f32; 3]>) {
+        out.clear();
+        if points.is_empty() || bounds.is_empty() || !(leaf > 0.0) {
+            return;
+        }
+        if self.begin(bounds, leaf) {
+            let id = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            let lim = [0, 1, 2].map(|a| [bounds.min[a], bounds.max[a]]);
+            self.crop_accumulate(points, id, [0.0; 3], lim, f32::MAX);
+            self.finish(out);
+        } else {
+            let inv = 1.0 / leaf;
+            let lo = [0, 1, 2].map(|a| cell_of(bounds.min[a], inv));
+            self.sorted(points, inv, lo, out);
+        }
+    }
+
+    /// Sets up the cell table for points within `bounds`, for [`VoxelGrid::crop_accumulate`].
+    /// Returns false (and sets nothing up) when the cells cannot be numbered in a u32.
+    pub fn begin(&mut self, bounds: &Bounds, leaf: f32) -> bool {
+        self.sums.clear();
+        self.touched.clear();
+        if bounds.is_empty() || !(leaf > 0.0) {
+            self.dims = [0; 3];
+            return true;
+        }
+        let inv = 1.0 / leaf;
+        let lo = [0, 1, 2].map(|a| cell_of(bounds.min[a], inv));
+        let hi = [0, 1, 2].map(|a| cell_of(bounds.max[a], inv));
+        let dims = [0, 1, 2].map(|a| (hi[a] - lo[a] + 1).max(1) as u64);
+        let cells = dims[0].saturating_mul(dims[1]).saturating_mul(dims[2]);
+        if cells > MAX_HASHED_CELLS {
+            return false;
+        }
+        let side = 1u64 << BRICK_BITS;
+        let bricks = dims.map(|d| d.div_ceil(side));
+        let n_bricks = bricks[0] * bricks[1] * bricks[2];
+        self.table = if cells <= MAX_DENSE_CELLS as u64 {
+            self.dense.ensure(cells as usize);
+            Table::Dense
+        } else if n_bricks <= MAX_BRICKS {
+            self.bricks.ensure(n_bricks as usize);
+            Table::Bricked
+        } else {
+            self.hash.ensure();
+            Table::Hashed
+        };
+        self.lo = lo;
+        self.dims = dims.map(|d| d as usize);
+        self.inv = inv;
+        true
+    }
+
+    /// The fused first pass: transforms each point (`q = r p + t`), keeps those inside `lim`
+    /// and accumulates them into the table set up by `begin` (whose bounds must be `lim`).
+    /// Returns (kept, invalid) where invalid counts NaN, inf, (0, 0, 0) and points beyond
+    /// `max_abs`.
+    ///
+    /// Cells are `trunc((v - lo * leaf) / leaf)`, the same leaf-aligned cells as `floor(v / leaf) - lo`
+    /// except for rounding within a few ulps of a cell boundary.
+    pub fn crop_accumulate(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { self.crop_accumulate_avx2(points, r, t, lim, max_abs) };
+        }
+        self.crop_accumulate_any(points, r, t, lim, max_abs)
+    }
+
+    /// The same loop compiled with AVX2 enabled: twice SSE2's lanes. The arithmetic is the
+    /// same IEEE operations in the same order (Rust never fuses a multiply and an add), so the
+    /// result is bit for bit the baseline one.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn crop_accumulate_avx2(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+        self.crop_accumulate_any(points, r, t, lim, max_abs)
+    }
+
+    #[inline(always)]
+    fn crop_accumulate_any(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+        let [nx, ny, _] = self.dims;
+        if nx == 0 {
+            return (0, points.len());
+        }
+        let leaf = 1.0 / f64::from(self.inv);
+        let geometry = Geometry {
+            origin: [0, 1, 2].map(|a| (self.lo[a] as f64 * leaf) as f32),
+            inv: self.inv,
+            max: self.dims.map(|n| (n - 1) as f32),
+            nx: nx as u32,
+            ny: ny as u32,
+            bricks: [nx, ny].map(|n| n.div_ceil(1 << BRICK_BITS) as u32),
+        };
+        let (sums, touched) = (&mut self.sums, &mut self.touched);
+        let counts = match self.table {
+            Table::Dense => crop_into(&mut self.dense, sums, touched, &geometry, points, r, t, lim, max_abs),
+            Table::Bricked => crop_into(&mut self.bricks, sums, touched, &geometry, points, r, t, lim, max_abs),
+            Table::Hashed => crop_into(&mut self.hash, sums, touched, &geometry, points, r, t, lim, max_abs),
+        };
+        counts.unwrap_or_else(|| {
+            // Only the bricks refuse, when the points open more than their memory cap: start
+            // over with the hash table, whose size follows the cells.
+            self.bricks.reset(&[]);
+            self.sums.clear();
+            self.touched.clear();
+            self.table = Table::Hashed;
+            self.hash.ensure();
+            let (sums, touched) = (&mut self.sums, &mut self.touched);
+            crop_into(&mut self.hash, sums, touched, &geometry, points, r, t, lim, max_abs).unwrap_or((0, 0))
+        })
+    }
+
+    /// Writes the centroids of the cells filled since `begin` and resets the table.
+    pub fn finish(&mut self, out: &mut Vec<[f32; 3]>) {
+        out.clear();
+        match self.table {
+            Table::Dense => self.dense.reset(&self.touched),
+            Table::Bricked => self.bricks.reset(&self.touched),
+            Table::Hashed => self.hash.reset(&self.touched),
+        }
+        self.touched.clear();
+        out.extend(self.sums.iter().map(|s| [s[0] / s[3], s[1] / s[3], s[2] / s[3]]));
+    }
+
+    fn sorted(&mut self, points: &[[f32; 3]], inv: f32, lo: [i64; 3], out: &mut Vec<[f32; 3]>) {
+        // 21 bits per axis hold 2 * MAX_COORDINATE / 0.001 m cells.
+        let key = |p: &[f32; 3]| -> u64 {
+            let k = |a: usize| ((cell_of(p[a], inv) - lo[a]).clamp(0, (1 << 21) - 1)) as u64;
+            (k(2) << 42) | (k(1) << 21) | k(0)
+        };
+        self.keyed.clear();
+        self.keyed.extend(points.iter().enumerate().map(|(i, p)| (key(p), i as u32)));
+        self.keyed.sort_unstable();
+        let mut i = 0;
+        while i < self.keyed.len() {
+            let k = self.keyed[i].0;
+            let mut s = [0.0f32; 4];
+            while i < self.keyed.len() && self.keyed[i].0 == k {
+                let p = points[self.keyed[i].1 as usize];
+                s[0] += p[0];
+                s[1] += p[1];
+                s[2] += p[2];
+                s[3] += 1.0;
+                i += 1;
+            }
+            out.push([s[0] / s[3], s[1] / s[3], s[2] / s[3]]);
+        }
+    }
+}
+
+const CHUNK: usize = 128;
+const REJECT: u32 = u32::MAX;
+
+/// The cell numbering set up by `begin`: cell `(ix, iy, iz)` is `(iz * ny + iy) * nx + ix`;
+/// for bricks, `brick * 64 + local`, with bricks and cells within a brick numbered the same way.
+struct Geometry {
+    /// Corner of cell (0, 0, 0).
+    origin: [f32; 3],
+    inv: f32,
+    /// Highest cell index per axis, as f32.
+    max: [f32; 3],
+    nx: u32,
+    ny: u32,
+    /// Bricks along x and y.
+    bricks: [u32; 2],
+}
+
+impl Geometry {
+    #[inline(always)]
+    fn number<T: SlotTable>(&self, ix: u32, iy: u32, iz: u32) -> u32 {
+        if T::BRICKED {
+            let (b, m) = (BRICK_BITS, (1 << BRICK_BITS) - 1);
+            let brick = ((iz >> b) * self.bricks[1] + (iy >> b)) * self.bricks[0] + (ix >> b);
+            (brick << (3 * b)) | ((iz & m) << (2 * b)) | ((iy & m) << b) | (ix & m)
+        } else {
+            (iz * self.ny + iy) * self.nx + ix
+        }
+    }
+}
+
+/// The loop of [`VoxelGrid::crop_accumulate`] for one kind of slot table.
+///
+/// Works in chunks: a branch-free, vectorisable loop computes each point's cell (or a reject
+/// marker), then a short scalar loop adds the kept points to their cells' sums. `sums` and
+/// `touched` are indexed by slot and grown ahead of each chunk, so the scalar loop neither
+/// pushes nor calls: otherwise the compiler reloads every vector's length and pointer per point.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn crop_into<T: SlotTable>(
+    table: &mut T,
+    sums: &mut Vec<[f32; 4]>,
+    touched: &mut Vec<u32>,
+    g: &Geometry,
+    points: &[[f32; 3]],
+    r: [[f32; 3]; 3],
+    t: [f32; 3],
+    lim: [[f32; 2]; 3],
+    max_abs: f32,
+) -> Option<(usize, usize)> {
+    let [lx, ly, lz] = lim;
+    let (mut kept, mut invalid) = (0usize, 0usize);
+    let mut used = sums.len();
+    let mut cells = [REJECT; CHUNK];
+    // Structure of arrays per chunk: the compiler vectorises the per-point arithmetic (and the
+    // de-interleaving copy); on the interleaved [x, y, z] input it did not, at ~2x the cost.
+    let (mut xs, mut ys, mut zs) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
+    for chunk in points.chunks(CHUNK) {
+        let n = chunk.len();
+        for (i, p) in chunk.iter().enumerate() {
+            xs[i] = p[0];
+            ys[i] = p[1];
+            zs[i] = p[2];
+        }
+        // The last chunk's spare lanes become (0, 0, 0): rejected, and counted as invalid
+        // below, which is cheaper than masking every lane of every chunk.
+        let padding = CHUNK - n;
+        xs[n..].fill(0.0);
+        ys[n..].fill(0.0);
+        zs[n..].fill(0.0);
+        let mut bad = 0u32;
+        for i in 0..CHUNK {
+            let (x, y, z) = (xs[i], ys[i], zs[i]);
+            let qx = r[0][0] * x + r[0][1] * y + r[0][2] * z + t[0];
+            let qy = r[1][0] * x + r[1][1] * y + r[1][2] * z + t[1];
+            let qz = r[2][0] * x + r[2][1] * y + r[2][2] * z + t[2];
+            // NaN and inf fail every comparison (inf * 0 gives NaN).
+            let zero = (x == 0.0) & (y == 0.0) & (z == 0.0);
+            let small = (qx.abs() <= max_abs) & (qy.abs() <= max_abs) & (qz.abs() <= max_abs);
+            let inside = (qx >= lx[0]) & (qx <= lx[1]) & (qy >= ly[0]) & (qy <= ly[1]) & (qz >= lz[0]) & (qz <= lz[1]) & !zero;
+            bad += u32::from(zero | !small);
+            let ix = to_cell((qx - g.origin[0]) * g.inv, g.max[0]);
+            let iy = to_cell((qy - g.origin[1]) * g.inv, g.max[1]);
+            let iz = to_cell((qz - g.origin[2]) * g.inv, g.max[2]);
+            cells[i] = if inside { g.number::<T>(ix, iy, iz) } else { REJECT };
+            xs[i] = qx;
+            ys[i] = qy;
+            zs[i] = qz;
+        }
+        invalid += bad as usize - padding;
+        if sums.len() < used + CHUNK {
+            sums.resize(used + CHUNK, [0.0; 4]);
+            touched.resize(used + CHUNK, 0);
+        }
+        if !table.reserve(CHUNK) {
+            return None;
+        }
+        let (k, u) = add_chunk(table, sums, touched, used, &cells[..n], &xs, &ys, &zs);
+        kept += k;
+        used = u;
+    }
+    sums.truncate(used);
+    touched.truncate(used);
+    Some((kept, invalid))
+}
+
+/// Adds one chunk's kept points to their cells; slots from `used` on are new. Returns the
+/// points kept and the new `used`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn add_chunk<T: SlotTable>(
+    table: &mut T,
+    sums: &mut [[f32; 4]],
+    touched: &mut [u32],
+    mut used: usize,
+    cells: &[u32],
+    xs: &[f32; CHUNK],
+    ys: &[f32; CHUNK],
+    zs: &[f32; CHUNK],
+) -> (usize, usize) {
+    let mut kept = 0;
+    for i in 0..cells.len().min(CHUNK) {
+        let c = cells[i];
+        if c == REJECT {
+            continue;
+        }
+        kept += 1;
+        let slot = table.slot(c, used as u32) as usize;
+        if slot == used {
+            sums[slot] = [xs[i], ys[i], zs[i], 1.0];
+            touched[slot] = c;
+            used += 1;
+        } else {
+            let s = &mut sums[slot];
+            s[0] += xs[i];
+            s[1] += ys[i];
+            s[2] += zs[i];
+            s[3] += 1.0;
+        }
+    }
+    (kept, used)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bounds_of(points: &[[f32; 3]]) -> Bounds {
+        let mut b = Bounds::EMPTY;
+        points.iter().for_each(|p| b.grow(p));
+        b
+    }
+
+    #[test]
+    fn one_centroid_per_occupied_leaf_aligned_cell() {
+        // Two points in cell [0, 0.01), one in [-0.01, 0): alignment to multiples of the leaf.
+        let pts = vec![[0.002, 0.0, 0.0], [0.008, 0.0, 0.0], [-0.004, 0.0, 0.0]];
+        let mut g = VoxelGrid::new();
+        let mut out = Vec::new();
+        g.downsample(&pts, &bounds_of(&pts), 0.01, &mut out);
+        out.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        assert_eq!(out.len(), 2);
+        assert!((out[0][0] + 0.004).abs() < 1e-7);
+        assert!((out[1][0] - 0.005).abs() < 1e-7);
+    }
+
+    #[test]
+    fn dense_and_sorted_paths_agree_and_buffers_reset() {
+        let pts: Vec<[f32; 3]> = (0..500)
+            .map(|i| {
+                let f = i as f32;
+                [(f * 0.37).sin() * 0.3, (f * 0.11).cos() * 0.2, (f * 0.05) % 0.3]
+            })
+            .collect();
+        let b = bounds_of(&pts);
+        let mut g = VoxelGrid::new();
+        let (mut a, mut a2, mut s) = (Vec::new(), Vec::new(), Vec::new());
+        g.downsample(&pts, &b, 0.02, &mut a);
+        g.downsample(&pts, &b, 0.02, &mut a2);
+        assert_eq!(a, a2, "second frame must see clean buffers");
+        let inv = 1.0 / 0.02f32;
+        let lo = [0, 1, 2].map(|k| cell_of(b.min[k], inv));
+        g.sorted(&pts, inv, lo, &mut s);
+        // Same cells, same centroids (up to summation order in the last bits).
+        let sort = |v: &mut Vec<[f32; 3]>| v.sort_by(|p, q| p.iter().zip(q).map(|(a, b)| a.total_cmp(b)).find(|o| o.is_ne()).unwrap_or(std::cmp::Ordering::Equal));
+        sort(&mut a);
+        sort(&mut s);
+        assert_eq!(a.len(), s.len());
+        assert!(a.len() > 10);
+        for (x, y) in a.iter().zip(s.iter()) {
+            for k in 0..3 {
+                assert!((x[k] - y[k]).abs() < 1e-6, "{x:?} vs {y:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn wide_box_tables_give_the_same_centroids() {
+        let frac = |v: f64| (v - v.floor()) as f32;
+        let pts: Vec<[f32; 3]> = (0..40_000)
+            .map(|i| {
+                let f = f64::from(i);
+                [frac(f * 0.618_034) * 0.6 - 0.3, frac(f * 0.414_214) * 0.4 - 0.2, frac(f * 0.732_051) * 0.3]
+            })
+            .collect();
+        let tight = bounds_of(&pts);
+        let mut g = VoxelGrid::new();
+        let mut a = Vec::new();
+        g.downsample(&pts, &tight, 0.01, &mut a);
+        assert_eq!(g.table, Table::Dense);
+        assert!(a.len() > 5_000, "enough cells to open many bricks and grow the hash table: {}", a.len());
+        // Far wider bounds: more cells than the dense table takes; wider still, more bricks
+        // than their directory takes.
+        for (half, table) in [(2.0, Table::Bricked), (3.5, Table::Hashed)] {
+            let wide = Bounds { min: [-half; 3], max: [half; 3] };
+            let mut b = Vec::new();
+            g.downsample(&pts, &wide, 0.01, &mut b);
+            assert_eq!(g.table, table);
+            let key = |p: &[f32; 3]| p.map(|v| (v * 1e5).round() as i64);
+            let mut ka: Vec<_> = a.iter().map(key).collect();
+            let mut kb: Vec<_> = b.iter().map(key).collect();
+            ka.sort();
+            kb.sort();
+            // The same cells, except where f32 rounding of (v - origin) / leaf differs between
+            // the two origins within a few ulps of a cell boundary.
+            let common = ka.iter().filter(|k| kb.binary_search(k).is_ok()).count();
+            assert!(ka.len().abs_diff(kb.len()) <= ka.len() / 200, "{} vs {} cells", ka.len(), kb.len());
+            assert!(common as f64 >= 0.99 * ka.len() as f64, "{common} of {} centroids shared", ka.len());
+            // And the table is clean for the next frame.
+            let first = b.clone();
+            g.downsample(&pts, &wide, 0.01, &mut b);
+            assert_eq!(b, first);
+        }
+    }
+
+    #[test]
+    fn points_opening_too_many_bricks_fall_back_to_the_hash_table() {
+        // One point per brick over a 2 m cube (125,000 bricks, above the cap on open ones).
+        let pts: Vec<[f32; 3]> = (0..50u32 * 50 * 50)
+            .map(|i| [(i % 50) as f32 * 0.04 - 0.98, (i / 50 % 50) as f32 * 0.04 - 0.98, (i / 2500) as f32 * 0.04 - 0.98])
+            .collect();
+        let wide = Bounds { min: [-1.0; 3], max: [1.0; 3] };
+        let mut g = VoxelGrid::new();
+        let mut out = Vec::new();
+        g.downsample(&pts, &wide, 0.01, &mut out);
+        assert_eq!(g.table, Table::Hashed);
+        assert_eq!(out.len(), pts.len());
+        assert_eq!(out, pts, "one point per cell is its own centroid, in input order");
+    }
+
+    #[test]
+    fn empty_input_gives_nothing() {
+        let mut g = VoxelGrid::new();
+        let mut out = vec![[1.0; 3]];
+        g.downsample(&[], &Bounds::EMPTY, 0.01, &mut out);
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn dispatched_and_baseline_first_pass_agree_bit_for_bit() {
+        // Valid, NaN, inf, (0, 0, 0) and far points, in a rotated frame, through both tables;
+        // 1,000 points is not a multiple of the chunk, so the padded tail is exercised too.
+        let frac = |v: f64| (v - v.floor()) as f32;
+        let pts: Vec<[f32; 3]> = (0..1_000)
+            .map(|i| match i % 50 {
+                0 => [f32::NAN, 0.1, 0.2],
+                1 => [0.0, 0.0, 0.0],
+                2 => [f32::INFINITY, 0.0, 1.0],
+                3 => [5e3, 0.0, 0.0],
+                _ => {
+                    let f = f64::from(i);
+                    [frac(f * 0.618_034) - 0.5, frac(f * 0.414_214) - 0.5, frac(f * 0.732_051) * 1.5]
+                }
+            })
+            .collect();
+        let (c, s) = (0.8f32, 0.6f32);
+        let r = [[0.0, -s, c], [-1.0, 0.0, 0.0], [0.0, -c, -s]];
+        let t = [0.1, 0.0, 0.3];
+        for (lim, table) in [([[0.2, 0.9], [-0.4, 0.4], [-0.3, 0.1]], Table::Dense), ([[0.0, 1.5], [-2.0, 2.0], [-2.0, 2.0]], Table::Bricked), ([[-3.5, 3.5], [-3.5, 3.5], [-3.5, 3.5]], Table::Hashed)] {
+            let bounds = Bounds { min: lim.map(|l| l[0]), max: lim.map(|l| l[1]) };
+            let run = |dispatch: bool| {
+                let mut g = VoxelGrid::new();
+                assert!(g.begin(&bounds, 0.01));
+                let counts = if dispatch {
+                    g.crop_accumulate(&pts, r, t, lim, 1e3)
+                } else {
+                    g.crop_accumulate_any(&pts, r, t, lim, 1e3)
+                };
+                let mut out = Vec::new();
+                g.finish(&mut out);
+                (counts, g.table, out.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u32>>())
+            };
+            let (a, b) = (run(true), run(false));
+            assert_eq!(a, b);
+            assert_eq!(a.1, table);
+            assert_eq!(a.0 .1, 4 * 20, "NaN, inf, zero and far points are invalid");
+            assert!(a.0 .0 > 100 && a.2.len() > 300, "{:?} kept, {} centroid values", a.0, a.2.len());
+        }
+    }
+}
