@@ -1,9 +1,11 @@
 //! `agent bench viz [--json]`: what Rerun logging costs the robot. The same seeded run (the
 //! Object 2 push at 100 Hz, and perception frames) with logging off, saving to a file, serving
 //! to viewers (no viewer attached), and, with --connect URL, streaming to a viewer. Reports
-//! the median control-tick time (sim step + building and queueing the tick's log) and the
-//! perception frame time (camera + detection + the frame's log) per mode, medians over
-//! repeats run interleaved, and each mode's cost against off. Build with --release.
+//! the median control-tick time (sim step + building and queueing the tick's log; ticks paced
+//! at the 100 Hz control rate as the agent runs them, or back to back with --unpaced) and the
+//! perception frame time (camera + detection + the frame's log, frames back to back: the
+//! highest perception rate) per mode, medians over repeats run interleaved, and each mode's
+//! cost against off. Build with --release.
 
 use crate::runtime::adapt::{target_from_detection, trajectory_from_plan};
 use crate::runtime::run_trajectory;
@@ -28,6 +30,10 @@ pub struct Args {
     /// Also stream to this viewer (e.g. rerun+http://127.0.0.1:9876/proxy, from `rerun`).
     #[arg(long)]
     connect: Option<String>,
+    /// Run the control ticks back to back instead of at the 100 Hz control rate (the
+    /// logging thread then competes with the loop for every cycle).
+    #[arg(long)]
+    unpaced: bool,
     #[arg(long)]
     json: bool,
 }
@@ -49,6 +55,8 @@ pub struct ModeResult {
 #[derive(Debug, Clone, Serialize)]
 pub struct VizBench {
     pub optimised: bool,
+    /// Control ticks at the 100 Hz control rate (true) or back to back.
+    pub paced: bool,
     pub repeats: usize,
     pub ticks_per_repeat: usize,
     pub frames_per_repeat: usize,
@@ -78,7 +86,7 @@ fn p99(v: &mut [f64]) -> f64 {
     v[((v.len() - 1) as f64 * 0.99).round() as usize]
 }
 
-fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize) -> anyhow::Result<Run> {
+fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -> anyhow::Result<Run> {
     let dir = std::env::temp_dir().join(format!("legi-bench-viz-{}", std::process::id()));
     let mut viz = Viz::open(sinks, "robot1", &dir, "bench.rrd", 4096)?;
     let mut robot = SimRobot::new(model.clone(), Scenario::builtin(legi_sim::DEFAULT_SCENARIO)?, 1)?;
@@ -112,12 +120,21 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize) -> anyhow::Res
     let plan = planner.plan_from(&behaviour, Some(&target_from_detection(&detection)), &start, &[])?;
     let trajectory = trajectory_from_plan(&plan);
     let mut ticks_ms = Vec::with_capacity(trajectory.rows.len());
+    let period = std::time::Duration::from_secs_f64(trajectory.dt);
     let mut last = Instant::now();
+    let mut next = last + period;
     run_trajectory(&mut robot, &trajectory, &mut |_| None, &mut |r: &SimRobot, t| {
         if viz.is_on() {
             viz.send(VizMsg::Tick(Box::new(tick_viz(model, r, t))));
         }
+        // The tick's work: the sim step and the hand-off to the logger (not the wait).
         ticks_ms.push(last.elapsed().as_secs_f64() * 1e3);
+        if paced {
+            if let Some(wait) = next.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+            next += period;
+        }
         last = Instant::now();
     })?;
     let stats = viz.close();
@@ -145,7 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut ticks = 0;
     for _ in 0..args.repeats {
         for (i, (_, sinks)) in modes.iter().enumerate() {
-            let mut r = one_run(&model, sinks, args.frames)?;
+            let mut r = one_run(&model, sinks, args.frames, !args.unpaced)?;
             ticks = r.ticks_ms.len();
             let e = &mut per_mode[i];
             e.0.push(median(&mut r.ticks_ms));
@@ -176,7 +193,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         r.tick_cost_pct = 100.0 * (r.tick_ms_median - t0) / t0;
         r.perception_cost_pct = 100.0 * (r.frame_ms_median - f0) / f0;
     }
-    let out = VizBench { optimised: !cfg!(debug_assertions), repeats: args.repeats, ticks_per_repeat: ticks, frames_per_repeat: args.frames, modes: results };
+    let out = VizBench { optimised: !cfg!(debug_assertions), paced: !args.unpaced, repeats: args.repeats, ticks_per_repeat: ticks, frames_per_repeat: args.frames, modes: results };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {

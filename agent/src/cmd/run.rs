@@ -56,7 +56,7 @@ pub struct Args {
     #[arg(long)]
     rerun_depth: bool,
     /// Log every n-th point of the raw cloud (1 = all of it).
-    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1024))]
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=1024))]
     rerun_raw_every: u64,
     #[command(flatten)]
     zenoh: ZenohOptions,

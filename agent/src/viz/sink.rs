@@ -89,7 +89,7 @@ pub struct FrameOptions {
 
 impl Default for FrameOptions {
     fn default() -> Self {
-        Self { raw_every: 4, depth_image: false }
+        Self { raw_every: 16, depth_image: false }
     }
 }
 
