@@ -162,10 +162,50 @@ impl<'a> LegSampler<'a> {
         self.cursors.truncate(from + 1);
         let mut cursor = cursor;
         for k in from..self.lb.segments.len() {
-            cursor = self.sample_segment(k, cursor, stretch.get(k).copied().unwrap_or(1.0))?;
+            let st = stretch.get(k).copied().unwrap_or(1.0);
+            let next = self.sample_segment(k, cursor.clone(), st, false)?;
+            cursor = if self.ends_short_of_a_reachable_end(k)? {
+                // Seeded only from the last pose the solver got stuck on a branch that never
+                // gets there: sample this segment again, retrying missed samples from stance.
+                // Only then, because the retries cost as much as the first solves.
+                self.truncate_to(k, &cursor);
+                self.sample_segment(k, cursor, st, true)?
+            } else {
+                next
+            };
             self.cursors.push(cursor.clone());
         }
         Ok(())
+    }
+
+    /// Drops what sampling segment `k` (started at `c`) added.
+    fn truncate_to(&mut self, k: usize, c: &Cursor) {
+        self.samples.truncate(c.samples);
+        self.push_dir.truncate(c.samples);
+        self.segments.truncate(k);
+        self.join_gaps.truncate(k.saturating_sub(1));
+        self.p90.truncate(k);
+        self.peak.truncate(k);
+    }
+
+    /// The last sample of segment `k` misses its target, and the target can be reached from
+    /// the stance pose.
+    fn ends_short_of_a_reachable_end(&mut self, k: usize) -> Result<bool, PlanError> {
+        let Some(last) = self.samples.last().filter(|s| s.segment == k && s.clamped) else { return Ok(false) };
+        let seg = &self.lb.segments[k];
+        let iso = last.tip.to_isometry();
+        let p = iso.translation.vector;
+        let target = match seg.orientation {
+            OrientationSpec::Free => TipTarget::position(p),
+            _ => TipTarget { position: p, orientation: OrientationTarget::TipAxis(iso.rotation * Vector3::x()) },
+        };
+        let sol = self
+            .leg
+            .ik(&target, &self.leg.stance_joints(), self.ik)
+            .map_err(|source| PlanError::Kinematics { leg: self.leg.id, segment: seg.name.clone(), source })?;
+        self.ik_solves += 1;
+        self.ik_retries += 1;
+        Ok(!sol.clamped && sol.position_residual <= self.ik.position_tolerance && sol.orientation_residual <= self.ik.orientation_tolerance)
     }
 
     pub fn finish(self) -> LegRun {
@@ -181,7 +221,7 @@ impl<'a> LegSampler<'a> {
         }
     }
 
-    fn sample_segment(&mut self, k: usize, c: Cursor, stretch: f64) -> Result<Cursor, PlanError> {
+    fn sample_segment(&mut self, k: usize, c: Cursor, stretch: f64, retry_from_stance: bool) -> Result<Cursor, PlanError> {
         let seg: &SegmentSpec = &self.lb.segments[k];
         let (leg, dt) = (self.leg, self.dt);
         let vmax = leg.max_velocity();
@@ -282,7 +322,7 @@ impl<'a> LegSampler<'a> {
             let missed = |s: &legi_kinematics::IkSolution| {
                 s.clamped || s.position_residual > self.ik.position_tolerance || s.orientation_residual > self.ik.orientation_tolerance
             };
-            if missed(&sol) {
+            if retry_from_stance && missed(&sol) {
                 // Near the straight-knee singularity a solver seeded from the last pose can
                 // stay on a branch that never reaches the target (a return to stance once ended
                 // 9 cm short). The stance pose is on the branch the leg works in: try from there
