@@ -164,3 +164,33 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
     let lines = watch_lines.lock().unwrap().clone();
     assert!(lines.contains("\"presence\""), "watch reported presence changes");
 }
+
+/// Without any router: on one machine peers meet over loopback, one listening, the others
+/// connecting to it (Zenoh's gossip tells them about each other).
+#[test]
+fn peers_on_one_machine_meet_without_a_router() {
+    let p1 = free_port();
+    let mut a = {
+        let mut c = std::process::Command::new(bin("agent"));
+        c.args(["run", "--robot-id", "pa", "--listen", &endpoint(p1), "--camera-decimation", "4"]);
+        Proc::spawn("agent pa", c)
+    };
+    let mut b = {
+        let mut c = std::process::Command::new(bin("agent"));
+        c.args(["run", "--robot-id", "pb", "--listen", &endpoint(free_port()), "--connect", &endpoint(p1), "--camera-decimation", "4"]);
+        c.args(["--mode", "autonomous"]);
+        Proc::spawn("agent pb", c)
+    };
+    let listed = wait_for("both peers listed", LONG, || {
+        let l = robots(p1);
+        (l.len() == 2 && l.iter().all(|(_, s)| s.is_object())).then_some(l)
+    });
+    assert_eq!(listed.iter().map(|(id, _)| id.as_str()).collect::<Vec<_>>(), ["pa", "pb"]);
+    let r = cli(p1, "dee", &["--json", "abort", "--all"]);
+    assert_eq!(r.code, 0, "{} {}", r.stdout, r.stderr);
+    assert_eq!(r.json().as_array().map(Vec::len), Some(2), "{}", r.stdout);
+    for p in [&mut a, &mut b] {
+        let name = p.name.clone();
+        assert!(p.terminate(Duration::from_secs(30)).is_some_and(|s| s.success()), "{name}: {}", p.log());
+    }
+}
