@@ -58,10 +58,19 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
     }
 
     // --- autonomous: r2 pushes on its own; abort it mid-motion.
-    wait_for("r2 executing", LONG, || (state_of(port, "r2").as_deref() == Some("executing")).then_some(()));
-    let abort = cli(port, "bob", &["abort", "r2"]);
-    assert_eq!(abort.code, 0, "abort: {} {}", abort.stdout, abort.stderr);
-    assert!(abort.stdout.contains("returning_to_stance"), "{}", abort.stdout);
+    // The push lasts seconds; if it ends between the status read and the abort, wait for the
+    // next one (an autonomous robot tries again).
+    let mut aborted = false;
+    for _ in 0..3 {
+        wait_for("r2 executing", LONG, || (state_of(port, "r2").as_deref() == Some("executing")).then_some(()));
+        let abort = cli(port, "bob", &["abort", "r2"]);
+        assert_eq!(abort.code, 0, "abort: {} {}", abort.stdout, abort.stderr);
+        if abort.stdout.contains("returning_to_stance") {
+            aborted = true;
+            break;
+        }
+    }
+    assert!(aborted, "never caught r2 mid-push");
 
     // --- supervised: r1 waits; approval needs the lease.
     wait_for("r1 awaiting approval", LONG, || (state_of(port, "r1").as_deref() == Some("awaiting_approval")).then_some(()));
@@ -99,7 +108,8 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
     let aborts = |robot: &str| {
         events_of(&lines, robot).iter().filter(|e| e["kind"]["type"] == "command" && e["kind"]["command"]["type"] == "abort").count()
     };
-    assert_eq!((aborts("r1"), aborts("r2"), aborts("r3")), (0, 1, 0));
+    assert_eq!((aborts("r1"), aborts("r3")), (0, 0), "an abort of r2 reached another robot");
+    assert!(aborts("r2") >= 1);
     let r2_events = events_of(&lines, "r2");
     assert!(r2_events.iter().any(|e| e["kind"]["type"] == "motion_ended" && e["kind"]["outcome"] == "stopped"), "r2: {r2_events:?}");
 
