@@ -189,7 +189,7 @@ pub(crate) fn tick_viz(model: &RobotModel, robot: &SimRobot, tick: &TickRecord) 
         tips_cmd.push([tr.desired[0], tr.desired[1], tr.desired[2] + clearance]);
         tips_act.push([tr.actual[0], tr.actual[1], tr.actual[2] + clearance]);
         for j in JointId::ALL {
-            efforts.push((leg.to_string(), j.to_string(), e[j.index()]));
+            efforts.push((leg, j, e[j.index()]));
         }
     }
     let legs = LegId::ALL
@@ -202,7 +202,7 @@ pub(crate) fn tick_viz(model: &RobotModel, robot: &SimRobot, tick: &TickRecord) 
         .collect();
     TickViz {
         time: tick.time,
-        body: body_outline(model),
+        body: body_outline_shared(model),
         legs,
         tips_commanded: tips_cmd,
         tips_actual: tips_act,
@@ -214,6 +214,24 @@ pub(crate) fn tick_viz(model: &RobotModel, robot: &SimRobot, tick: &TickRecord) 
 
 fn lift(v: &Vector3<f64>, clearance: f64) -> [f64; 3] {
     [v.x, v.y, v.z + clearance]
+}
+
+/// The outline for `model`, built once per model and shared by every tick's log.
+fn body_outline_shared(model: &RobotModel) -> Arc<Vec<Vec<[f64; 3]>>> {
+    static CACHE: std::sync::Mutex<Option<(u64, Arc<Vec<Vec<[f64; 3]>>>)>> = std::sync::Mutex::new(None);
+    let b = &model.body;
+    let key = [b.center_x, b.length, b.width, b.height, b.clearance].iter().fold(0u64, |h, v| h.rotate_left(7) ^ v.to_bits());
+    if let Ok(mut c) = CACHE.lock() {
+        if let Some((k, outline)) = c.as_ref() {
+            if *k == key {
+                return Arc::clone(outline);
+            }
+        }
+        let outline = Arc::new(body_outline(model));
+        *c = Some((key, Arc::clone(&outline)));
+        return outline;
+    }
+    Arc::new(body_outline(model))
 }
 
 fn body_outline(model: &RobotModel) -> Vec<Vec<[f64; 3]>> {

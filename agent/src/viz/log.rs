@@ -55,14 +55,14 @@ pub struct PlanViz {
 #[derive(Debug, Clone, Default)]
 pub struct TickViz {
     pub time: f64,
-    /// Body outline as line strips.
-    pub body: Vec<Vec<[f64; 3]>>,
+    /// Body outline as line strips (shared: it is the same every tick of a rigid body).
+    pub body: std::sync::Arc<Vec<Vec<[f64; 3]>>>,
     /// Each leg as a chain mount -> joints -> tip.
     pub legs: Vec<Vec<[f64; 3]>>,
     pub tips_commanded: Vec<[f64; 3]>,
     pub tips_actual: Vec<[f64; 3]>,
-    /// (leg name, joint name, effort mA) of the manipulating legs.
-    pub efforts: Vec<(String, String, f64)>,
+    /// (leg, joint, effort mA) of the manipulating legs; named on the logging thread.
+    pub efforts: Vec<(legi_core::LegId, legi_core::JointId, f64)>,
     pub threshold_ma: f64,
     pub shutdown_ma: f64,
 }
