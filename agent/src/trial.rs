@@ -216,9 +216,11 @@ fn lift(v: &Vector3<f64>, clearance: f64) -> [f64; 3] {
     [v.x, v.y, v.z + clearance]
 }
 
+type Outline = Arc<Vec<Vec<[f64; 3]>>>;
+
 /// The outline for `model`, built once per model and shared by every tick's log.
-fn body_outline_shared(model: &RobotModel) -> Arc<Vec<Vec<[f64; 3]>>> {
-    static CACHE: std::sync::Mutex<Option<(u64, Arc<Vec<Vec<[f64; 3]>>>)>> = std::sync::Mutex::new(None);
+fn body_outline_shared(model: &RobotModel) -> Outline {
+    static CACHE: std::sync::Mutex<Option<(u64, Outline)>> = std::sync::Mutex::new(None);
     let b = &model.body;
     let key = [b.center_x, b.length, b.width, b.height, b.clearance].iter().fold(0u64, |h, v| h.rotate_left(7) ^ v.to_bits());
     if let Ok(mut c) = CACHE.lock() {
