@@ -137,27 +137,8 @@ impl CommandRequest {
     }
 }
 
-/// Why the robot's rules refused a command. Refusing changes nothing.
-#[derive(Debug, Clone, PartialEq, Error, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "code", rename_all = "snake_case")]
-pub enum CommandError {
-    #[error("this needs the robot's lease and nobody holds it: take it first (operator-cli lease take ROBOT)")]
-    LeaseRequired,
-    #[error("the lease is held by {holder}: ask them, or take it over explicitly (operator-cli lease take ROBOT --force)")]
-    LeaseHeldBy { holder: String },
-    #[error("no plan {plan_id} is known to this robot")]
-    UnknownPlan { plan_id: String },
-    #[error("plan {plan_id} can no longer be approved: {reason}")]
-    StalePlan { plan_id: String, reason: String },
-    #[error("nothing is waiting for approval (the robot is {state})")]
-    NothingToApprove { state: State },
-    #[error("the robot is emergency-stopped: release the stop first (operator-cli estop --release ROBOT)")]
-    EStopped,
-    #[error("the robot is not emergency-stopped")]
-    NotStopped,
-}
-
-/// Every way a request can fail, on the wire. `code` names the case.
+/// Every way a request can fail, on the wire. `code` names the case. The supervisor's
+/// refusals (lease, plan, stop) are among them: refusing changes nothing.
 #[derive(Debug, Clone, PartialEq, Error, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "code", rename_all = "snake_case")]
 pub enum RequestError {
@@ -187,20 +168,6 @@ pub enum RequestError {
     EStopped,
     #[error("the robot is not emergency-stopped")]
     NotStopped,
-}
-
-impl From<CommandError> for RequestError {
-    fn from(e: CommandError) -> Self {
-        match e {
-            CommandError::LeaseRequired => RequestError::LeaseRequired,
-            CommandError::LeaseHeldBy { holder } => RequestError::LeaseHeldBy { holder },
-            CommandError::UnknownPlan { plan_id } => RequestError::UnknownPlan { plan_id },
-            CommandError::StalePlan { plan_id, reason } => RequestError::StalePlan { plan_id, reason },
-            CommandError::NothingToApprove { state } => RequestError::NothingToApprove { state },
-            CommandError::EStopped => RequestError::EStopped,
-            CommandError::NotStopped => RequestError::NotStopped,
-        }
-    }
 }
 
 impl RequestError {
@@ -314,7 +281,7 @@ mod tests {
 
     #[test]
     fn command_errors_keep_their_code_on_the_wire() {
-        let e: RequestError = CommandError::LeaseHeldBy { holder: "bob".into() }.into();
+        let e = RequestError::LeaseHeldBy { holder: "bob".into() };
         let v = serde_json::to_value(&e).unwrap();
         assert_eq!(v["code"], "lease_held_by");
         assert_eq!(v["holder"], "bob");

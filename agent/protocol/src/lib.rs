@@ -11,7 +11,7 @@ pub mod messages;
 pub mod schema;
 
 pub use command::{
-    Command, CommandError, CommandReply, CommandRequest, LeaseInfo, Mode, ReplyResult, RequestError, State,
+    Command, CommandReply, CommandRequest, LeaseInfo, Mode, ReplyResult, RequestError, State,
     Transition,
 };
 pub use messages::{

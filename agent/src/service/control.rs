@@ -406,8 +406,7 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
                     result: ReplyResult::Ack { state: s.state, mode: s.mode, lease: s.lease, message },
                 }
             }
-            Err(e) => {
-                let error = RequestError::from(e);
+            Err(error) => {
                 self.event(
                     Level::Warn,
                     format!("refused {} from {}: {error}", req.command.name(), req.operator),

@@ -1,7 +1,7 @@
 //! Named states, modes and the rules between them.
 
 use super::lease::{LeaseRefusal, LeaseTable};
-pub use legi_protocol::{Command, CommandError, Mode, State, Transition};
+pub use legi_protocol::{Command, Mode, RequestError, State, Transition};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -242,17 +242,17 @@ impl Supervisor {
         out
     }
 
-    fn require_lease(&self, operator: &str) -> Result<(), CommandError> {
+    fn require_lease(&self, operator: &str) -> Result<(), RequestError> {
         match self.lease.current() {
-            None => Err(CommandError::LeaseRequired),
-            Some(l) if l.holder != operator => Err(CommandError::LeaseHeldBy { holder: l.holder.clone() }),
+            None => Err(RequestError::LeaseRequired),
+            Some(l) if l.holder != operator => Err(RequestError::LeaseHeldBy { holder: l.holder.clone() }),
             Some(_) => Ok(()),
         }
     }
 
     /// An operator's command. Abort and E-Stop work for anyone in every state; the rest need
     /// the lease. A refused command changes nothing.
-    pub fn command(&mut self, operator: &str, cmd: &Command, now: f64) -> Result<Outcome, CommandError> {
+    pub fn command(&mut self, operator: &str, cmd: &Command, now: f64) -> Result<Outcome, RequestError> {
         let mut out = Outcome::default();
         let ttl = self.config.lease_ttl_s;
         match cmd {
@@ -272,7 +272,7 @@ impl Supervisor {
             },
             Command::ReleaseEstop => {
                 if self.state != State::Stopped {
-                    return Err(CommandError::NotStopped);
+                    return Err(RequestError::NotStopped);
                 }
                 if self.lease.current().is_some() {
                     self.require_lease(operator)?;
@@ -282,12 +282,12 @@ impl Supervisor {
             Command::Approve { plan_id } => {
                 self.require_lease(operator)?;
                 if self.state == State::Stopped {
-                    return Err(CommandError::EStopped);
+                    return Err(RequestError::EStopped);
                 }
                 match &self.pending {
                     Some(p) if &p.plan_id == plan_id => {
                         if now > p.expires_at {
-                            return Err(CommandError::StalePlan {
+                            return Err(RequestError::StalePlan {
                                 plan_id: plan_id.clone(),
                                 reason: "approval timed out".into(),
                             });
@@ -295,12 +295,12 @@ impl Supervisor {
                     }
                     _ => {
                         if let Some((_, why)) = self.retired.iter().find(|(id, _)| id == plan_id) {
-                            return Err(CommandError::StalePlan { plan_id: plan_id.clone(), reason: why.clone() });
+                            return Err(RequestError::StalePlan { plan_id: plan_id.clone(), reason: why.clone() });
                         }
                         if self.pending.is_none() {
-                            return Err(CommandError::NothingToApprove { state: self.state });
+                            return Err(RequestError::NothingToApprove { state: self.state });
                         }
-                        return Err(CommandError::UnknownPlan { plan_id: plan_id.clone() });
+                        return Err(RequestError::UnknownPlan { plan_id: plan_id.clone() });
                     }
                 }
                 self.pending = None;
@@ -329,10 +329,10 @@ impl Supervisor {
     }
 }
 
-fn refusal(r: LeaseRefusal) -> CommandError {
+fn refusal(r: LeaseRefusal) -> RequestError {
     match r {
-        LeaseRefusal::HeldBy(holder) => CommandError::LeaseHeldBy { holder },
-        LeaseRefusal::NotHeld => CommandError::LeaseRequired,
+        LeaseRefusal::HeldBy(holder) => RequestError::LeaseHeldBy { holder },
+        LeaseRefusal::NotHeld => RequestError::LeaseRequired,
     }
 }
 
@@ -368,12 +368,12 @@ mod tests {
         s.plan_ready("p1", 0.0);
         assert_eq!(s.state(), State::AwaitingApproval);
         let approve = Command::Approve { plan_id: "p1".into() };
-        assert_eq!(s.command("ann", &approve, 1.0), Err(CommandError::LeaseRequired));
+        assert_eq!(s.command("ann", &approve, 1.0), Err(RequestError::LeaseRequired));
         s.command("bob", &Command::LeaseTake { force: false }, 1.0).ok();
-        assert_eq!(s.command("ann", &approve, 1.0), Err(CommandError::LeaseHeldBy { holder: "bob".into() }));
+        assert_eq!(s.command("ann", &approve, 1.0), Err(RequestError::LeaseHeldBy { holder: "bob".into() }));
         assert_eq!(
             s.command("bob", &Command::Approve { plan_id: "p0".into() }, 1.0),
-            Err(CommandError::UnknownPlan { plan_id: "p0".into() })
+            Err(RequestError::UnknownPlan { plan_id: "p0".into() })
         );
         assert_eq!(s.state(), State::AwaitingApproval, "refusals change nothing");
         let o = s.command("bob", &approve, 1.0).ok();
@@ -390,7 +390,7 @@ mod tests {
         s.plan_ready("p2", 0.5);
         assert_eq!(s.pending_plan(), Some("p2"));
         let r = s.command("bob", &Command::Approve { plan_id: "p1".into() }, 0.6);
-        assert!(matches!(r, Err(CommandError::StalePlan { ref reason, .. }) if reason.contains("superseded")));
+        assert!(matches!(r, Err(RequestError::StalePlan { ref reason, .. }) if reason.contains("superseded")));
     }
 
     #[test]
@@ -406,7 +406,7 @@ mod tests {
         }
         assert_eq!(s.state(), State::Idle);
         let r = s.command("bob", &Command::Approve { plan_id: "p1".into() }, 31.0);
-        assert!(matches!(r, Err(CommandError::StalePlan { ref reason, .. }) if reason.contains("timed out")));
+        assert!(matches!(r, Err(RequestError::StalePlan { ref reason, .. }) if reason.contains("timed out")));
     }
 
     #[test]
@@ -424,7 +424,7 @@ mod tests {
         assert_eq!(s.begin_sensing(0.7).transitions.len(), 0, "nothing starts while stopped");
         assert_eq!(
             s.command("eve", &Command::ReleaseEstop, 0.8),
-            Err(CommandError::LeaseHeldBy { holder: "bob".into() })
+            Err(RequestError::LeaseHeldBy { holder: "bob".into() })
         );
         assert!(s.command("bob", &Command::ReleaseEstop, 0.8).is_ok());
         assert_eq!(s.state(), State::Idle);
@@ -456,7 +456,7 @@ mod tests {
     #[test]
     fn mode_change_needs_the_lease_and_drops_a_waiting_plan() {
         let mut s = supervised();
-        assert_eq!(s.command("ann", &Command::SetMode { mode: Mode::Autonomous }, 0.0), Err(CommandError::LeaseRequired));
+        assert_eq!(s.command("ann", &Command::SetMode { mode: Mode::Autonomous }, 0.0), Err(RequestError::LeaseRequired));
         s.command("ann", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
         s.plan_ready("p1", 0.0);

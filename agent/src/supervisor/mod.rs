@@ -8,4 +8,4 @@ mod lease;
 mod machine;
 
 pub use lease::{Lease, LeaseTable};
-pub use machine::{Action, Command, CommandError, Mode, Outcome, State, Supervisor, SupervisorConfig, Transition};
+pub use machine::{Action, Command, Mode, Outcome, RequestError, State, Supervisor, SupervisorConfig, Transition};
