@@ -153,12 +153,7 @@ impl<'a> LegSampler<'a> {
     pub fn sample_from(&mut self, from: usize, stretch: &[f64]) -> Result<(), PlanError> {
         let from = from.min(self.segments.len());
         let cursor = self.cursors[from].clone();
-        self.samples.truncate(cursor.samples);
-        self.push_dir.truncate(cursor.samples);
-        self.segments.truncate(from);
-        self.join_gaps.truncate(from.saturating_sub(1));
-        self.p90.truncate(from);
-        self.peak.truncate(from);
+        self.truncate_to(from, &cursor);
         self.cursors.truncate(from + 1);
         let mut cursor = cursor;
         for k in from..self.lb.segments.len() {
@@ -178,7 +173,7 @@ impl<'a> LegSampler<'a> {
         Ok(())
     }
 
-    /// Drops what sampling segment `k` (started at `c`) added.
+    /// Drops what sampling segments `k..` (the first started at `c`) added.
     fn truncate_to(&mut self, k: usize, c: &Cursor) {
         self.samples.truncate(c.samples);
         self.push_dir.truncate(c.samples);
