@@ -136,38 +136,10 @@ impl Link {
             })
             .map_err(z)?;
 
-        let id = robot_id.to_string();
-        let latest_q = Arc::clone(&latest);
-        let status_key = Topic::Status.key(robot_id);
-        let status_q = session
-            .declare_queryable(Topic::Status.key(robot_id))
-            .callback(move |query| {
-                let bytes = latest_q.lock().ok().and_then(|l| l.status.clone());
-                let _ = match bytes {
-                    Some(b) => query.reply(status_key.as_str(), b).wait(),
-                    None => query
-                        .reply_err(reply_bytes(&CommandReply::error(&id, None, RequestError::AgentUnavailable {
-                            detail: "starting up".into(),
-                        })))
-                        .wait(),
-                };
-            })
-            .wait()
-            .map_err(z)?;
-        let id = robot_id.to_string();
-        let latest_q = Arc::clone(&latest);
-        let plan_key = Topic::Plan.key(robot_id);
-        let plan_q = session
-            .declare_queryable(Topic::Plan.key(robot_id))
-            .callback(move |query| {
-                let bytes = latest_q.lock().ok().and_then(|l| l.plan.clone());
-                let _ = match bytes {
-                    Some(b) => query.reply(plan_key.as_str(), b).wait(),
-                    None => query.reply_err(reply_bytes(&CommandReply::error(&id, None, RequestError::NoPlan))).wait(),
-                };
-            })
-            .wait()
-            .map_err(z)?;
+        let status_q = serve_latest(&session, robot_id, Topic::Status, &latest, |l| l.status.clone(), || {
+            RequestError::AgentUnavailable { detail: "starting up".into() }
+        })?;
+        let plan_q = serve_latest(&session, robot_id, Topic::Plan, &latest, |l| l.plan.clone(), || RequestError::NoPlan)?;
 
         let command_q = session.declare_queryable(Topic::Command.key(robot_id)).wait().map_err(z)?;
         let id = robot_id.to_string();
@@ -203,6 +175,30 @@ impl Link {
             let _ = h.join();
         }
     }
+}
+
+/// A queryable on `topic` answering with what `pick` finds in `latest`, or with the error
+/// `missing` makes when there is nothing yet.
+fn serve_latest(
+    session: &zenoh::Session,
+    robot_id: &str,
+    topic: Topic,
+    latest: &Arc<Mutex<Latest>>,
+    pick: fn(&Latest) -> Option<Vec<u8>>,
+    missing: fn() -> RequestError,
+) -> Result<zenoh::query::Queryable<()>, LinkError> {
+    let (id, key, latest) = (robot_id.to_string(), topic.key(robot_id), Arc::clone(latest));
+    session
+        .declare_queryable(topic.key(robot_id))
+        .callback(move |query| {
+            let bytes = latest.lock().ok().and_then(|l| pick(&l));
+            let _ = match bytes {
+                Some(b) => query.reply(key.as_str(), b).wait(),
+                None => query.reply_err(reply_bytes(&CommandReply::error(&id, None, missing()))).wait(),
+            };
+        })
+        .wait()
+        .map_err(z)
 }
 
 /// Parses every request; a bad one is answered here (and logged by the loop), a good one is
