@@ -124,6 +124,7 @@ struct Hooks<'a> {
     pace: Option<Option<(std::time::Instant, f64)>>,
     viz: &'a Viz,
     model: &'a RobotModel,
+    body: Outline,
     traces: Traces,
     frame_seq: i64,
     approve: &'a mut dyn FnMut(&Plan, &str) -> bool,
@@ -164,7 +165,7 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
             }
         }
         if self.viz.is_on() {
-            self.viz.send(VizMsg::Tick(Box::new(tick_viz(self.model, robot, tick))));
+            self.viz.send(VizMsg::Tick(Box::new(tick_viz(self.model, &self.body, robot, tick))));
         }
     }
 
@@ -175,7 +176,7 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
 
 /// What one control tick shows in Rerun: the body and legs by forward kinematics, commanded
 /// and actual tips and the efforts of the manipulating legs.
-pub(crate) fn tick_viz(model: &RobotModel, robot: &SimRobot, tick: &TickRecord) -> TickViz {
+pub(crate) fn tick_viz(model: &RobotModel, body: &Outline, robot: &SimRobot, tick: &TickRecord) -> TickViz {
     let clearance = model.body.clearance;
     let mut tips_cmd = Vec::new();
     let mut tips_act = Vec::new();
@@ -202,7 +203,7 @@ pub(crate) fn tick_viz(model: &RobotModel, robot: &SimRobot, tick: &TickRecord) 
         .collect();
     TickViz {
         time: tick.time,
-        body: body_outline_shared(model),
+        body: Arc::clone(body),
         legs,
         tips_commanded: tips_cmd,
         tips_actual: tips_act,
@@ -216,27 +217,14 @@ fn lift(v: &Vector3<f64>, clearance: f64) -> [f64; 3] {
     [v.x, v.y, v.z + clearance]
 }
 
-type Outline = Arc<Vec<Vec<[f64; 3]>>>;
+/// The body outline as line strips, shared by every tick's log (a rigid body's is constant).
+pub(crate) type Outline = Arc<Vec<Vec<[f64; 3]>>>;
 
-/// The outline for `model`, built once per model and shared by every tick's log.
-fn body_outline_shared(model: &RobotModel) -> Outline {
-    static CACHE: std::sync::Mutex<Option<(u64, Outline)>> = std::sync::Mutex::new(None);
-    let b = &model.body;
-    let key = [b.center_x, b.length, b.width, b.height, b.clearance].iter().fold(0u64, |h, v| h.rotate_left(7) ^ v.to_bits());
-    if let Ok(mut c) = CACHE.lock() {
-        if let Some((k, outline)) = c.as_ref() {
-            if *k == key {
-                return Arc::clone(outline);
-            }
-        }
-        let outline = Arc::new(body_outline(model));
-        *c = Some((key, Arc::clone(&outline)));
-        return outline;
-    }
-    Arc::new(body_outline(model))
+pub(crate) fn body_outline(model: &RobotModel) -> Outline {
+    Arc::new(body_strips(model))
 }
 
-fn body_outline(model: &RobotModel) -> Vec<Vec<[f64; 3]>> {
+fn body_strips(model: &RobotModel) -> Vec<Vec<[f64; 3]>> {
     let b = &model.body;
     let (x0, x1) = (b.center_x - 0.5 * b.length, b.center_x + 0.5 * b.length);
     let (y0, y1) = (-0.5 * b.width, 0.5 * b.width);
@@ -395,7 +383,7 @@ pub fn run_trial(
         stop: Arc::clone(&stop),
     };
     let pace = options.realtime.then_some(None);
-    let mut hooks = Hooks { pace, viz, model, traces: Traces::default(), frame_seq: 0, approve };
+    let mut hooks = Hooks { pace, viz, model, body: body_outline(model), traces: Traces::default(), frame_seq: 0, approve };
     let plan_id = format!("{name}-s{}-p1", options.seed);
     let report = mission.run(&mut robot, clock, &plan_id, &mut hooks)?;
     if !stop.load(Ordering::SeqCst) {

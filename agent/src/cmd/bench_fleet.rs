@@ -13,7 +13,7 @@ use legi_protocol::keys::Topic;
 use legi_protocol::{Command, Event, EventKind, State};
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::process::{Child, Stdio};
+use std::process::{Child, ExitCode, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -267,8 +267,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
-
-use std::process::ExitCode;
 
 /// One supervised robot: approve its plan, time the first joint command, abort, repeat.
 fn approvals(observer: &FleetClient, port: u16, args: &Args) -> anyhow::Result<(Option<Latency>, Option<Latency>)> {

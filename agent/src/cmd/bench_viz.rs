@@ -119,13 +119,14 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -
     let behaviour = Behaviour::builtin(crate::cmd::sim::DEFAULT_BEHAVIOUR)?;
     let plan = planner.plan_from(&behaviour, Some(&target_from_detection(&detection)), &start, &[])?;
     let trajectory = trajectory_from_plan(&plan);
+    let body = crate::trial::body_outline(model);
     let mut ticks_ms = Vec::with_capacity(trajectory.rows.len());
     let period = std::time::Duration::from_secs_f64(trajectory.dt);
     let mut last = Instant::now();
     let mut next = last + period;
     run_trajectory(&mut robot, &trajectory, &mut |_| None, &mut |r: &SimRobot, t| {
         if viz.is_on() {
-            viz.send(VizMsg::Tick(Box::new(tick_viz(model, r, t))));
+            viz.send(VizMsg::Tick(Box::new(tick_viz(model, &body, r, t))));
         }
         // The tick's work: the sim step and the hand-off to the logger (not the wait).
         ticks_ms.push(last.elapsed().as_secs_f64() * 1e3);

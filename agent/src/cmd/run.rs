@@ -150,7 +150,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let observer: Option<Box<dyn crate::service::LoopObserver<SimRobot>>> = if args.rerun.is_empty() {
         None
     } else {
-        Some(Box::new(VizObserver { viz: Arc::clone(&viz), model: model.clone(), frame: 0 }))
+        Some(Box::new(VizObserver { viz: Arc::clone(&viz), body: crate::trial::body_outline(&model), model: model.clone(), frame: 0 }))
     };
     let mut lp = ControlLoop::new(Parts {
         robot,
@@ -201,6 +201,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 struct VizObserver {
     viz: Arc<Mutex<crate::viz::Viz>>,
     model: RobotModel,
+    body: crate::trial::Outline,
     frame: i64,
 }
 
@@ -220,7 +221,7 @@ impl crate::service::LoopObserver<SimRobot> for VizObserver {
     }
 
     fn tick(&mut self, robot: &SimRobot, tick: &crate::runtime::TickRecord) {
-        let msg = crate::trial::tick_viz(&self.model, robot, tick);
+        let msg = crate::trial::tick_viz(&self.model, &self.body, robot, tick);
         if let Ok(v) = self.viz.lock() {
             v.send(crate::viz::VizMsg::Tick(Box::new(msg)));
         }
