@@ -23,3 +23,16 @@ impl legi_core::Clock for WallClock {
         self.start.elapsed().as_secs_f64()
     }
 }
+
+/// The calling thread's CPU time (CLOCK_THREAD_CPUTIME_ID): what a stage cost this thread,
+/// without the time other threads or processes held the core.
+pub struct ThreadCpuClock;
+
+impl legi_core::Clock for ThreadCpuClock {
+    fn now(&self) -> f64 {
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: clock_gettime writes one timespec through a valid pointer.
+        let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        if rc == 0 { ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9 } else { f64::NAN }
+    }
+}

@@ -2,13 +2,13 @@
 //! (Section 3.2). Shared by `agent sim` and `agent experiment`.
 
 use crate::runtime::{Mission, MissionHooks, MissionOutcome, MissionReport, Phase, TickRecord};
-use crate::viz::{FrameViz, ObstacleViz, PlanViz, SegmentViz, TickViz, Viz, VizMsg};
-use legi_core::{Clock, DepthFrame, JointId, LegId, RobotIo};
+use crate::viz::{FrameViz, LegTickViz, ObstacleViz, PlanViz, SegmentViz, TickViz, Viz, VizMsg};
+use legi_core::{Clock, DepthFrame, LegId, RobotIo};
 use legi_kinematics::RobotModel;
 use legi_legipulation::{Behaviour, Plan, PlanConfig, Planner};
 use legi_perception::{Detector, Frame, PerceptionConfig};
 use legi_sim::{Footprint, Scenario, SimRobot};
-use nalgebra::{Point3, Vector3};
+use nalgebra::Vector3;
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -124,7 +124,6 @@ struct Hooks<'a> {
     pace: Option<Option<(std::time::Instant, f64)>>,
     viz: &'a Viz,
     model: &'a RobotModel,
-    body: Outline,
     traces: Traces,
     frame_seq: i64,
     approve: &'a mut dyn FnMut(&Plan, &str) -> bool,
@@ -136,7 +135,7 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
             return;
         }
         self.frame_seq += 1;
-        self.viz.send(VizMsg::Frame(Box::new(frame_viz(depth, detector, frame, self.frame_seq, &self.viz.frames))));
+        self.viz.send(VizMsg::Frame(frame_viz(depth, detector, frame, self.frame_seq, &self.viz.frames, self.viz.frame_buffer())));
     }
 
     fn plan(&mut self, robot: &SimRobot, plan: &Plan, plan_id: &str) {
@@ -165,7 +164,7 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
             }
         }
         if self.viz.is_on() {
-            self.viz.send(VizMsg::Tick(Box::new(tick_viz(self.model, &self.body, robot, tick))));
+            self.viz.send(VizMsg::Tick(Box::new(tick_viz(robot, tick))));
         }
     }
 
@@ -176,108 +175,63 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
 
 /// What one control tick shows in Rerun: the body and legs by forward kinematics, commanded
 /// and actual tips and the efforts of the manipulating legs.
-pub(crate) fn tick_viz(model: &RobotModel, body: &Outline, robot: &SimRobot, tick: &TickRecord) -> TickViz {
-    let clearance = model.body.clearance;
-    let mut tips_cmd = Vec::new();
-    let mut tips_act = Vec::new();
-    let mut efforts = Vec::new();
-    for leg in LegId::ALL {
+pub(crate) fn tick_viz(robot: &SimRobot, tick: &TickRecord) -> TickViz {
+    let mut v = TickViz { time: tick.time, ..TickViz::default() };
+    for (i, leg) in LegId::ALL.into_iter().enumerate() {
+        v.joints[i] = tick.state.leg_positions(leg);
         let tr = robot.tip_report(leg);
-        if !tr.manipulating {
-            continue;
-        }
-        let e = tick.state.leg_efforts(leg);
-        tips_cmd.push([tr.desired[0], tr.desired[1], tr.desired[2] + clearance]);
-        tips_act.push([tr.actual[0], tr.actual[1], tr.actual[2] + clearance]);
-        for j in JointId::ALL {
-            efforts.push((leg, j, e[j.index()]));
+        if tr.manipulating {
+            v.manipulating[i] =
+                Some(LegTickViz { tip_commanded: tr.desired, tip_actual: tr.actual, efforts: tick.state.leg_efforts(leg) });
         }
     }
-    let legs = LegId::ALL
-        .iter()
-        .map(|l| {
-            let q = tick.state.leg_positions(*l);
-            let frames = model.leg(*l).link_frames(&q);
-            frames.iter().map(|f| lift(&f.translation.vector, clearance)).collect()
-        })
-        .collect();
-    TickViz {
-        time: tick.time,
-        body: Arc::clone(body),
-        legs,
-        tips_commanded: tips_cmd,
-        tips_actual: tips_act,
-        efforts,
-        threshold_ma: model.motor.overload_threshold_ma,
-        shutdown_ma: model.motor.shutdown_ma,
-    }
-}
-
-fn lift(v: &Vector3<f64>, clearance: f64) -> [f64; 3] {
-    [v.x, v.y, v.z + clearance]
-}
-
-/// The body outline as line strips, shared by every tick's log (a rigid body's is constant).
-pub(crate) type Outline = Arc<Vec<Vec<[f64; 3]>>>;
-
-pub(crate) fn body_outline(model: &RobotModel) -> Outline {
-    Arc::new(body_strips(model))
-}
-
-fn body_strips(model: &RobotModel) -> Vec<Vec<[f64; 3]>> {
-    let b = &model.body;
-    let (x0, x1) = (b.center_x - 0.5 * b.length, b.center_x + 0.5 * b.length);
-    let (y0, y1) = (-0.5 * b.width, 0.5 * b.width);
-    let z0 = b.clearance - 0.5 * b.height;
-    let z1 = b.clearance + 0.5 * b.height;
-    let ring = |z: f64| vec![[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z], [x0, y0, z]];
-    let mut strips = vec![ring(z0), ring(z1)];
-    for (x, y) in [(x0, y0), (x1, y0), (x1, y1), (x0, y1)] {
-        strips.push(vec![[x, y, z0], [x, y, z1]]);
-    }
-    strips
+    v
 }
 
 /// An organised cloud in the optical frame back to the z16 image a D435 streams: depth along
 /// the optical axis in mm, 0 where there is none.
-fn depth_image_mm(cloud: &legi_core::PointCloud) -> Vec<u16> {
-    cloud
-        .points
-        .iter()
-        .map(|p| {
-            if legi_core::PointCloud::is_valid_point(p) && p[2] > 0.0 {
-                (f64::from(p[2]) * 1000.0).round().clamp(0.0, f64::from(u16::MAX)) as u16
-            } else {
-                0
-            }
-        })
-        .collect()
+fn depth_image_mm(cloud: &legi_core::PointCloud, out: &mut Vec<u16>) {
+    out.clear();
+    out.extend(cloud.points.iter().map(|p| {
+        if legi_core::PointCloud::is_valid_point(p) && p[2] > 0.0 {
+            (f64::from(p[2]) * 1000.0).round().clamp(0.0, f64::from(u16::MAX)) as u16
+        } else {
+            0
+        }
+    }));
 }
 
-pub(crate) fn frame_viz(depth: &DepthFrame, detector: &Detector, frame: &Frame, seq: i64, opts: &crate::viz::FrameOptions) -> FrameViz {
-    let iso = depth.camera_pose.to_isometry();
-    let raw = depth
-        .cloud
-        .points
-        .iter()
-        .step_by(opts.raw_every.max(1))
-        .filter(|p| legi_core::PointCloud::is_valid_point(p))
-        .map(|p| {
-            let q = iso * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            [q.x as f32, q.y as f32, q.z as f32]
-        })
-        .collect();
-    let voxels = detector.voxel_centroids().to_vec();
-    let ground = voxels.iter().zip(detector.ground_mask()).filter(|(_, g)| **g).map(|(p, _)| *p).collect();
-    let non_plane = detector.non_plane_points();
-    let clusters = detector
-        .cluster_labels()
-        .iter()
-        .zip(non_plane)
-        .filter(|(l, _)| **l >= 0)
-        .map(|(l, p)| (u16::try_from(*l).unwrap_or(u16::MAX), *p))
-        .collect();
-    let obstacle = frame.outcome.as_ref().ok().map(|d| ObstacleViz {
+/// Fills `buf` (a recycled record from `Viz::frame_buffer`, so a steady stream of frames
+/// allocates nothing) with one camera frame and what perception made of it. Only copies: the
+/// raw points stay in the optical frame and the logging thread moves them.
+pub(crate) fn frame_viz(
+    depth: &DepthFrame,
+    detector: &Detector,
+    frame: &Frame,
+    seq: i64,
+    opts: &crate::viz::FrameOptions,
+    mut buf: Box<FrameViz>,
+) -> Box<FrameViz> {
+    let f = &mut *buf;
+    f.time = depth.time;
+    f.seq = seq;
+    f.camera_pose = depth.camera_pose;
+    f.raw.clear();
+    f.raw.extend(depth.cloud.points.iter().step_by(opts.raw_every.max(1)).filter(|p| legi_core::PointCloud::is_valid_point(p)));
+    f.voxels.clear();
+    f.voxels.extend_from_slice(detector.voxel_centroids());
+    f.ground.clear();
+    f.ground.extend(detector.voxel_centroids().iter().zip(detector.ground_mask()).filter(|(_, g)| **g).map(|(p, _)| *p));
+    f.clusters.clear();
+    f.clusters.extend(
+        detector
+            .cluster_labels()
+            .iter()
+            .zip(detector.non_plane_points())
+            .filter(|(l, _)| **l >= 0)
+            .map(|(l, p)| (u16::try_from(*l).unwrap_or(u16::MAX), *p)),
+    );
+    f.obstacle = frame.outcome.as_ref().ok().map(|d| ObstacleViz {
         aabb_min: d.aabb.min,
         aabb_max: d.aabb.max,
         obb_centre: d.obstacle_box.centre,
@@ -287,25 +241,19 @@ pub(crate) fn frame_viz(depth: &DepthFrame, detector: &Detector, frame: &Frame, 
         key_points: d.key_points.iter().map(|k| (format!("{} {}", k.number, k.name), k.position)).collect(),
     });
     let (w, h) = (depth.cloud.width, depth.cloud.height);
-    let pinhole = (h > 1).then(|| {
+    f.pinhole = (h > 1).then(|| {
         // The simulated D435's intrinsics (87 x 58 degree depth field of view).
         let fx = (f64::from(w) / 2.0 / (43.5f64).to_radians().tan()) as f32;
         let fy = (f64::from(h) / 2.0 / (29.0f64).to_radians().tan()) as f32;
         ([fx, fy, (w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0], [w, h])
     });
-    FrameViz {
-        time: depth.time,
-        seq,
-        camera_pose: depth.camera_pose,
-        pinhole,
-        raw,
-        voxels,
-        ground,
-        clusters,
-        obstacle,
-        no_target: frame.outcome.as_ref().err().map(|e| e.to_string()),
-        depth_mm: (opts.depth_image && h > 1).then(|| (depth_image_mm(&depth.cloud), [w, h])),
-    }
+    f.no_target = frame.outcome.as_ref().err().map(|e| e.to_string());
+    let mut mm = f.depth_mm.take().map(|(v, _)| v).unwrap_or_default();
+    f.depth_mm = (opts.depth_image && h > 1).then(|| {
+        depth_image_mm(&depth.cloud, &mut mm);
+        (mm, [w, h])
+    });
+    buf
 }
 
 pub(crate) fn plan_viz(plan: &Plan, plan_id: &str, time: f64, clearance: f64) -> PlanViz {
@@ -383,7 +331,7 @@ pub fn run_trial(
         stop: Arc::clone(&stop),
     };
     let pace = options.realtime.then_some(None);
-    let mut hooks = Hooks { pace, viz, model, body: body_outline(model), traces: Traces::default(), frame_seq: 0, approve };
+    let mut hooks = Hooks { pace, viz, model, traces: Traces::default(), frame_seq: 0, approve };
     let plan_id = format!("{name}-s{}-p1", options.seed);
     let report = mission.run(&mut robot, clock, &plan_id, &mut hooks)?;
     if !stop.load(Ordering::SeqCst) {

@@ -87,6 +87,23 @@ fn sim_recording_has_every_documented_entity() {
         assert!(n > ticks / 2 && n <= ticks, "effort/AL/{j}: {n} of {ticks}");
     }
     assert!(rows("/robot1/events") >= 3, "executing, back at stance, verdict");
+    // Geometry in base_footprint (x forward, z up, floor at 0), whichever thread computed it.
+    let range = |path: &str| -> ([f64; 3], [f64; 3]) {
+        let e = &entities[path];
+        let v = |k: &str| -> [f64; 3] {
+            let a = e[k].as_array().unwrap_or_else(|| panic!("{path} has no {k}: {e}"));
+            [0, 1, 2].map(|i| a[i].as_f64().unwrap_or(f64::NAN))
+        };
+        (v("xyz_min"), v("xyz_max"))
+    };
+    let (lo, hi) = range("/robot1/perception/raw");
+    assert!(lo[0] > 0.1 && lo[2] > -0.05 && hi[2] < 0.5, "raw cloud ahead of the robot, floor to box top: {lo:?}..{hi:?}");
+    let (lo, hi) = range("/robot1/robot/legs");
+    assert!(lo[2].abs() < 0.01 && hi[2] < 0.5, "legs from the floor (standing tips) up: {lo:?}..{hi:?}");
+    let (lo, hi) = range("/robot1/robot/body");
+    assert!(lo[2] > 0.15 && hi[2] < 0.35, "body box around the 0.25 m clearance: {lo:?}..{hi:?}");
+    let (lo, _) = range("/robot1/robot/tip_actual");
+    assert!(lo[2] > -0.01, "the manipulating tip never below the floor: {lo:?}");
     // Time ranges on the robot's own clock.
     let legs = &entities["/robot1/robot/legs"];
     let (t0, t1) = (legs["t_min"].as_f64().unwrap_or(-1.0), legs["t_max"].as_f64().unwrap_or(-1.0));

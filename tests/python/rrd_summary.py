@@ -1,26 +1,49 @@
 #!/usr/bin/env python3
 """Summarise a Rerun recording with the official Python SDK (rerun-sdk), as JSON.
 
-For every entity of the first recording store: rows logged, the timelines it is on and the
-range of `robot_time` (s). Also the number of blueprint stores. The Rust tests compare this
+For every entity of the first recording store: rows logged, the timelines it is on, the
+range of `robot_time` (s) and, for points and line strips, the range of their coordinates
+(`xyz_min`, `xyz_max`, m). Also the number of blueprint stores. The Rust tests compare this
 with what the agent says it logged, so the file is checked by a reader no one here wrote.
 """
 import json
 import sys
 from collections import defaultdict
 
+import pyarrow.compute as pc
 import rerun.experimental as rx
+
+POSITION_COLUMNS = ("Points3D:positions", "LineStrips3D:strips")
+
+
+def xyz_range(column):
+    """Min and max of x, y, z over a column of (lists of) fixed-size-3 float lists."""
+    values = column
+    while not hasattr(values.type, "list_size"):
+        values = pc.list_flatten(values)
+    flat = values.flatten().to_numpy(zero_copy_only=False)
+    if flat.size == 0:
+        return None
+    xyz = flat.reshape(-1, 3)
+    return xyz.min(axis=0).tolist(), xyz.max(axis=0).tolist()
 
 
 def main(path: str) -> None:
     reader = rx.RrdReader(path)
-    entities = defaultdict(lambda: {"rows": 0, "timelines": set(), "t_min": None, "t_max": None})
+    entities = defaultdict(lambda: {"rows": 0, "timelines": set(), "t_min": None, "t_max": None, "xyz_min": None, "xyz_max": None})
     for chunk in reader.stream():
         e = entities[chunk.entity_path]
         e["rows"] += chunk.num_rows
         e["timelines"] |= set(chunk.timeline_names)
+        batch = chunk.to_record_batch()
+        for name in POSITION_COLUMNS:
+            if name in batch.schema.names:
+                r = xyz_range(batch.column(batch.schema.get_field_index(name)))
+                if r is not None:
+                    lo, hi = r
+                    e["xyz_min"] = lo if e["xyz_min"] is None else [min(a, b) for a, b in zip(e["xyz_min"], lo)]
+                    e["xyz_max"] = hi if e["xyz_max"] is None else [max(a, b) for a, b in zip(e["xyz_max"], hi)]
         if "robot_time" in chunk.timeline_names:
-            batch = chunk.to_record_batch()
             col = batch.column(batch.schema.get_field_index("robot_time"))
             # A duration timeline is stored as nanoseconds.
             secs = [v.as_py() / 1e9 for v in col.cast("int64") if v.is_valid]

@@ -5,7 +5,9 @@
 //! at the 100 Hz control rate as the agent runs them, or back to back with --unpaced) and the
 //! perception frame time (camera + detection + the frame's log, frames back to back: the
 //! highest perception rate) per mode, medians over repeats run interleaved, and each mode's
-//! cost against off. Build with --release.
+//! cost against off (paired within each repeat). Both as wall time and as the loop thread's
+//! CPU time, and the part of each spent building and queueing the log record (the hand-off).
+//! Build with --release.
 
 use crate::runtime::adapt::{target_from_detection, trajectory_from_plan};
 use crate::runtime::run_trajectory;
@@ -19,6 +21,8 @@ use legi_sim::{Scenario, SimRobot};
 use serde::Serialize;
 use std::process::ExitCode;
 use std::time::Instant;
+use crate::clock::ThreadCpuClock;
+use legi_core::Clock;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -41,13 +45,26 @@ pub struct Args {
 #[derive(Debug, Clone, Serialize)]
 pub struct ModeResult {
     pub mode: String,
+    /// Wall time of a tick's work (sim step, log record, queueing; not the wait for the next tick).
     pub tick_ms_median: f64,
     pub tick_ms_p99: f64,
+    /// The loop thread's CPU time for the same work: what the tick cost the loop itself,
+    /// without the time other threads held its core.
+    pub tick_cpu_ms_median: f64,
+    /// Of the tick, building the log record and queueing it (wall).
+    pub tick_handoff_ms_median: f64,
     pub frame_ms_median: f64,
+    pub frame_cpu_ms_median: f64,
+    pub frame_handoff_ms_median: f64,
     pub perception_rate_hz: f64,
-    /// Against logging off: (mode - off) / off, %.
+    /// Against logging off, %: the median over repeats of (mode / off - 1) within each repeat.
     pub tick_cost_pct: f64,
+    pub tick_cpu_cost_pct: f64,
+    /// The 25th and 75th percentiles of the per-repeat tick cost, %: how much the machine moved it.
+    pub tick_cost_pct_iqr: [f64; 2],
     pub perception_cost_pct: f64,
+    pub perception_cost_pct_iqr: [f64; 2],
+    pub frame_cpu_cost_pct: f64,
     pub messages_sent: u64,
     pub messages_dropped: u64,
 }
@@ -66,6 +83,12 @@ pub struct VizBench {
 struct Run {
     ticks_ms: Vec<f64>,
     frames_ms: Vec<f64>,
+    /// The part of each tick and frame spent building the log record and queueing it.
+    tick_handoff_ms: Vec<f64>,
+    frame_handoff_ms: Vec<f64>,
+    /// The loop thread's CPU time per tick and per frame.
+    ticks_cpu_ms: Vec<f64>,
+    frames_cpu_ms: Vec<f64>,
     sent: u64,
     dropped: u64,
 }
@@ -88,7 +111,7 @@ fn p99(v: &mut [f64]) -> f64 {
 
 fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -> anyhow::Result<Run> {
     let dir = std::env::temp_dir().join(format!("legi-bench-viz-{}", std::process::id()));
-    let mut viz = Viz::open(sinks, "robot1", &dir, "bench.rrd", 4096)?;
+    let mut viz = Viz::open(sinks, "robot1", &dir, "bench.rrd", 4096, model)?;
     let mut robot = SimRobot::new(model.clone(), Scenario::builtin(legi_sim::DEFAULT_SCENARIO)?, 1)?;
     for _ in 0..50 {
         robot.wait_tick()?;
@@ -96,15 +119,23 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -
     let mut detector = Detector::new(PerceptionConfig::default())?;
     let clock = ManualClock::default();
     let mut frames_ms = Vec::new();
+    let mut frame_handoff_ms = Vec::new();
+    let mut tick_handoff_ms = Vec::new();
     let mut detection = None;
+    let cpu = ThreadCpuClock;
+    let mut frames_cpu_ms = Vec::new();
     for k in 0..frames {
         let t = Instant::now();
+        let c = cpu.now();
         let depth = robot.depth_frame()?;
         let frame = detector.detect(&depth.cloud, &depth.camera_pose, &clock);
         if viz.is_on() {
-            viz.send(VizMsg::Frame(Box::new(frame_viz(&depth, &detector, &frame, k as i64, &viz.frames))));
+            let h = Instant::now();
+            viz.send(VizMsg::Frame(frame_viz(&depth, &detector, &frame, k as i64, &viz.frames, viz.frame_buffer())));
+            frame_handoff_ms.push(h.elapsed().as_secs_f64() * 1e3);
         }
         frames_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        frames_cpu_ms.push((cpu.now() - c) * 1e3);
         if detection.is_none() {
             detection = frame.outcome.ok();
         }
@@ -119,17 +150,21 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -
     let behaviour = Behaviour::builtin(crate::cmd::sim::DEFAULT_BEHAVIOUR)?;
     let plan = planner.plan_from(&behaviour, Some(&target_from_detection(&detection)), &start, &[])?;
     let trajectory = trajectory_from_plan(&plan);
-    let body = crate::trial::body_outline(model);
     let mut ticks_ms = Vec::with_capacity(trajectory.rows.len());
     let period = std::time::Duration::from_secs_f64(trajectory.dt);
+    let mut ticks_cpu_ms = Vec::with_capacity(trajectory.rows.len());
     let mut last = Instant::now();
+    let mut last_cpu = cpu.now();
     let mut next = last + period;
     run_trajectory(&mut robot, &trajectory, &mut |_| None, &mut |r: &SimRobot, t| {
         if viz.is_on() {
-            viz.send(VizMsg::Tick(Box::new(tick_viz(model, &body, r, t))));
+            let h = Instant::now();
+            viz.send(VizMsg::Tick(Box::new(tick_viz(r, t))));
+            tick_handoff_ms.push(h.elapsed().as_secs_f64() * 1e3);
         }
         // The tick's work: the sim step and the hand-off to the logger (not the wait).
         ticks_ms.push(last.elapsed().as_secs_f64() * 1e3);
+        ticks_cpu_ms.push((cpu.now() - last_cpu) * 1e3);
         if paced {
             if let Some(wait) = next.checked_duration_since(Instant::now()) {
                 std::thread::sleep(wait);
@@ -137,10 +172,11 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -
             next += period;
         }
         last = Instant::now();
+        last_cpu = cpu.now();
     })?;
     let stats = viz.close();
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(Run { ticks_ms, frames_ms, sent: stats.sent, dropped: stats.dropped })
+    Ok(Run { ticks_ms, frames_ms, tick_handoff_ms, frame_handoff_ms, ticks_cpu_ms, frames_cpu_ms, sent: stats.sent, dropped: stats.dropped })
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -156,53 +192,98 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(url) = &args.connect {
         modes.push(("connect".into(), vec![SinkSpec::Connect(url.clone())]));
     }
-    // Interleaved, so a change in the machine's load hits every mode alike.
-    // Per mode: tick medians, tick p99s, frame medians (one per repeat), messages sent, dropped.
-    type Acc = (Vec<f64>, Vec<f64>, Vec<f64>, u64, u64);
-    let mut per_mode: Vec<Acc> = vec![(vec![], vec![], vec![], 0, 0); modes.len()];
+    // Interleaved, so a change in the machine's load hits every mode alike. One median per
+    // repeat for each figure, then the median over repeats.
+    #[derive(Clone, Default)]
+    struct Acc {
+        tick: Vec<f64>,
+        tick_p99: Vec<f64>,
+        tick_cpu: Vec<f64>,
+        tick_handoff: Vec<f64>,
+        frame: Vec<f64>,
+        frame_cpu: Vec<f64>,
+        frame_handoff: Vec<f64>,
+        sent: u64,
+        dropped: u64,
+    }
+    let mut per_mode: Vec<Acc> = vec![Acc::default(); modes.len()];
     let mut ticks = 0;
     for _ in 0..args.repeats {
         for (i, (_, sinks)) in modes.iter().enumerate() {
             let mut r = one_run(&model, sinks, args.frames, !args.unpaced)?;
             ticks = r.ticks_ms.len();
             let e = &mut per_mode[i];
-            e.0.push(median(&mut r.ticks_ms));
-            e.1.push(p99(&mut r.ticks_ms));
-            e.2.push(median(&mut r.frames_ms));
-            e.3 += r.sent;
-            e.4 += r.dropped;
+            e.tick.push(median(&mut r.ticks_ms));
+            e.tick_p99.push(p99(&mut r.ticks_ms));
+            e.tick_cpu.push(median(&mut r.ticks_cpu_ms));
+            e.tick_handoff.push(median(&mut r.tick_handoff_ms));
+            e.frame.push(median(&mut r.frames_ms));
+            e.frame_cpu.push(median(&mut r.frames_cpu_ms));
+            e.frame_handoff.push(median(&mut r.frame_handoff_ms));
+            e.sent += r.sent;
+            e.dropped += r.dropped;
         }
     }
     let _ = std::fs::remove_file(&save);
+    // Cost: within each repeat, the mode against the off run next to it; the median of those
+    // paired ratios, so load that changes between repeats cancels.
+    let paired = |x: &[f64], base: &[f64]| -> f64 {
+        let mut r: Vec<f64> = x.iter().zip(base).map(|(a, b)| 100.0 * (a / b - 1.0)).collect();
+        median(&mut r)
+    };
+    let iqr = |x: &[f64], base: &[f64]| -> [f64; 2] {
+        let mut r: Vec<f64> = x.iter().zip(base).map(|(a, b)| 100.0 * (a / b - 1.0)).collect();
+        r.sort_by(f64::total_cmp);
+        let at = |q: f64| r.get(((r.len().max(1) - 1) as f64 * q).round() as usize).copied().unwrap_or(f64::NAN);
+        [at(0.25), at(0.75)]
+    };
+    let off = per_mode[0].clone();
     let mut results: Vec<ModeResult> = Vec::new();
-    for ((name, _), (mut t, mut tp, mut f, sent, dropped)) in modes.iter().zip(per_mode) {
-        let (tick, frame) = (median(&mut t), median(&mut f));
+    for ((name, _), a) in modes.iter().zip(&per_mode) {
+        let m = |v: &[f64]| median(&mut v.to_vec());
+        let frame = m(&a.frame);
         results.push(ModeResult {
             mode: name.clone(),
-            tick_ms_median: tick,
-            tick_ms_p99: median(&mut tp),
+            tick_ms_median: m(&a.tick),
+            tick_ms_p99: m(&a.tick_p99),
+            tick_cpu_ms_median: m(&a.tick_cpu),
+            tick_handoff_ms_median: m(&a.tick_handoff),
             frame_ms_median: frame,
+            frame_cpu_ms_median: m(&a.frame_cpu),
+            frame_handoff_ms_median: m(&a.frame_handoff),
             perception_rate_hz: 1e3 / frame,
-            tick_cost_pct: 0.0,
-            perception_cost_pct: 0.0,
-            messages_sent: sent,
-            messages_dropped: dropped,
+            tick_cost_pct: paired(&a.tick, &off.tick),
+            tick_cpu_cost_pct: paired(&a.tick_cpu, &off.tick_cpu),
+            tick_cost_pct_iqr: iqr(&a.tick, &off.tick),
+            perception_cost_pct_iqr: iqr(&a.frame, &off.frame),
+            perception_cost_pct: paired(&a.frame, &off.frame),
+            frame_cpu_cost_pct: paired(&a.frame_cpu, &off.frame_cpu),
+            messages_sent: a.sent,
+            messages_dropped: a.dropped,
         });
-    }
-    let (t0, f0) = (results[0].tick_ms_median, results[0].frame_ms_median);
-    for r in &mut results {
-        r.tick_cost_pct = 100.0 * (r.tick_ms_median - t0) / t0;
-        r.perception_cost_pct = 100.0 * (r.frame_ms_median - f0) / f0;
     }
     let out = VizBench { optimised: !cfg!(debug_assertions), paced: !args.unpaced, repeats: args.repeats, ticks_per_repeat: ticks, frames_per_repeat: args.frames, modes: results };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!("{:<8} {:>10} {:>10} {:>10} {:>9} {:>8} {:>8} {:>8}", "mode", "tick ms", "tick p99", "frame ms", "rate Hz", "tick %", "frame %", "dropped");
+        println!(
+            "{:<8} {:>9} {:>8} {:>9} {:>8} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8}",
+            "mode", "tick ms", "tick %", "tick cpu", "cpu %", "handoff", "frame ms", "frame %", "frm cpu", "cpu %", "dropped"
+        );
         for r in &out.modes {
             println!(
-                "{:<8} {:>10.3} {:>10.3} {:>10.2} {:>9.1} {:>+8.1} {:>+8.1} {:>8}",
-                r.mode, r.tick_ms_median, r.tick_ms_p99, r.frame_ms_median, r.perception_rate_hz, r.tick_cost_pct, r.perception_cost_pct, r.messages_dropped
+                "{:<8} {:>9.3} {:>+8.1} {:>9.3} {:>+8.1} {:>9.4} {:>8.2} {:>+9.1} {:>8.2} {:>+8.1} {:>8}",
+                r.mode,
+                r.tick_ms_median,
+                r.tick_cost_pct,
+                r.tick_cpu_ms_median,
+                r.tick_cpu_cost_pct,
+                r.tick_handoff_ms_median,
+                r.frame_ms_median,
+                r.perception_cost_pct,
+                r.frame_cpu_ms_median,
+                r.frame_cpu_cost_pct,
+                r.messages_dropped
             );
         }
         if !out.optimised {

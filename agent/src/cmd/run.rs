@@ -144,13 +144,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &PathBuf::from("recordings"),
         &format!("run-{}.rrd", cfg.robot_id),
         4096,
+        &model,
     )?;
     viz.frames = crate::viz::FrameOptions { raw_every: args.rerun_raw_every as usize, depth_image: args.rerun_depth };
     let viz = Arc::new(Mutex::new(viz));
     let observer: Option<Box<dyn crate::service::LoopObserver<SimRobot>>> = if args.rerun.is_empty() {
         None
     } else {
-        Some(Box::new(VizObserver { viz: Arc::clone(&viz), body: crate::trial::body_outline(&model), model: model.clone(), frame: 0 }))
+        Some(Box::new(VizObserver { viz: Arc::clone(&viz), model: model.clone(), frame: 0 }))
     };
     let mut lp = ControlLoop::new(Parts {
         robot,
@@ -201,7 +202,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 struct VizObserver {
     viz: Arc<Mutex<crate::viz::Viz>>,
     model: RobotModel,
-    body: crate::trial::Outline,
     frame: i64,
 }
 
@@ -209,7 +209,7 @@ impl crate::service::LoopObserver<SimRobot> for VizObserver {
     fn frame(&mut self, _robot: &SimRobot, depth: &legi_core::DepthFrame, detector: &Detector, frame: &legi_perception::Frame) {
         self.frame += 1;
         if let Ok(v) = self.viz.lock() {
-            v.send(crate::viz::VizMsg::Frame(Box::new(crate::trial::frame_viz(depth, detector, frame, self.frame, &v.frames))));
+            v.send(crate::viz::VizMsg::Frame(crate::trial::frame_viz(depth, detector, frame, self.frame, &v.frames, v.frame_buffer())));
         }
     }
 
@@ -221,7 +221,7 @@ impl crate::service::LoopObserver<SimRobot> for VizObserver {
     }
 
     fn tick(&mut self, robot: &SimRobot, tick: &crate::runtime::TickRecord) {
-        let msg = crate::trial::tick_viz(&self.model, &self.body, robot, tick);
+        let msg = crate::trial::tick_viz(robot, tick);
         if let Ok(v) = self.viz.lock() {
             v.send(crate::viz::VizMsg::Tick(Box::new(msg)));
         }

@@ -115,7 +115,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         args.rerun.clone()
     };
     let file_name = format!("sim-{}-seed{}.rrd", scenario.name, args.seed);
-    let mut viz = Viz::open(&sinks, "robot1", &PathBuf::from("recordings"), &file_name, 4096)?;
+    let mut viz = Viz::open(&sinks, "robot1", &PathBuf::from("recordings"), &file_name, 4096, &model)?;
     viz.frames = crate::viz::FrameOptions { raw_every: args.rerun_raw_every as usize, depth_image: args.rerun_depth };
     let options = TrialOptions {
         seed: args.seed,

@@ -10,6 +10,8 @@ pub struct FrameViz {
     pub camera_pose: Pose,
     /// fx, fy, cx, cy and the image size, when the camera is a known pinhole.
     pub pinhole: Option<([f32; 4], [u32; 2])>,
+    /// Every n-th valid raw point, in the camera's optical frame (moved to base_footprint here,
+    /// on the logging thread).
     pub raw: Vec<[f32; 3]>,
     pub voxels: Vec<[f32; 3]>,
     pub ground: Vec<[f32; 3]>,
@@ -52,19 +54,45 @@ pub struct PlanViz {
     pub failed: Vec<(String, [f64; 3])>,
 }
 
-#[derive(Debug, Clone, Default)]
+/// One control tick as the loop hands it over: plain joint angles and tip reports, no geometry.
+/// Forward kinematics, the body outline and entity names are made on the logging thread.
+#[derive(Debug, Clone, Copy, Default)]
 pub struct TickViz {
     pub time: f64,
-    /// Body outline as line strips (shared: it is the same every tick of a rigid body).
-    pub body: std::sync::Arc<Vec<Vec<[f64; 3]>>>,
-    /// Each leg as a chain mount -> joints -> tip.
-    pub legs: Vec<Vec<[f64; 3]>>,
-    pub tips_commanded: Vec<[f64; 3]>,
-    pub tips_actual: Vec<[f64; 3]>,
-    /// (leg, joint, effort mA) of the manipulating legs; named on the logging thread.
-    pub efforts: Vec<(legi_core::LegId, legi_core::JointId, f64)>,
-    pub threshold_ma: f64,
-    pub shutdown_ma: f64,
+    /// Joint angles of every leg (LegId order), coxa..tarsus, rad.
+    pub joints: [[f64; 5]; 6],
+    /// Per leg (LegId order), while it manipulates: its tips and efforts.
+    pub manipulating: [Option<LegTickViz>; 6],
+}
+
+/// A manipulating leg's tick: tips in base_link (as the robot reports them), efforts in mA.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LegTickViz {
+    pub tip_commanded: [f64; 3],
+    pub tip_actual: [f64; 3],
+    pub efforts: [f64; 5],
+}
+
+/// What the logging thread knows of the robot it draws: its model and the body outline (the
+/// same every tick: the body is rigid), in base_footprint.
+pub(super) struct Scene {
+    model: legi_kinematics::RobotModel,
+    body: Vec<Vec<[f32; 3]>>,
+}
+
+impl Scene {
+    pub(super) fn new(model: legi_kinematics::RobotModel) -> Self {
+        let b = &model.body;
+        let (x0, x1) = ((b.center_x - 0.5 * b.length) as f32, (b.center_x + 0.5 * b.length) as f32);
+        let (y0, y1) = ((-0.5 * b.width) as f32, (0.5 * b.width) as f32);
+        let (z0, z1) = ((b.clearance - 0.5 * b.height) as f32, (b.clearance + 0.5 * b.height) as f32);
+        let ring = |z: f32| vec![[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z], [x0, y0, z]];
+        let mut body = vec![ring(z0), ring(z1)];
+        for (x, y) in [(x0, y0), (x1, y0), (x1, y1), (x0, y1)] {
+            body.push(vec![[x, y, z0], [x, y, z1]]);
+        }
+        Self { model, body }
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -89,11 +117,11 @@ fn set_time(rec: &rerun::RecordingStream, t: f64) {
     rec.set_duration_secs("robot_time", t);
 }
 
-pub(super) fn log_msg(rec: &rerun::RecordingStream, robot: &str, msg: &VizMsg) {
+pub(super) fn log_msg(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, msg: &VizMsg) {
     match msg {
         VizMsg::Frame(f) => log_frame(rec, robot, f),
         VizMsg::Plan(p) => log_plan(rec, robot, p),
-        VizMsg::Tick(t) => log_tick(rec, robot, t),
+        VizMsg::Tick(t) => log_tick(rec, robot, scene, t),
         VizMsg::Event { time, level, text } => {
             set_time(rec, *time);
             warn_on_error(rec.log(format!("{robot}/events"), &rerun::TextLog::new(text.as_str()).with_level(*level)));
@@ -127,7 +155,16 @@ fn log_frame(rec: &rerun::RecordingStream, robot: &str, f: &FrameViz) {
             .with_radii([0.002f32]);
         warn_on_error(rec.log(format!("{robot}/perception/{name}"), &arch));
     };
-    pts("raw", &f.raw, [150, 150, 150]);
+    let iso = f.camera_pose.to_isometry();
+    let raw: Vec<[f32; 3]> = f
+        .raw
+        .iter()
+        .map(|p| {
+            let q = iso * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            [q.x as f32, q.y as f32, q.z as f32]
+        })
+        .collect();
+    pts("raw", &raw, [150, 150, 150]);
     pts("voxels", &f.voxels, [90, 160, 230]);
     pts("ground", &f.ground, [80, 180, 80]);
     let clusters = rerun::Points3D::new(f.clusters.iter().map(|(_, p)| *p))
@@ -201,27 +238,42 @@ fn log_plan(rec: &rerun::RecordingStream, robot: &str, p: &PlanViz) {
     }
 }
 
-fn log_tick(rec: &rerun::RecordingStream, robot: &str, t: &TickViz) {
+fn log_tick(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, t: &TickViz) {
+    use legi_core::{JointId, LegId};
     set_time(rec, t.time);
-    let strips = |v: &Vec<Vec<[f64; 3]>>| -> Vec<Vec<[f32; 3]>> { v.iter().map(|s| s.iter().map(p32).collect()).collect() };
-    warn_on_error(rec.log(format!("{robot}/robot/body"), &rerun::LineStrips3D::new(strips(&t.body))));
-    warn_on_error(rec.log(format!("{robot}/robot/legs"), &rerun::LineStrips3D::new(strips(&t.legs))));
+    let lift = scene.model.body.clearance;
+    let up = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, (v[2] + lift) as f32];
+    warn_on_error(rec.log(format!("{robot}/robot/body"), &rerun::LineStrips3D::new(scene.body.iter().cloned())));
+    let legs = LegId::ALL.iter().zip(&t.joints).map(|(leg, q)| {
+        let frames = scene.model.leg(*leg).link_frames(q);
+        frames.iter().map(|f| up(&[f.translation.x, f.translation.y, f.translation.z])).collect::<Vec<_>>()
+    });
+    warn_on_error(rec.log(format!("{robot}/robot/legs"), &rerun::LineStrips3D::new(legs)));
+    let manipulating: Vec<(LegId, &LegTickViz)> =
+        LegId::ALL.iter().zip(&t.manipulating).filter_map(|(leg, m)| m.as_ref().map(|m| (*leg, m))).collect();
     warn_on_error(rec.log(
         format!("{robot}/robot/tip_commanded"),
-        &rerun::Points3D::new(t.tips_commanded.iter().map(p32)).with_colors([rerun::Color::from_rgb(0, 120, 255)]).with_radii([0.006f32]),
+        &rerun::Points3D::new(manipulating.iter().map(|(_, m)| up(&m.tip_commanded)))
+            .with_colors([rerun::Color::from_rgb(0, 120, 255)])
+            .with_radii([0.006f32]),
     ));
     warn_on_error(rec.log(
         format!("{robot}/robot/tip_actual"),
-        &rerun::Points3D::new(t.tips_actual.iter().map(p32)).with_colors([rerun::Color::from_rgb(255, 120, 0)]).with_radii([0.006f32]),
+        &rerun::Points3D::new(manipulating.iter().map(|(_, m)| up(&m.tip_actual)))
+            .with_colors([rerun::Color::from_rgb(255, 120, 0)])
+            .with_radii([0.006f32]),
     ));
-    for (leg, joint, e) in &t.efforts {
-        warn_on_error(rec.log(format!("{robot}/effort/{leg}/{joint}"), &rerun::Scalars::single(*e)));
+    for (leg, m) in &manipulating {
+        for j in JointId::ALL {
+            warn_on_error(rec.log(format!("{robot}/effort/{leg}/{j}"), &rerun::Scalars::single(m.efforts[j.index()])));
+        }
     }
+    let motor = &scene.model.motor;
     for (name, v) in [
-        ("threshold", t.threshold_ma),
-        ("-threshold", -t.threshold_ma),
-        ("shutdown", t.shutdown_ma),
-        ("-shutdown", -t.shutdown_ma),
+        ("threshold", motor.overload_threshold_ma),
+        ("-threshold", -motor.overload_threshold_ma),
+        ("shutdown", motor.shutdown_ma),
+        ("-shutdown", -motor.shutdown_ma),
     ] {
         warn_on_error(rec.log(format!("{robot}/effort/limits/{name}"), &rerun::Scalars::single(v)));
     }

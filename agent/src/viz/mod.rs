@@ -1,8 +1,11 @@
 //! Rerun: what a robot saw and did, live or in a `.rrd` file. Only observes: with no sink the
 //! agent runs exactly the same.
 //!
-//! Logging happens on a thread of its own behind a bounded queue: the control loop hands over
-//! plain data and never waits; what does not fit in the queue is dropped and counted.
+//! Logging happens on threads of their own behind a bounded queue: the control loop hands over
+//! plain data (joint angles, tip reports, copies of perception's results) and never waits or
+//! makes a system call for it; the logging thread drains the queue on its own timer, computes
+//! the geometry (forward kinematics, the raw cloud in the robot frame) and runs, with rerun's
+//! threads, at the lowest CPU priority. What does not fit in the queue is dropped and counted.
 //!
 //! Entity paths (all under the robot's id, so one viewer can show a fleet; positions in the
 //! robot's base_footprint frame: x forward, y left, z up, floor at z = 0):
@@ -11,7 +14,7 @@
 //! |---|---|---|
 //! | `ROBOT/camera` | Transform3D + Pinhole | per frame |
 //! | `ROBOT/camera/depth` | DepthImage (16-bit mm, meter = 1000), with `--rerun-depth` | per frame |
-//! | `ROBOT/perception/raw` | Points3D (every n-th raw point, `--rerun-raw-every`, default 4) | per frame |
+//! | `ROBOT/perception/raw` | Points3D (every n-th raw point, `--rerun-raw-every`, default 16) | per frame |
 //! | `ROBOT/perception/voxels` | Points3D | per frame |
 //! | `ROBOT/perception/ground` | Points3D (ground-plane inliers) | per frame |
 //! | `ROBOT/perception/clusters` | Points3D, class id = cluster | per frame |
@@ -32,5 +35,5 @@
 mod log;
 mod sink;
 
-pub use log::{FrameViz, ObstacleViz, PlanViz, SegmentViz, TickViz, VizMsg};
+pub use log::{FrameViz, LegTickViz, ObstacleViz, PlanViz, SegmentViz, TickViz, VizMsg};
 pub use sink::{FrameOptions, SinkSpec, Viz, VizStats};

@@ -1,10 +1,10 @@
 //! Where the recording goes, and the thread that writes it.
 
-use super::log::{log_msg, VizMsg};
+use super::log::{log_msg, FrameViz, Scene, VizMsg};
 use std::path::PathBuf;
 use std::str::FromStr;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
@@ -69,6 +69,8 @@ pub struct VizStats {
 /// The handle the control loop holds. `send` never blocks.
 pub struct Viz {
     tx: Option<SyncSender<VizMsg>>,
+    /// Frame records the logging thread is done with, to be filled again.
+    spare_frames: Option<Receiver<Box<FrameViz>>>,
     sent: Arc<AtomicU64>,
     dropped: Arc<AtomicU64>,
     worker: Option<JoinHandle<()>>,
@@ -96,7 +98,7 @@ impl Default for FrameOptions {
 impl Viz {
     /// No sink: every `send` is a no-op.
     pub fn off() -> Self {
-        Self { tx: None, sent: Arc::default(), dropped: Arc::default(), worker: None, files: Vec::new(), frames: FrameOptions::default() }
+        Self { tx: None, spare_frames: None, sent: Arc::default(), dropped: Arc::default(), worker: None, files: Vec::new(), frames: FrameOptions::default() }
     }
 
     /// Opens every sink and starts the logging thread. `default_dir` is where `save` without a
@@ -107,47 +109,63 @@ impl Viz {
         default_dir: &std::path::Path,
         default_name: &str,
         queue: usize,
+        model: &legi_kinematics::RobotModel,
     ) -> anyhow::Result<Self> {
         if specs.is_empty() {
             return Ok(Self::off());
         }
-        let rec = rerun::RecordingStreamBuilder::new("legi").buffered()?;
-        let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
+        // Paths and directories are checked here so a bad one fails the command at once.
         let mut files = Vec::new();
-        for spec in specs {
-            match spec {
-                SinkSpec::Save(path) => {
-                    let path = match path {
-                        Some(p) => p.clone(),
-                        None => default_dir.join(default_name),
-                    };
-                    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-                        std::fs::create_dir_all(dir)
-                            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
-                    }
-                    sinks.push(Box::new(rerun::sink::FileSink::new(&path)?));
-                    files.push(path);
+        let mut specs = specs.to_vec();
+        for spec in &mut specs {
+            if let SinkSpec::Save(path) = spec {
+                let p = path.clone().unwrap_or_else(|| default_dir.join(default_name));
+                if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
                 }
-                SinkSpec::Connect(url) => {
-                    sinks.push(Box::new(rerun::sink::GrpcSink::new(url.parse::<rerun::external::re_uri::ProxyUri>()?)));
-                }
-                SinkSpec::Serve { port, memory_limit } => {
-                    let limit = rerun::MemoryLimit::parse(memory_limit)
-                        .map_err(|e| anyhow::anyhow!("bad memory limit {memory_limit:?}: {e}"))?;
-                    let options = rerun::ServerOptions { memory_limit: limit, ..Default::default() };
-                    // All interfaces: a viewer on another machine is the point of serving.
-                    let server = rerun::grpc_server::GrpcServerSink::new("0.0.0.0", *port, options)?;
-                    sinks.push(Box::new(server));
-                }
+                files.push(p.clone());
+                *path = Some(p);
             }
         }
-        rec.set_sinks(sinks);
-        super::log::send_blueprint(&rec, robot_id);
         let (tx, rx) = sync_channel::<VizMsg>(queue.max(1));
+        let (ready_tx, ready_rx) = sync_channel::<anyhow::Result<()>>(1);
+        let (spare_tx, spare_rx) = sync_channel::<Box<FrameViz>>(SPARE_FRAMES);
         let robot = robot_id.to_string();
+        let scene = Scene::new(model.clone());
         let worker = std::thread::Builder::new().name("rerun-log".into()).spawn(move || {
-            while let Ok(msg) = rx.recv() {
-                log_msg(&rec, &robot, &msg);
+            // Before the stream exists: rerun's batcher and sink threads are started by it and
+            // inherit this thread's priority, so none of the logging outbids the control loop
+            // for a core.
+            lower_thread_priority();
+            let rec = match open_stream(&specs) {
+                Ok(rec) => {
+                    let _ = ready_tx.send(Ok(()));
+                    rec
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return;
+                }
+            };
+            super::log::send_blueprint(&rec, &robot);
+            // Polled, not woken per message: a send then never has a sleeping thread to wake,
+            // so queueing costs the control loop no system call.
+            'drain: loop {
+                loop {
+                    match rx.try_recv() {
+                        Ok(msg) => {
+                            log_msg(&rec, &robot, &scene, &msg);
+                            if let VizMsg::Frame(f) = msg {
+                                // Freed here otherwise; handing it back also keeps the
+                                // loop's buffers out of this thread's allocator.
+                                let _ = spare_tx.try_send(f);
+                            }
+                        }
+                        Err(TryRecvError::Empty) => break,
+                        Err(TryRecvError::Disconnected) => break 'drain,
+                    }
+                }
+                std::thread::sleep(DRAIN_PERIOD);
             }
             // Flushing on the way out is what makes the file complete.
             // A gRPC sink whose viewer went away would block forever; a file is flushed well
@@ -156,7 +174,15 @@ impl Viz {
                 eprintln!("warning: rerun flush failed: {e}");
             }
         })?;
-        Ok(Self { tx: Some(tx), sent: Arc::default(), dropped: Arc::default(), worker: Some(worker), files, frames: FrameOptions::default() })
+        match ready_rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                let _ = worker.join();
+                return Err(e);
+            }
+            Err(_) => anyhow::bail!("the rerun logging thread ended before opening its sinks"),
+        }
+        Ok(Self { tx: Some(tx), spare_frames: Some(spare_rx), sent: Arc::default(), dropped: Arc::default(), worker: Some(worker), files, frames: FrameOptions::default() })
     }
 
     pub fn is_on(&self) -> bool {
@@ -173,6 +199,11 @@ impl Viz {
                 self.dropped.fetch_add(1, Ordering::Relaxed);
             }
         }
+    }
+
+    /// An empty frame record to fill, recycled from an earlier frame when there is one.
+    pub fn frame_buffer(&self) -> Box<FrameViz> {
+        self.spare_frames.as_ref().and_then(|r| r.try_recv().ok()).unwrap_or_default()
     }
 
     pub fn stats(&self) -> VizStats {
@@ -195,6 +226,64 @@ impl Drop for Viz {
     }
 }
 
+/// The recording stream with every sink attached; `Save` paths are resolved by the caller.
+fn open_stream(specs: &[SinkSpec]) -> anyhow::Result<rerun::RecordingStream> {
+    let rec = rerun::RecordingStreamBuilder::new("legi").buffered()?;
+    let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = Vec::new();
+    for spec in specs {
+        match spec {
+            SinkSpec::Save(path) => {
+                let path = path.clone().ok_or_else(|| anyhow::anyhow!("save sink without a path"))?;
+                sinks.push(Box::new(rerun::sink::FileSink::new(&path)?));
+            }
+            SinkSpec::Connect(url) => {
+                sinks.push(Box::new(rerun::sink::GrpcSink::new(url.parse::<rerun::external::re_uri::ProxyUri>()?)));
+            }
+            SinkSpec::Serve { port, memory_limit } => {
+                let limit = rerun::MemoryLimit::parse(memory_limit)
+                    .map_err(|e| anyhow::anyhow!("bad memory limit {memory_limit:?}: {e}"))?;
+                let options = rerun::ServerOptions { memory_limit: limit, ..Default::default() };
+                // All interfaces: a viewer on another machine is the point of serving.
+                let server = rerun::grpc_server::GrpcServerSink::new("0.0.0.0", *port, options)?;
+                sinks.push(Box::new(server));
+            }
+        }
+    }
+    rec.set_sinks(sinks);
+    Ok(rec)
+}
+
+/// How often the logging thread takes what the loop queued: a tenth of a 10 Hz frame period,
+/// one control tick at 100 Hz; also the most a recording lags behind the robot.
+const DRAIN_PERIOD: std::time::Duration = std::time::Duration::from_millis(10);
+
+/// Frame records kept for reuse (a few: frames come at 10 Hz and are logged within a drain).
+const SPARE_FRAMES: usize = 4;
+
+/// Nice value of the logging threads. The loop runs at the default 0; at 19 the scheduler gives
+/// a thread ~1.5 % of a core it contends for, so logging runs on what the loop leaves idle and,
+/// when it falls behind, its bounded queue drops (and counts) instead of the loop slowing down.
+pub const LOG_THREAD_NICE: i32 = 19;
+
+/// `LOG_THREAD_NICE`, or `LEGI_RERUN_NICE` when set (e.g. 0, to measure what the priority buys).
+fn log_thread_nice() -> i32 {
+    std::env::var("LEGI_RERUN_NICE").ok().and_then(|v| v.trim().parse().ok()).unwrap_or(LOG_THREAD_NICE)
+}
+
+/// Lowers the calling thread's scheduling priority (Linux keeps the nice value per thread and
+/// new threads inherit it). Failure is harmless and only reported.
+fn lower_thread_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        let nice = log_thread_nice();
+        // SAFETY: plain syscalls on the calling thread's own id.
+        let r = unsafe { libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, nice) };
+        if r != 0 {
+            eprintln!("warning: could not lower the rerun logging thread's priority: {}", std::io::Error::last_os_error());
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -213,5 +302,53 @@ mod tests {
         }
         assert!("tv".parse::<SinkSpec>().is_err());
         assert!("save:".parse::<SinkSpec>().is_err());
+    }
+}
+
+#[cfg(all(test, target_os = "linux"))]
+mod priority_tests {
+    use super::*;
+
+    fn thread_nice() -> i32 {
+        // SAFETY: reads the calling thread's own priority.
+        unsafe { libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t) }
+    }
+
+    /// (name, nice) of every thread of this process, from /proc.
+    fn threads() -> Vec<(String, i32)> {
+        let mut out = Vec::new();
+        for entry in std::fs::read_dir("/proc/self/task").into_iter().flatten().flatten() {
+            let (Ok(comm), Ok(stat)) =
+                (std::fs::read_to_string(entry.path().join("comm")), std::fs::read_to_string(entry.path().join("stat")))
+            else {
+                continue;
+            };
+            // Fields after the ")" that closes the name; nice is field 19 of stat(5).
+            let Some((_, rest)) = stat.rsplit_once(')') else { continue };
+            if let Some(nice) = rest.split_whitespace().nth(16).and_then(|f| f.parse().ok()) {
+                out.push((comm.trim().to_string(), nice));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn logging_threads_run_below_the_loops_priority() {
+        let dir = std::env::temp_dir().join(format!("legi-viz-nice-{}", std::process::id()));
+        let before: Vec<String> = threads().into_iter().map(|(n, _)| n).collect();
+        let mut viz = Viz::open(&[SinkSpec::Save(None)], "r1", &dir, "nice.rrd", 16, &legi_kinematics::RobotModel::bullet()).expect("open");
+        viz.send(VizMsg::Event { time: 0.0, level: "INFO", text: "hello".into() });
+        let during = threads();
+        let caller_nice = thread_nice();
+        viz.close();
+        let _ = std::fs::remove_dir_all(&dir);
+        let new: Vec<&(String, i32)> = during.iter().filter(|(n, _)| !before.contains(n)).collect();
+        eprintln!("threads started by the logger: {new:?}");
+        assert!(new.iter().any(|(n, _)| n == "rerun-log"), "no rerun-log thread in {during:?}");
+        assert!(new.len() >= 2, "rerun started no thread of its own? {new:?}");
+        for (name, nice) in &new {
+            assert_eq!(*nice, log_thread_nice(), "thread {name} runs at nice {nice}");
+        }
+        assert_eq!(caller_nice, 0, "the caller's priority must not change");
     }
 }
