@@ -65,6 +65,9 @@ pub struct ModeResult {
     pub perception_cost_pct: f64,
     pub perception_cost_pct_iqr: [f64; 2],
     pub frame_cpu_cost_pct: f64,
+    /// CPU time of every thread but the loop's over one repeat, less the same with logging off:
+    /// what the logging threads (and rerun's) cost the machine, ms.
+    pub logging_cpu_ms_per_repeat: f64,
     pub messages_sent: u64,
     pub messages_dropped: u64,
 }
@@ -89,8 +92,17 @@ struct Run {
     /// The loop thread's CPU time per tick and per frame.
     ticks_cpu_ms: Vec<f64>,
     frames_cpu_ms: Vec<f64>,
+    other_threads_cpu_ms: f64,
     sent: u64,
     dropped: u64,
+}
+
+/// CPU time of the whole process (all threads), s.
+fn process_cpu_s() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    if rc == 0 { ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9 } else { f64::NAN }
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -111,6 +123,7 @@ fn p99(v: &mut [f64]) -> f64 {
 
 fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -> anyhow::Result<Run> {
     let dir = std::env::temp_dir().join(format!("legi-bench-viz-{}", std::process::id()));
+    let (process0, thread0) = (process_cpu_s(), ThreadCpuClock.now());
     let mut viz = Viz::open(sinks, "robot1", &dir, "bench.rrd", 4096, model)?;
     let mut robot = SimRobot::new(model.clone(), Scenario::builtin(legi_sim::DEFAULT_SCENARIO)?, 1)?;
     for _ in 0..50 {
@@ -175,8 +188,21 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -
         last_cpu = cpu.now();
     })?;
     let stats = viz.close();
+    // Everything but this thread, from opening the sinks to the last flush: the logging's own
+    // CPU demand on the machine, whatever the load.
+    let other_threads_cpu_ms = ((process_cpu_s() - process0) - (ThreadCpuClock.now() - thread0)) * 1e3;
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(Run { ticks_ms, frames_ms, tick_handoff_ms, frame_handoff_ms, ticks_cpu_ms, frames_cpu_ms, sent: stats.sent, dropped: stats.dropped })
+    Ok(Run {
+        ticks_ms,
+        frames_ms,
+        tick_handoff_ms,
+        frame_handoff_ms,
+        ticks_cpu_ms,
+        frames_cpu_ms,
+        other_threads_cpu_ms,
+        sent: stats.sent,
+        dropped: stats.dropped,
+    })
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -203,6 +229,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         frame: Vec<f64>,
         frame_cpu: Vec<f64>,
         frame_handoff: Vec<f64>,
+        other_cpu: Vec<f64>,
         sent: u64,
         dropped: u64,
     }
@@ -220,6 +247,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             e.frame.push(median(&mut r.frames_ms));
             e.frame_cpu.push(median(&mut r.frames_cpu_ms));
             e.frame_handoff.push(median(&mut r.frame_handoff_ms));
+            e.other_cpu.push(r.other_threads_cpu_ms);
             e.sent += r.sent;
             e.dropped += r.dropped;
         }
@@ -258,6 +286,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             perception_cost_pct_iqr: iqr(&a.frame, &off.frame),
             perception_cost_pct: paired(&a.frame, &off.frame),
             frame_cpu_cost_pct: paired(&a.frame_cpu, &off.frame_cpu),
+            logging_cpu_ms_per_repeat: m(&a.other_cpu) - m(&off.other_cpu),
             messages_sent: a.sent,
             messages_dropped: a.dropped,
         });
