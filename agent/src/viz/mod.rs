@@ -36,4 +36,4 @@ mod log;
 mod sink;
 
 pub use log::{FrameViz, LegTickViz, ObstacleViz, PlanViz, SegmentViz, TickViz, VizMsg};
-pub use sink::{FrameOptions, SinkSpec, Viz, VizStats};
+pub use sink::{log_thread_nice, FrameOptions, SinkSpec, Viz, VizStats, LOG_THREAD_NICE};

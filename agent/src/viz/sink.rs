@@ -243,6 +243,10 @@ fn open_stream(specs: &[SinkSpec]) -> anyhow::Result<rerun::RecordingStream> {
                 let limit = rerun::MemoryLimit::parse(memory_limit)
                     .map_err(|e| anyhow::anyhow!("bad memory limit {memory_limit:?}: {e}"))?;
                 let options = rerun::ServerOptions { memory_limit: limit, ..Default::default() };
+                // rerun binds on a thread of its own and only logs a failure there: try the
+                // port first, so a port in use fails the command instead of serving nothing.
+                std::net::TcpListener::bind(("0.0.0.0", *port))
+                    .map_err(|e| anyhow::anyhow!("cannot serve rerun on port {port}: {e}"))?;
                 // All interfaces: a viewer on another machine is the point of serving.
                 let server = rerun::grpc_server::GrpcServerSink::new("0.0.0.0", *port, options)?;
                 sinks.push(Box::new(server));
@@ -266,7 +270,7 @@ const SPARE_FRAMES: usize = 4;
 pub const LOG_THREAD_NICE: i32 = 19;
 
 /// `LOG_THREAD_NICE`, or `LEGI_RERUN_NICE` when set (e.g. 0, to measure what the priority buys).
-fn log_thread_nice() -> i32 {
+pub fn log_thread_nice() -> i32 {
     std::env::var("LEGI_RERUN_NICE").ok().and_then(|v| v.trim().parse().ok()).unwrap_or(LOG_THREAD_NICE)
 }
 
@@ -305,50 +309,28 @@ mod tests {
     }
 }
 
-#[cfg(all(test, target_os = "linux"))]
-mod priority_tests {
+#[cfg(test)]
+mod open_tests {
     use super::*;
 
-    fn thread_nice() -> i32 {
-        // SAFETY: reads the calling thread's own priority.
-        unsafe { libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t) }
-    }
-
-    /// (name, nice) of every thread of this process, from /proc.
-    fn threads() -> Vec<(String, i32)> {
-        let mut out = Vec::new();
-        for entry in std::fs::read_dir("/proc/self/task").into_iter().flatten().flatten() {
-            let (Ok(comm), Ok(stat)) =
-                (std::fs::read_to_string(entry.path().join("comm")), std::fs::read_to_string(entry.path().join("stat")))
-            else {
-                continue;
-            };
-            // Fields after the ")" that closes the name; nice is field 19 of stat(5).
-            let Some((_, rest)) = stat.rsplit_once(')') else { continue };
-            if let Some(nice) = rest.split_whitespace().nth(16).and_then(|f| f.parse().ok()) {
-                out.push((comm.trim().to_string(), nice));
-            }
-        }
-        out
-    }
-
     #[test]
-    fn logging_threads_run_below_the_loops_priority() {
-        let dir = std::env::temp_dir().join(format!("legi-viz-nice-{}", std::process::id()));
-        let before: Vec<String> = threads().into_iter().map(|(n, _)| n).collect();
-        let mut viz = Viz::open(&[SinkSpec::Save(None)], "r1", &dir, "nice.rrd", 16, &legi_kinematics::RobotModel::bullet()).expect("open");
-        viz.send(VizMsg::Event { time: 0.0, level: "INFO", text: "hello".into() });
-        let during = threads();
-        let caller_nice = thread_nice();
-        viz.close();
-        let _ = std::fs::remove_dir_all(&dir);
-        let new: Vec<&(String, i32)> = during.iter().filter(|(n, _)| !before.contains(n)).collect();
-        eprintln!("threads started by the logger: {new:?}");
-        assert!(new.iter().any(|(n, _)| n == "rerun-log"), "no rerun-log thread in {during:?}");
-        assert!(new.len() >= 2, "rerun started no thread of its own? {new:?}");
-        for (name, nice) in &new {
-            assert_eq!(*nice, log_thread_nice(), "thread {name} runs at nice {nice}");
+    fn a_sink_that_cannot_open_fails_the_open_and_stops_the_thread() {
+        let model = legi_kinematics::RobotModel::bullet();
+        // The serve sink is opened on the logging thread; its error must still reach the caller.
+        let taken = std::net::TcpListener::bind("0.0.0.0:0").expect("bind");
+        let port = taken.local_addr().expect("addr").port();
+        let spec = SinkSpec::Serve { port, memory_limit: "16MB".into() };
+        let dir = std::env::temp_dir();
+        match Viz::open(&[spec], "r1", &dir, "x.rrd", 4, &model) {
+            Ok(_) => panic!("serving on a port in use must fail"),
+            Err(e) => assert!(e.to_string().contains(&format!("cannot serve rerun on port {port}")), "{e}"),
         }
-        assert_eq!(caller_nice, 0, "the caller's priority must not change");
+        // A file where a directory should be: caught before any thread starts.
+        let file = dir.join(format!("legi-viz-not-a-dir-{}", std::process::id()));
+        std::fs::write(&file, b"x").expect("write");
+        let bad = SinkSpec::Save(Some(file.join("run.rrd")));
+        let err = Viz::open(&[bad], "r1", &dir, "x.rrd", 4, &model).err().map(|e| e.to_string()).unwrap_or_default();
+        let _ = std::fs::remove_file(&file);
+        assert!(err.contains("cannot create"), "{err}");
     }
 }
