@@ -33,6 +33,7 @@ fn logging_threads_run_below_the_loops_priority() {
     let dir = std::env::temp_dir().join(format!("legi-viz-nice-{}", std::process::id()));
     let model = legi_kinematics::RobotModel::bullet();
     let before = threads().len();
+    let caller_before = thread_nice();
     let mut viz = Viz::open(&[SinkSpec::Save(None)], "r1", &dir, "nice.rrd", 16, &model).expect("open");
     viz.send(VizMsg::Event { time: 0.0, level: "INFO", text: "hello".into() });
     let during = threads();
@@ -43,6 +44,11 @@ fn logging_threads_run_below_the_loops_priority() {
     assert!(during.len() >= before + 2, "rerun started no thread of its own? {during:?}");
     let low: Vec<_> = during.iter().filter(|(_, n)| *n == log_thread_nice()).collect();
     eprintln!("threads at the logging priority: {low:?}");
-    assert_eq!(low.len(), during.len() - before, "every new thread, and only those, runs low: {during:?}");
-    assert_eq!(caller_nice, 0, "the caller's priority must not change");
+    assert_eq!(caller_nice, caller_before, "the caller's priority must not change");
+    if caller_before < log_thread_nice() {
+        assert_eq!(low.len(), during.len() - before, "every new thread, and only those, runs low: {during:?}");
+    } else {
+        eprintln!("the test runs at nice {caller_before} already: only checking the new threads are not above it");
+        assert!(low.len() >= during.len() - before);
+    }
 }
