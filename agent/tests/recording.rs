@@ -293,3 +293,55 @@ fn agent_run_records_under_its_robot_id() {
     assert_eq!(rows(&s, "/robot1/robot/legs"), 0, "nothing under another robot's id");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn texts(s: &serde_json::Value, path: &str) -> Vec<String> {
+    s["entities"][path]["texts"].as_array().map(|a| a.iter().filter_map(|t| t.as_str().map(str::to_string)).collect()).unwrap_or_default()
+}
+
+#[test]
+fn a_rejected_plan_and_an_overload_are_shown_where_and_when_they_happened() {
+    if !rerun_reader_available() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("legi-rec-fail-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let sim = |scenario: &str, rrd: &std::path::Path| {
+        let out = Command::new(env!("CARGO_BIN_EXE_agent"))
+            .args(["sim", "--scenario", scenario, "--rerun"])
+            .arg(format!("save:{}", rrd.display()))
+            .output()
+            .expect("run agent sim");
+        assert!(out.status.code().is_some_and(|c| c <= 1), "{scenario}: {}", String::from_utf8_lossy(&out.stderr));
+        summary_of(rrd)
+    };
+
+    // Object 1: the plan fails its body-collision check; the recording marks where.
+    let s = sim("object1_carpet", &dir.join("o1.rrd"));
+    assert_eq!(rows(&s, "/robot1/plan/failed_checks"), 1, "{s}");
+    assert_eq!(texts(&s, "/robot1/plan/failed_checks"), ["collision_body"]);
+    let at = &s["entities"]["/robot1/plan/failed_checks"]["xyz_min"];
+    let x = at[0].as_f64().unwrap_or(f64::NAN);
+    assert!((0.2..0.6).contains(&x), "the failure is marked on the leg's path ahead of the body: {at}");
+    assert!(texts(&s, "/robot1/events").iter().any(|t| t.contains("rejected: collision_body")), "{s}");
+    let t_fail = s["entities"]["/robot1/plan/failed_checks"]["t_min"].as_f64();
+    assert!(t_fail.is_some() && t_fail == s["entities"]["/robot1/events"]["t_min"].as_f64(), "marked when the plan was refused: {s}");
+    assert_eq!(rows(&s, "/robot1/robot/legs"), 0, "a rejected plan never moves a leg");
+
+    // The immovable box: the push overloads AL, the monitor abandons it, and the effort series
+    // shows the crossing against the threshold line.
+    let s = sim("immovable_box", &dir.join("imm.rrd"));
+    let ev = texts(&s, "/robot1/events");
+    assert!(ev.iter().any(|t| t.starts_with("overload: AL")), "{ev:?}");
+    assert!(ev.iter().any(|t| t.contains("back at stance")), "{ev:?}");
+    let peak = ["coxa", "coxat", "femur", "tibia", "tarsus"]
+        .iter()
+        .map(|j| {
+            let e = &s["entities"][format!("/robot1/effort/AL/{j}")];
+            e["scalar_min"].as_f64().unwrap_or(0.0).abs().max(e["scalar_max"].as_f64().unwrap_or(0.0).abs())
+        })
+        .fold(0.0, f64::max);
+    assert!((3200.0..3500.0).contains(&peak), "peak |effort| {peak} mA: over the threshold, under shutdown");
+    assert_eq!(s["entities"]["/robot1/effort/limits/threshold"]["scalar_max"].as_f64(), Some(3200.0));
+    assert_eq!(s["entities"]["/robot1/effort/limits/-shutdown"]["scalar_min"].as_f64(), Some(-3500.0));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -3,7 +3,8 @@
 
 For every entity of the first recording store: rows logged, the timelines it is on, the
 range of `robot_time` (s) and, for points and line strips, the range of their coordinates
-(`xyz_min`, `xyz_max`, m). Also the number of blueprint stores. The Rust tests compare this
+(`xyz_min`, `xyz_max`, m), for scalars their range (`scalar_min`, `scalar_max`), and the
+distinct texts and labels logged (`texts`, at most 50). Also the number of blueprint stores. The Rust tests compare this
 with what the agent says it logged, so the file is checked by a reader no one here wrote.
 """
 import json
@@ -14,6 +15,8 @@ import pyarrow.compute as pc
 import rerun.experimental as rx
 
 POSITION_COLUMNS = ("Points3D:positions", "LineStrips3D:strips")
+TEXT_COLUMNS = ("TextLog:text", "Points3D:labels", "Boxes3D:labels", "LineStrips3D:labels")
+MAX_TEXTS = 50
 
 
 def xyz_range(column):
@@ -30,7 +33,8 @@ def xyz_range(column):
 
 def main(path: str) -> None:
     reader = rx.RrdReader(path)
-    entities = defaultdict(lambda: {"rows": 0, "timelines": set(), "t_min": None, "t_max": None, "xyz_min": None, "xyz_max": None})
+    entities = defaultdict(lambda: {"rows": 0, "timelines": set(), "t_min": None, "t_max": None, "xyz_min": None, "xyz_max": None,
+                                      "scalar_min": None, "scalar_max": None, "texts": []})
     for chunk in reader.stream():
         e = entities[chunk.entity_path]
         e["rows"] += chunk.num_rows
@@ -43,6 +47,17 @@ def main(path: str) -> None:
                     lo, hi = r
                     e["xyz_min"] = lo if e["xyz_min"] is None else [min(a, b) for a, b in zip(e["xyz_min"], lo)]
                     e["xyz_max"] = hi if e["xyz_max"] is None else [max(a, b) for a, b in zip(e["xyz_max"], hi)]
+        for name in TEXT_COLUMNS:
+            if name in batch.schema.names:
+                for t in pc.list_flatten(batch.column(batch.schema.get_field_index(name))).to_pylist():
+                    if t is not None and t not in e["texts"] and len(e["texts"]) < MAX_TEXTS:
+                        e["texts"].append(t)
+        if "Scalars:scalars" in batch.schema.names:
+            vals = pc.list_flatten(batch.column(batch.schema.get_field_index("Scalars:scalars")))
+            if len(vals):
+                lo, hi = pc.min(vals).as_py(), pc.max(vals).as_py()
+                e["scalar_min"] = lo if e["scalar_min"] is None else min(e["scalar_min"], lo)
+                e["scalar_max"] = hi if e["scalar_max"] is None else max(e["scalar_max"], hi)
         if "robot_time" in chunk.timeline_names:
             col = batch.column(batch.schema.get_field_index("robot_time"))
             # A duration timeline is stored as nanoseconds.
