@@ -78,9 +78,12 @@ fn sim_recording_has_every_documented_entity() {
         assert_eq!(rows(&format!("/robot1/{e}")), 1, "{e}");
     }
     // Once per control tick.
-    for e in ["robot/body", "robot/legs", "robot/tip_commanded", "robot/tip_actual", "effort/limits/threshold", "effort/limits/-shutdown"] {
+    for e in ["robot/legs", "robot/tip_commanded", "robot/tip_actual", "effort/limits/threshold", "effort/limits/-shutdown"] {
         assert_eq!(rows(&format!("/robot1/{e}")), ticks, "{e}");
     }
+    // The body is rigid in base_footprint: logged once, static (on no timeline).
+    assert_eq!(rows("/robot1/robot/body"), 1);
+    assert!(entities["/robot1/robot/body"]["t_min"].is_null(), "static: {}", entities["/robot1/robot/body"]);
     // The manipulating leg's joints, for the ticks it was away from stance.
     for j in ["coxa", "coxat", "femur", "tibia", "tarsus"] {
         let n = rows(&format!("/robot1/effort/AL/{j}"));

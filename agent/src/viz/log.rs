@@ -117,11 +117,12 @@ fn set_time(rec: &rerun::RecordingStream, t: f64) {
     rec.set_duration_secs("robot_time", t);
 }
 
-pub(super) fn log_msg(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, msg: &VizMsg) {
+/// Logs one message; ticks are not logged here but batched by the caller (`log_ticks`).
+pub(super) fn log_msg(rec: &rerun::RecordingStream, robot: &str, msg: &VizMsg) {
     match msg {
         VizMsg::Frame(f) => log_frame(rec, robot, f),
         VizMsg::Plan(p) => log_plan(rec, robot, p),
-        VizMsg::Tick(t) => log_tick(rec, robot, scene, t),
+        VizMsg::Tick(t) => eprintln!("warning: tick at {} s not batched; dropped", t.time),
         VizMsg::Event { time, level, text } => {
             set_time(rec, *time);
             warn_on_error(rec.log(format!("{robot}/events"), &rerun::TextLog::new(text.as_str()).with_level(*level)));
@@ -238,36 +239,63 @@ fn log_plan(rec: &rerun::RecordingStream, robot: &str, p: &PlanViz) {
     }
 }
 
-fn log_tick(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, t: &TickViz) {
+/// Control ticks as columns: one chunk per entity for a whole batch of ticks. Logged one tick
+/// at a time, the dozen rows of each tick cost more CPU than the tick itself.
+pub(super) fn log_ticks(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, ticks: &[TickViz]) {
     use legi_core::{JointId, LegId};
-    set_time(rec, t.time);
+    use rerun::TimeColumn;
+    if ticks.is_empty() {
+        return;
+    }
+    let times = || TimeColumn::new_duration_secs("robot_time", ticks.iter().map(|t| t.time));
     let lift = scene.model.body.clearance;
     let up = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, (v[2] + lift) as f32];
-    warn_on_error(rec.log(format!("{robot}/robot/body"), &rerun::LineStrips3D::new(scene.body.iter().cloned())));
-    let legs = LegId::ALL.iter().zip(&t.joints).map(|(leg, q)| {
-        let frames = scene.model.leg(*leg).link_frames(q);
-        frames.iter().map(|f| up(&[f.translation.x, f.translation.y, f.translation.z])).collect::<Vec<_>>()
-    });
-    warn_on_error(rec.log(format!("{robot}/robot/legs"), &rerun::LineStrips3D::new(legs)));
-    let manipulating: Vec<(LegId, &LegTickViz)> =
-        LegId::ALL.iter().zip(&t.manipulating).filter_map(|(leg, m)| m.as_ref().map(|m| (*leg, m))).collect();
-    warn_on_error(rec.log(
-        format!("{robot}/robot/tip_commanded"),
-        &rerun::Points3D::new(manipulating.iter().map(|(_, m)| up(&m.tip_commanded)))
-            .with_colors([rerun::Color::from_rgb(0, 120, 255)])
-            .with_radii([0.006f32]),
-    ));
-    warn_on_error(rec.log(
-        format!("{robot}/robot/tip_actual"),
-        &rerun::Points3D::new(manipulating.iter().map(|(_, m)| up(&m.tip_actual)))
-            .with_colors([rerun::Color::from_rgb(255, 120, 0)])
-            .with_radii([0.006f32]),
-    ));
-    for (leg, m) in &manipulating {
+    let send = |path: String, index: TimeColumn, cols: rerun::SerializationResult<Vec<rerun::SerializedComponentColumn>>| {
+        match cols {
+            Ok(cols) => warn_on_error(rec.send_columns(path, [index], cols)),
+            Err(e) => eprintln!("warning: rerun logging failed: {e}"),
+        }
+    };
+
+    let legs: Vec<Vec<[f32; 3]>> = ticks
+        .iter()
+        .flat_map(|t| {
+            LegId::ALL.iter().zip(&t.joints).map(|(leg, q)| {
+                let frames = scene.model.leg(*leg).link_frames(q);
+                frames.iter().map(|f| up(&[f.translation.x, f.translation.y, f.translation.z])).collect::<Vec<_>>()
+            })
+        })
+        .collect();
+    let lengths = std::iter::repeat_n(LegId::ALL.len(), ticks.len());
+    send(format!("{robot}/robot/legs"), times(), rerun::LineStrips3D::update_fields().with_strips(legs).columns(lengths).map(Iterator::collect));
+
+    // The manipulating legs' tips: as many points in a tick as legs manipulating (none clears).
+    let counts: Vec<usize> = ticks.iter().map(|t| t.manipulating.iter().flatten().count()).collect();
+    let total: usize = counts.iter().sum();
+    for (name, rgb, pick) in [
+        ("tip_commanded", [0, 120, 255], (|m: &LegTickViz| m.tip_commanded) as fn(&LegTickViz) -> [f64; 3]),
+        ("tip_actual", [255, 120, 0], |m: &LegTickViz| m.tip_actual),
+    ] {
+        let points = ticks.iter().flat_map(|t| t.manipulating.iter().flatten().map(|m| up(&pick(m))));
+        let arch = rerun::Points3D::update_fields()
+            .with_positions(points)
+            .with_colors(std::iter::repeat_n(rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2]), total))
+            .with_radii(std::iter::repeat_n(0.006f32, total));
+        send(format!("{robot}/robot/{name}"), times(), arch.columns(counts.iter().copied()).map(Iterator::collect));
+    }
+
+    for (i, leg) in LegId::ALL.into_iter().enumerate() {
+        let rows: Vec<(f64, &LegTickViz)> = ticks.iter().filter_map(|t| t.manipulating[i].as_ref().map(|m| (t.time, m))).collect();
+        if rows.is_empty() {
+            continue;
+        }
         for j in JointId::ALL {
-            warn_on_error(rec.log(format!("{robot}/effort/{leg}/{j}"), &rerun::Scalars::single(m.efforts[j.index()])));
+            let index = TimeColumn::new_duration_secs("robot_time", rows.iter().map(|(t, _)| *t));
+            let values = rerun::Scalars::new(rows.iter().map(|(_, m)| m.efforts[j.index()]));
+            send(format!("{robot}/effort/{leg}/{j}"), index, values.columns_of_unit_batches().map(Iterator::collect));
         }
     }
+
     let motor = &scene.model.motor;
     for (name, v) in [
         ("threshold", motor.overload_threshold_ma),
@@ -275,8 +303,14 @@ fn log_tick(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, t: &TickVi
         ("shutdown", motor.shutdown_ma),
         ("-shutdown", -motor.shutdown_ma),
     ] {
-        warn_on_error(rec.log(format!("{robot}/effort/limits/{name}"), &rerun::Scalars::single(v)));
+        let values = rerun::Scalars::new(std::iter::repeat_n(v, ticks.len()));
+        send(format!("{robot}/effort/limits/{name}"), times(), values.columns_of_unit_batches().map(Iterator::collect));
     }
+}
+
+/// What never moves in base_footprint: logged once, static.
+pub(super) fn log_static_scene(rec: &rerun::RecordingStream, robot: &str, scene: &Scene) {
+    warn_on_error(rec.log_static(format!("{robot}/robot/body"), &rerun::LineStrips3D::new(scene.body.iter().cloned())));
 }
 
 /// The layout a newcomer sees: the 3D scene, the efforts against their limits, the event log.

@@ -24,13 +24,16 @@
 //! | `ROBOT/plan/control_points`, `.../desired_points` | Points3D | per plan |
 //! | `ROBOT/plan/orientation` | Arrows3D (tip direction along the plan) | per plan |
 //! | `ROBOT/plan/failed_checks` | Points3D labelled with the check | per plan |
-//! | `ROBOT/robot/body`, `ROBOT/robot/legs` | LineStrips3D from forward kinematics | per tick |
+//! | `ROBOT/robot/body` | LineStrips3D, the body box's edges | once, static |
+//! | `ROBOT/robot/legs` | LineStrips3D from forward kinematics | per tick |
 //! | `ROBOT/robot/tip_commanded`, `.../tip_actual` | Points3D | per tick |
 //! | `ROBOT/effort/LEG/JOINT` | Scalars, mA | per tick |
 //! | `ROBOT/effort/limits/{threshold,-threshold,shutdown,-shutdown}` | Scalars | per tick |
 //! | `ROBOT/events` | TextLog | per event |
 //!
-//! Timelines: `robot_time` (the robot's own clock, s) and `frame` (camera frame sequence).
+//! Timelines: `robot_time` (the robot's own clock, s) and `frame` (camera frame sequence, on
+//! the per-frame entities). Ticks are sent in batches of 25 as columns (one chunk per entity),
+//! so a viewer sees them up to 0.25 s late (events at once).
 
 mod log;
 mod sink;
