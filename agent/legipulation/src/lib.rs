@@ -16,6 +16,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod behaviour;
+pub mod bench;
 pub mod bezier;
 mod checks;
 mod collision;
@@ -31,6 +32,7 @@ mod profile;
 mod sampling;
 pub mod target;
 
+pub use bench::{paper_cases, time_plans, BenchCase, CaseTiming, Quantiles};
 pub use behaviour::{Behaviour, CurveKind, Frame, Join, LegBehaviour, LegSelector, OrientationSpec, PointSpec, SegmentSpec};
 pub use bezier::{bernstein, Bezier, CurveError, ThroughMethod};
 pub use config::PlanConfig;
