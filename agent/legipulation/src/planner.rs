@@ -10,7 +10,7 @@ use crate::effort;
 use crate::error::PlanError;
 use crate::plan::{KeyPointUsed, LegPlan, Plan};
 use crate::profile::{PlanProfile, Still, Stopwatch};
-use crate::sampling::{Ctx, LegRun, LegSampler};
+use crate::sampling::{next_stretch, Ctx, LegRun, LegSampler};
 use crate::target::ObstacleTarget;
 use legi_core::{Clock, LegId, LEG_COUNT};
 use legi_kinematics::{IkOptions, RobotModel};
@@ -36,10 +36,6 @@ impl StartJoints {
         self.q[leg.index()]
     }
 }
-
-/// A segment is stretched at most this much for joint velocity limits; beyond, the per-tick
-/// step limit makes the tip lag instead (reported as clamped samples).
-const MAX_STRETCH: f64 = 3.0;
 
 pub struct Planner<'m> {
     model: &'m RobotModel,
@@ -72,6 +68,10 @@ impl<'m> Planner<'m> {
 
     pub fn config(&self) -> &PlanConfig {
         &self.config
+    }
+
+    pub(crate) fn ik_options(&self) -> &IkOptions {
+        &self.ik
     }
 
     /// Plan a behaviour with every leg starting in stance. Legs given as "any" need
@@ -212,19 +212,17 @@ impl<'m> Planner<'m> {
     fn plan_leg(&self, lb: &LegBehaviour, leg: LegId, q0: [f64; 5], ctx: &Ctx) -> Result<LegRun, PlanError> {
         let mut sampler = LegSampler::new(self.model.leg(leg), lb, ctx, &self.ik, self.model.time_delta, q0)?;
         let mut stretch = vec![1.0; lb.segments.len()];
-        sampler.sample_from(0, &stretch)?;
-        for _ in 0..self.config.max_retime_passes {
+        let passes = self.config.max_retime_passes;
+        // A pass is provisional when a retiming pass follows it.
+        sampler.sample_from(0, &stretch, passes > 0)?;
+        for pass in 0..passes {
             let before = stretch.clone();
             for (k, &ratio) in sampler.p90_ratios().iter().enumerate() {
-                if ratio > 1.0 + 1e-9 {
-                    // Cap the stretch: a ratio that does not fall with time is a jump (e.g. a
-                    // clamped pose changing branch) that the velocity check must report.
-                    stretch[k] = (stretch[k] * ratio * 1.05).min(MAX_STRETCH);
-                }
+                stretch[k] = next_stretch(stretch[k], ratio);
             }
             // Sampling is deterministic: unchanged durations would give the same samples.
             match (0..stretch.len()).find(|&k| stretch[k] != before[k]) {
-                Some(first) => sampler.sample_from(first, &stretch)?,
+                Some(first) => sampler.sample_from(first, &stretch, pass + 1 < passes)?,
                 None => break,
             }
         }

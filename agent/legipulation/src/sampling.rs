@@ -15,6 +15,21 @@ use legi_core::Pose;
 use legi_kinematics::{IkOptions, LegModel, OrientationTarget, TipTarget};
 use nalgebra::{Isometry3, Rotation3, UnitQuaternion, Vector3};
 
+/// A segment is stretched at most this much for joint velocity limits; beyond, the per-tick
+/// step limit makes the tip lag instead (reported as clamped samples).
+pub(crate) const MAX_STRETCH: f64 = 3.0;
+
+/// The stretch retiming gives a segment sampled at `stretch` whose 90th-percentile joint-speed
+/// ratio is `ratio`. Capped: a ratio that does not fall with time is a jump (e.g. a clamped
+/// pose changing branch) that the velocity check must report.
+pub(crate) fn next_stretch(stretch: f64, ratio: f64) -> f64 {
+    if ratio > 1.0 + 1e-9 {
+        (stretch * ratio * 1.05).min(MAX_STRETCH)
+    } else {
+        stretch
+    }
+}
+
 /// What control points are resolved against.
 pub(crate) struct Ctx<'a> {
     pub target: Option<&'a ObstacleTarget>,
@@ -150,21 +165,28 @@ impl<'a> LegSampler<'a> {
     }
 
     /// (Re)sample segments `from..` with these duration stretches; earlier ones are kept.
-    pub fn sample_from(&mut self, from: usize, stretch: &[f64]) -> Result<(), PlanError> {
+    /// `provisional`: the planner will retime after this pass, so the last segment may stop
+    /// as soon as its stretch is certain to reach [`MAX_STRETCH`] (it is then resampled at
+    /// that stretch whatever its remaining samples would have been).
+    pub fn sample_from(&mut self, from: usize, stretch: &[f64], provisional: bool) -> Result<(), PlanError> {
         let from = from.min(self.segments.len());
         let cursor = self.cursors[from].clone();
         self.truncate_to(from, &cursor);
         self.cursors.truncate(from + 1);
         let mut cursor = cursor;
+        let last = self.lb.segments.len().saturating_sub(1);
         for k in from..self.lb.segments.len() {
             let st = stretch.get(k).copied().unwrap_or(1.0);
-            let next = self.sample_segment(k, cursor.clone(), st, false)?;
-            cursor = if self.ends_short_of_a_reachable_end(k)? {
+            // Only the last segment: the ones after a segment cut short would go unsampled, and
+            // their own stretches are decided on this pass.
+            let may_stop = provisional && k == last && st < MAX_STRETCH;
+            let (next, stopped) = self.sample_segment(k, cursor.clone(), st, false, may_stop)?;
+            cursor = if !stopped && self.ends_short_of_a_reachable_end(k)? {
                 // Seeded only from the last pose the solver got stuck on a branch that never
                 // gets there: sample this segment again, retrying missed samples from stance.
                 // Only then, because the retries cost as much as the first solves.
                 self.truncate_to(k, &cursor);
-                self.sample_segment(k, cursor, st, true)?
+                self.sample_segment(k, cursor, st, true, false)?.0
             } else {
                 next
             };
@@ -186,9 +208,14 @@ impl<'a> LegSampler<'a> {
     /// The last sample of segment `k` misses its target, and the target can be reached from
     /// the stance pose.
     fn ends_short_of_a_reachable_end(&mut self, k: usize) -> Result<bool, PlanError> {
-        let Some(last) = self.samples.last().filter(|s| s.segment == k && s.clamped) else { return Ok(false) };
+        let Some(tip) = self.samples.last().filter(|s| s.segment == k && s.clamped).map(|s| s.tip) else { return Ok(false) };
+        self.reachable_from_stance(k, &tip)
+    }
+
+    /// The desired tip pose `tip` of segment `k` can be reached from the stance pose.
+    fn reachable_from_stance(&mut self, k: usize, tip: &Pose) -> Result<bool, PlanError> {
         let seg = &self.lb.segments[k];
-        let iso = last.tip.to_isometry();
+        let iso = tip.to_isometry();
         let p = iso.translation.vector;
         let target = match seg.orientation {
             OrientationSpec::Free => TipTarget::position(p),
@@ -216,7 +243,10 @@ impl<'a> LegSampler<'a> {
         }
     }
 
-    fn sample_segment(&mut self, k: usize, c: Cursor, stretch: f64, retry_from_stance: bool) -> Result<Cursor, PlanError> {
+    /// Samples segment `k` from `c`. With `may_stop`, stops once enough ticks ask for joint
+    /// speeds that make retiming stretch the segment to [`MAX_STRETCH`] (its recorded
+    /// 90th percentile is then a lower bound that still does); the flag says it stopped.
+    fn sample_segment(&mut self, k: usize, c: Cursor, stretch: f64, retry_from_stance: bool, may_stop: bool) -> Result<(Cursor, bool), PlanError> {
         let seg: &SegmentSpec = &self.lb.segments[k];
         let (leg, dt) = (self.leg, self.dt);
         let vmax = leg.max_velocity();
@@ -294,6 +324,14 @@ impl<'a> LegSampler<'a> {
         let mut q_before: Option<[f64; 5]> = None;
         let mut clamped_before = true;
         let mut rot_last = c.rot_start;
+        // For `may_stop`: the 90th percentile is ratio number `p90_rank` in ascending order,
+        // so once `ticks - p90_rank` ratios would each stretch the segment to the cap, the
+        // percentile does too (the stretch rule is monotonic in the ratio).
+        let p90_rank = (ticks as usize * 9) / 10;
+        let mut capping = 0usize;
+        let mut least_capping = f64::INFINITY;
+        let mut may_stop = may_stop;
+        let mut stopped = false;
         for j in 1..=ticks {
             let t = j as f64 / ticks as f64;
             let p = curve.eval(t);
@@ -336,6 +374,22 @@ impl<'a> LegSampler<'a> {
             // direction) and the segment gets stretched on the next pass.
             let step = (0..5).map(|i| (sol.q[i] - q[i]).abs() / (dt * vmax[i])).fold(0.0, f64::max);
             step_ratios.push(step);
+            if may_stop && next_stretch(stretch, step) >= MAX_STRETCH {
+                capping += 1;
+                least_capping = least_capping.min(step);
+                if capping >= ticks as usize - p90_rank {
+                    // Cut short only where the full pass would not have been sampled again
+                    // with retries from stance, i.e. where its end target is out of reach from
+                    // there (the test `ends_short_of_a_reachable_end` makes).
+                    let end = Pose::from_isometry(&Isometry3::from_parts(curve.eval(1.0).into(), slerp(1.0)));
+                    if self.reachable_from_stance(k, &end)? {
+                        may_stop = false;
+                    } else {
+                        stopped = true;
+                        break;
+                    }
+                }
+            }
             let scale = if step > 1.0 { 1.0 / step } else { 1.0 };
             let limited = scale < 1.0;
             let (q_next, reached) = if limited {
@@ -382,7 +436,8 @@ impl<'a> LegSampler<'a> {
         // (a limit engaging, a branch change): those the per-tick limit absorbs, and no
         // duration would remove them. So the 90th percentile decides, not the peak.
         step_ratios.sort_by(|a, b| a.total_cmp(b));
-        self.p90.push(step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0));
+        let p90 = if stopped { least_capping } else { step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0) };
+        self.p90.push(p90);
         self.peak.push(step_ratios.last().copied().unwrap_or(0.0));
         self.step_ratios = step_ratios;
 
@@ -405,7 +460,7 @@ impl<'a> LegSampler<'a> {
             retimed: stretch > 1.0,
         });
         let ticks_total = c.ticks_total + ticks;
-        Ok(Cursor {
+        let cursor = Cursor {
             q,
             start: curve.end(),
             rot_start: rot_last,
@@ -413,6 +468,52 @@ impl<'a> LegSampler<'a> {
             prev: Some((curve, duration)),
             contact_time: c.contact_time.or(seg_contact),
             samples: self.samples.len(),
-        })
+        };
+        Ok((cursor, stopped))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Behaviour, PlanConfig, Planner};
+    use legi_kinematics::RobotModel;
+
+    /// A provisional pass may cut the last segment short only where the full pass would
+    /// have given it the same stretch: both then resample it identically.
+    #[test]
+    fn a_segment_cut_short_is_retimed_as_its_full_pass_would_be() {
+        let model = RobotModel::bullet();
+        let planner = Planner::new(&model, PlanConfig::default()).unwrap();
+        let mut cut_somewhere = false;
+        for (name, target) in [
+            ("push_aside", ObstacleTarget::paper_box()),
+            ("push_aside_near", ObstacleTarget::paper_box()),
+            ("push_aside", ObstacleTarget::paper_cylinder()),
+            ("dual_push", ObstacleTarget::paper_box()),
+        ] {
+            let behaviour = Behaviour::builtin(name).unwrap();
+            let target = target.with_standard_key_points();
+            let ctx = Ctx { target: Some(&target), behaviour: name, rotation: target.rotation(), clearance: model.body.clearance };
+            for lb in &behaviour.legs {
+                let crate::LegSelector::Leg(id) = lb.leg else { continue };
+                let leg = model.leg(id);
+                let stretch = vec![1.0; lb.segments.len()];
+                let sampler = |provisional| {
+                    let mut s = LegSampler::new(leg, lb, &ctx, planner.ik_options(), model.time_delta, leg.stance_joints()).unwrap();
+                    s.sample_from(0, &stretch, provisional).unwrap();
+                    s
+                };
+                let (full, short) = (sampler(false), sampler(true));
+                let retimed = |s: &LegSampler| s.p90_ratios().iter().map(|&r| next_stretch(1.0, r)).collect::<Vec<_>>();
+                assert_eq!(retimed(&full), retimed(&short), "{name} {id}");
+                assert!(short.ik_solves <= full.ik_solves);
+                if short.samples.len() < full.samples.len() {
+                    cut_somewhere = true;
+                    assert_eq!(retimed(&short).last(), Some(&MAX_STRETCH), "only a segment bound for the cap is cut");
+                }
+            }
+        }
+        assert!(cut_somewhere, "the paper's push_aside on the box is cut short (its sweep is stretched 3x)");
     }
 }
