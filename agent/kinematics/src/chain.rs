@@ -2,17 +2,19 @@
 //! turns two columns by the joint angle and two by alpha (about 40 flops a joint), where
 //! composing [`nalgebra::Isometry3`]s goes through quaternion products and rotations. It
 //! gives exactly what an IK iteration needs (the joint axes and origins for the Jacobian,
-//! the tip and the direction of the tarsus) and nothing else.
+//! the tip and the direction of the tarsus) and nothing else. Public so that a planner can
+//! keep the chain its IK ended at and take link shapes and static torques from it instead of
+//! running the forward kinematics again.
 
 use crate::leg::LegModel;
 use legi_core::JOINTS_PER_LEG;
-use nalgebra::{Isometry3, Matrix3, Matrix6x5, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6x5, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 const N: usize = JOINTS_PER_LEG;
 
 /// The leg's frames at some joint angles, in base_link.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Chain {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Chain {
     /// Joint i turns about `axis[i]` through `origin[i]`.
     pub axis: [Vector3<f64>; N],
     /// Frame origins of joints 1..5; `origin[N]` is the tip.
@@ -32,6 +34,18 @@ impl Chain {
         Isometry3::from_parts(Translation3::from(self.tip()), rot)
     }
 
+    /// End points of each link's segment, as [`LegModel::link_segments`].
+    pub fn link_segments(&self) -> [(Point3<f64>, Point3<f64>); N] {
+        let o = &self.origin;
+        std::array::from_fn(|i| (Point3::from(o[i]), Point3::from(o[i + 1])))
+    }
+
+    /// Centre of mass of each link, as [`LegModel::link_centres`].
+    pub fn link_centres(&self) -> [Point3<f64>; N] {
+        let o = &self.origin;
+        std::array::from_fn(|i| Point3::from((o[i] + o[i + 1]) * 0.5))
+    }
+
     /// Geometric Jacobian of the tip, as [`LegModel::jacobian`].
     pub fn jacobian(&self) -> Matrix6x5<f64> {
         let tip = self.tip();
@@ -49,7 +63,7 @@ impl Chain {
 impl LegModel {
     /// The chain at `q`, by rotation-matrix columns (`T = Rz(theta + q) Tz(d) Tx(r) Rx(alpha)`
     /// applied to the frame so far).
-    pub(crate) fn chain(&self, q: &[f64; N]) -> Chain {
+    pub fn chain(&self, q: &[f64; N]) -> Chain {
         let r0 = self.base_rot;
         let (mut x, mut y, mut z) = (r0.column(0).into_owned(), r0.column(1).into_owned(), r0.column(2).into_owned());
         let mut p = self.base_iso.translation.vector;
@@ -108,6 +122,11 @@ mod tests {
                 }
                 let fk = leg.fk(&q);
                 assert!((fk.to_homogeneous() - frames[5].to_homogeneous()).amax() < 1e-12);
+                // What a planner takes from a kept chain is what the leg gives from q.
+                assert_eq!(c.link_segments(), leg.link_segments(&q));
+                assert_eq!(c.link_centres(), leg.link_centres(&q));
+                let (f, g) = (nalgebra::Vector3::new(1.0, -2.0, 0.5), nalgebra::Vector3::new(0.0, 0.0, -9.81));
+                assert_eq!(leg.static_torques_at(&c, f, g), leg.static_torques(&q, f, g));
             }
         }
     }

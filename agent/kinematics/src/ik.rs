@@ -138,6 +138,8 @@ pub struct IkSolution {
     pub at_limit: [bool; N],
     /// The tip pose at `q` (as [`LegModel::fk`] gives it), which the solver has at hand.
     pub tip: Isometry3<f64>,
+    /// The chain at `q` (as [`LegModel::chain`] gives it), likewise.
+    pub chain: Chain,
     /// Iterations used (all starts).
     pub iterations: usize,
 }
@@ -163,7 +165,7 @@ struct Attempt {
     pos_err: f64,
     ori_err: f64,
     iterations: usize,
-    tip: Isometry3<f64>,
+    chain: Chain,
 }
 
 /// One evaluation of the task at some joint angles.
@@ -179,7 +181,7 @@ struct TaskState {
 
 impl TaskState {
     fn attempt(&self, q: [f64; N], iterations: usize) -> Attempt {
-        Attempt { q, pos_err: self.pos_err, ori_err: self.ori_err, iterations, tip: self.chain.tip_pose() }
+        Attempt { q, pos_err: self.pos_err, ori_err: self.ori_err, iterations, chain: self.chain }
     }
 }
 
@@ -239,7 +241,8 @@ impl LegModel {
             clamped: !reachable,
             at_limit,
             iterations,
-            tip: best.tip,
+            tip: best.chain.tip_pose(),
+            chain: best.chain,
         })
     }
 

@@ -1,5 +1,6 @@
 //! One leg: its DH chain, limits and masses; forward kinematics, Jacobian, static torques.
 
+use crate::chain::Chain;
 use crate::dh::{DhConstants, DhRow};
 use legi_core::{LegId, JOINTS_PER_LEG};
 use nalgebra::{Isometry3, Matrix3, Matrix6x5, Point3, Vector3};
@@ -79,15 +80,13 @@ impl LegModel {
     /// Centre of mass of each link in base_link: the middle of its DH link (the model's
     /// documented assumption).
     pub fn link_centres(&self, q: &[f64; N]) -> [Point3<f64>; N] {
-        let o = self.chain(q).origin;
-        std::array::from_fn(|i| Point3::from((o[i] + o[i + 1]) * 0.5))
+        self.chain(q).link_centres()
     }
 
     /// End points of each link's segment (frame origin before and after its DH row), for
     /// capsule collision shapes.
     pub fn link_segments(&self, q: &[f64; N]) -> [(Point3<f64>, Point3<f64>); N] {
-        let o = self.chain(q).origin;
-        std::array::from_fn(|i| (Point3::from(o[i]), Point3::from(o[i + 1])))
+        self.chain(q).link_segments()
     }
 
     /// Joint torques, N*m, that the motors must exert to hold the leg still at `q` against
@@ -101,7 +100,11 @@ impl LegModel {
         tip_force: Vector3<f64>,
         gravity: Vector3<f64>,
     ) -> [f64; N] {
-        let c = self.chain(q);
+        self.static_torques_at(&self.chain(q), tip_force, gravity)
+    }
+
+    /// [`LegModel::static_torques`] from the leg's chain at those joint angles.
+    pub fn static_torques_at(&self, c: &Chain, tip_force: Vector3<f64>, gravity: Vector3<f64>) -> [f64; N] {
         let tip = c.tip();
         let centres: [Vector3<f64>; N] = std::array::from_fn(|k| (c.origin[k] + c.origin[k + 1]) * 0.5);
         std::array::from_fn(|i| {

@@ -101,6 +101,7 @@ fn fk_ik_round_trip_with_tip_axis_within_a_micrometre() {
             assert!(leg.within_limits(&sol.q));
             let got = leg.fk(&sol.q);
             assert!((sol.tip.to_homogeneous() - got.to_homogeneous()).amax() < 1e-12, "the solution's tip is fk(q)");
+            assert_eq!(sol.chain, leg.chain(&sol.q), "the solution's chain is the chain at q");
             if !sol.reachable || (got.translation.vector - target.position).norm() >= 1e-6 {
                 failures.push((leg.id, q, sol.position_residual));
             }

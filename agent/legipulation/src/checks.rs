@@ -57,7 +57,8 @@ pub(crate) fn run(
         .iter()
         .filter(|l| !moving.contains(l))
         .map(|&l| {
-            let sh = leg_shapes(model.leg(l), &start.get(l));
+            let leg = model.leg(l);
+            let sh = leg_shapes(leg, &leg.chain(&start.get(l)));
             let bound = LinksBound::of(&sh[1..]);
             (sh, bound)
         })
@@ -68,7 +69,7 @@ pub(crate) fn run(
         .iter()
         .map(|r| {
             let leg = model.leg(r.plan.leg);
-            r.plan.samples.iter().map(|s| leg_shapes(leg, &s.joints)).collect()
+            r.chains.iter().map(|c| leg_shapes(leg, c)).collect()
         })
         .collect();
 

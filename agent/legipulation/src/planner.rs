@@ -70,6 +70,7 @@ impl<'m> Planner<'m> {
         &self.config
     }
 
+    #[cfg(test)]
     pub(crate) fn ik_options(&self) -> &IkOptions {
         &self.ik
     }

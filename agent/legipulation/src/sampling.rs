@@ -12,7 +12,7 @@ use crate::error::PlanError;
 use crate::plan::{DesiredPoint, LegPlan, Sample, SegmentPlan};
 use crate::target::ObstacleTarget;
 use legi_core::Pose;
-use legi_kinematics::{IkOptions, LegModel, OrientationTarget, TipTarget};
+use legi_kinematics::{Chain, IkOptions, LegModel, OrientationTarget, TipTarget};
 use nalgebra::{Isometry3, Rotation3, UnitQuaternion, Vector3};
 
 /// A segment is stretched at most this much for joint velocity limits; beyond, the per-tick
@@ -65,6 +65,9 @@ pub(crate) struct LegRun {
     pub plan: LegPlan,
     /// Per sample: the sweep direction (unit, horizontal) while contact is intended.
     pub push_dir: Vec<Option<Vector3<f64>>>,
+    /// Per sample: the leg's chain at its joints (what the IK ended at), for the link shapes
+    /// and the static torques.
+    pub chains: Vec<Chain>,
     /// Largest |dq|/(dt * max_vel) the IK asked for over the run (before the per-tick limit).
     pub velocity_ratio: f64,
     /// Position gap at each segment join, m (0 by construction; checked anyway).
@@ -97,6 +100,7 @@ pub(crate) struct LegSampler<'a> {
     safe: Option<Vector3<f64>>,
     samples: Vec<Sample>,
     push_dir: Vec<Option<Vector3<f64>>>,
+    chains: Vec<Chain>,
     segments: Vec<SegmentPlan>,
     join_gaps: Vec<f64>,
     /// Per segment: 90th-percentile and peak joint-speed ratio.
@@ -113,7 +117,8 @@ pub(crate) struct LegSampler<'a> {
 
 impl<'a> LegSampler<'a> {
     pub fn new(leg: &'a LegModel, lb: &'a LegBehaviour, ctx: &'a Ctx<'a>, ik: &'a IkOptions, dt: f64, q0: [f64; 5]) -> Result<Self, PlanError> {
-        let tip0 = leg.fk(&q0);
+        let chain0 = leg.chain(&q0);
+        let tip0 = chain0.tip_pose();
         let safe = match &lb.safe {
             Some(p) => Some(ctx.resolve(p, leg, tip0.translation.vector, None)?),
             None => None,
@@ -147,6 +152,7 @@ impl<'a> LegSampler<'a> {
             safe,
             samples: vec![first],
             push_dir: vec![None],
+            chains: vec![chain0],
             segments: Vec::with_capacity(n),
             join_gaps: Vec::with_capacity(n),
             p90: Vec::with_capacity(n),
@@ -199,6 +205,7 @@ impl<'a> LegSampler<'a> {
     fn truncate_to(&mut self, k: usize, c: &Cursor) {
         self.samples.truncate(c.samples);
         self.push_dir.truncate(c.samples);
+        self.chains.truncate(c.samples);
         self.segments.truncate(k);
         self.join_gaps.truncate(k.saturating_sub(1));
         self.p90.truncate(k);
@@ -235,6 +242,7 @@ impl<'a> LegSampler<'a> {
         LegRun {
             plan: LegPlan { leg: self.leg.id, segments: self.segments, samples: self.samples, contact_time },
             push_dir: self.push_dir,
+            chains: self.chains,
             velocity_ratio: self.peak.iter().copied().fold(0.0, f64::max),
             join_gaps: self.join_gaps,
             ik_solves: self.ik_solves,
@@ -318,6 +326,7 @@ impl<'a> LegSampler<'a> {
         step_ratios.clear();
         self.samples.reserve(ticks as usize);
         self.push_dir.reserve(ticks as usize);
+        self.chains.reserve(ticks as usize);
         let deriv = curve.derivative();
         let mut q = c.q;
         // The joints one sample before `q`, while the two samples up to `q` were reached.
@@ -392,11 +401,12 @@ impl<'a> LegSampler<'a> {
             }
             let scale = if step > 1.0 { 1.0 / step } else { 1.0 };
             let limited = scale < 1.0;
-            let (q_next, reached) = if limited {
+            let (q_next, reached, chain) = if limited {
                 let q_next = std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale));
-                (q_next, leg.fk(&q_next))
+                let chain = leg.chain(&q_next);
+                (q_next, chain.tip_pose(), chain)
             } else {
-                (sol.q, sol.tip)
+                (sol.q, sol.tip, sol.chain)
             };
             let (position_residual, orientation_residual) = if limited {
                 ((p - reached.translation.vector).norm(), target.orientation.residual(&reached.rotation))
@@ -430,6 +440,7 @@ impl<'a> LegSampler<'a> {
                 _ => None,
             };
             self.push_dir.push(dir);
+            self.chains.push(chain);
             rot_last = reached.rotation;
         }
         // Stretch for sustained overspeed, not for a few ticks where the joints jump
