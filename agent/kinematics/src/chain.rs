@@ -7,23 +7,35 @@
 //! running the forward kinematics again.
 
 use crate::leg::LegModel;
-use legi_core::JOINTS_PER_LEG;
+use legi_core::{LegId, JOINTS_PER_LEG};
 use nalgebra::{Isometry3, Matrix3, Matrix6x5, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 const N: usize = JOINTS_PER_LEG;
 
-/// The leg's frames at some joint angles, in base_link.
+/// The leg's frames at some joint angles, in base_link. Made only by [`LegModel::chain`],
+/// so it always matches the leg and joints it records.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Chain {
+    pub(crate) leg: LegId,
+    pub(crate) q: [f64; N],
     /// Joint i turns about `axis[i]` through `origin[i]`.
-    pub axis: [Vector3<f64>; N],
+    pub(crate) axis: [Vector3<f64>; N],
     /// Frame origins of joints 1..5; `origin[N]` is the tip.
-    pub origin: [Vector3<f64>; N + 1],
+    pub(crate) origin: [Vector3<f64>; N + 1],
     /// The tip frame's rotation; its x axis points along the tarsus.
-    pub tip_rotation: Matrix3<f64>,
+    pub(crate) tip_rotation: Matrix3<f64>,
 }
 
 impl Chain {
+    pub fn leg(&self) -> LegId {
+        self.leg
+    }
+
+    /// The joint angles it is the chain at.
+    pub fn joints(&self) -> [f64; N] {
+        self.q
+    }
+
     pub fn tip(&self) -> Vector3<f64> {
         self.origin[N]
     }
@@ -86,7 +98,7 @@ impl LegModel {
             z = z * ca - yr * sa;
         }
         origin[N] = p;
-        Chain { axis, origin, tip_rotation: Matrix3::from_columns(&[x, y, z]) }
+        Chain { leg: self.id, q: *q, axis, origin, tip_rotation: Matrix3::from_columns(&[x, y, z]) }
     }
 }
 

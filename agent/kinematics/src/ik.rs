@@ -174,12 +174,21 @@ struct TaskState {
     err: Vector6<f64>,
     pos_err: f64,
     ori_err: f64,
-    /// The matching (weighted, projected) Jacobian.
-    jac: Matrix6x5<f64>,
+    /// Keeps the constrained rotational directions of the Jacobian.
+    proj: Matrix3<f64>,
     chain: Chain,
 }
 
 impl TaskState {
+    /// The Jacobian matching `err` (weighted, projected). Formed only when a step is taken
+    /// from this state: most states are a rejected trial or the last one.
+    fn jacobian(&self, w: f64) -> Matrix6x5<f64> {
+        let mut jac: Matrix6x5<f64> = self.chain.jacobian();
+        let ang = self.proj * jac.fixed_view::<3, 5>(3, 0) * w;
+        jac.fixed_view_mut::<3, 5>(3, 0).copy_from(&ang);
+        jac
+    }
+
     fn attempt(&self, q: [f64; N], iterations: usize) -> Attempt {
         Attempt { q, pos_err: self.pos_err, ori_err: self.ori_err, iterations, chain: self.chain }
     }
@@ -201,6 +210,23 @@ impl LegModel {
         seed: &[f64; N],
         opts: &IkOptions,
     ) -> Result<IkSolution, KinematicsError> {
+        self.ik_seeded(target, seed, None, opts)
+    }
+
+    /// As [`LegModel::ik`] from the joints of `seed`, a chain already at hand (e.g. the
+    /// previous solution's): the solver starts without running the forward kinematics at
+    /// the seed. The same result as `ik(target, &seed.joints(), opts)`.
+    pub fn ik_from_chain(&self, target: &TipTarget, seed: &Chain, opts: &IkOptions) -> Result<IkSolution, KinematicsError> {
+        self.ik_seeded(target, &seed.q, Some(seed), opts)
+    }
+
+    fn ik_seeded(
+        &self,
+        target: &TipTarget,
+        seed: &[f64; N],
+        seed_chain: Option<&Chain>,
+        opts: &IkOptions,
+    ) -> Result<IkSolution, KinematicsError> {
         opts.validate()?;
         let p = target.position;
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
@@ -211,14 +237,14 @@ impl LegModel {
             return Err(KinematicsError::NonFiniteJoints(*seed));
         }
 
-        let mut best = self.solve_from(&target, seed, opts);
+        let mut best = self.solve_from(&target, seed, seed_chain, opts);
         let mut iterations = best.iterations;
         let reached = |a: &Attempt| {
             a.pos_err <= opts.position_tolerance && a.ori_err <= opts.orientation_tolerance
         };
         if !reached(&best) && opts.restarts {
             for start in self.restart_seeds() {
-                let a = self.solve_from(&target, &start, opts);
+                let a = self.solve_from(&target, &start, None, opts);
                 iterations += a.iterations;
                 if a.cost(opts.orientation_weight) < best.cost(opts.orientation_weight) {
                     best = a;
@@ -270,12 +296,16 @@ impl LegModel {
     /// Levenberg-Marquardt flavoured DLS: the damping starts at `opts.damping`, shrinks
     /// after a step that lowers the error (fast convergence near a solution) and grows after
     /// one that does not (robust near singularities and the workspace edge).
-    fn solve_from(&self, target: &TipTarget, seed: &[f64; N], opts: &IkOptions) -> Attempt {
+    fn solve_from(&self, target: &TipTarget, seed: &[f64; N], seed_chain: Option<&Chain>, opts: &IkOptions) -> Attempt {
         let w = opts.orientation_weight;
         let mut q = self.clamp_to_limits(seed);
         let mut lambda = opts.damping;
         let mut iterations = 0;
-        let mut state = self.task_error(&q, target, w);
+        let mut state = match seed_chain {
+            // Only the chain at exactly these joints (a seed off the limits is clamped first).
+            Some(c) if c.leg == self.id && c.q == q => self.task_state(*c, target, w),
+            _ => self.task_error(&q, target, w),
+        };
         loop {
             // Converged well inside the tolerances (by `finish_fraction`), or out of budget.
             let cost = state.err.norm_squared();
@@ -290,7 +320,7 @@ impl LegModel {
             // problem, so the others do the work instead of the clamp undoing it.
             let mut locked = [false; N];
             let mut dq = Vector5::zeros();
-            let normal = NormalEquations::new(&state.jac, &state.err);
+            let normal = NormalEquations::new(&state.jacobian(w), &state.err);
             for _ in 0..N {
                 dq = normal.solve_damped(&locked, lambda * lambda);
                 let mut changed = false;
@@ -329,14 +359,14 @@ impl LegModel {
     }
 
     fn task_error(&self, q: &[f64; N], target: &TipTarget, w: f64) -> TaskState {
-        let chain = self.chain(q);
+        self.task_state(self.chain(q), target, w)
+    }
+
+    fn task_state(&self, chain: Chain, target: &TipTarget, w: f64) -> TaskState {
         let e_p = target.position - chain.tip();
         let (e_o, proj) = orientation_error(&chain.tip_rotation, &target.orientation);
-        let mut jac: Matrix6x5<f64> = chain.jacobian();
-        let ang = proj * jac.fixed_view::<3, 5>(3, 0) * w;
-        jac.fixed_view_mut::<3, 5>(3, 0).copy_from(&ang);
         let err = Vector6::new(e_p.x, e_p.y, e_p.z, w * e_o.x, w * e_o.y, w * e_o.z);
-        TaskState { err, pos_err: e_p.norm(), ori_err: e_o.norm(), jac, chain }
+        TaskState { err, pos_err: e_p.norm(), ori_err: e_o.norm(), proj, chain }
     }
 }
 

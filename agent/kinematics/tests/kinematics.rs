@@ -286,3 +286,31 @@ fn total_mass_matches_the_source_sum() {
     // 6.0 + 6 * (0.2 + 0.2 + 0.2 + 0.4 + 0.152 + 0.076035), as the data README derives.
     assert!((RobotModel::bullet().total_mass() - 13.36821).abs() < 1e-9);
 }
+
+#[test]
+fn ik_from_a_chain_is_ik_from_its_joints() {
+    let m = RobotModel::bullet();
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    // As a planner sets it up (warm starts, stall exit), and with restarts.
+    let planner = IkOptions { max_iterations: 40, restarts: false, min_damping: 0.01, stall_fraction: 1e-3, finish_fraction: 0.1, position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..IkOptions::default() };
+    // Restarts on a clamped target run every start: fewer of those.
+    for (opts, n) in [(planner, 40), (IkOptions { max_iterations: 60, ..IkOptions::default() }, 4)] {
+        for leg in m.legs() {
+            for k in 0..n {
+                let seed = random_q(leg, &mut rng);
+                // Reachable tips, and tips 0.3 m further out (clamped).
+                let tip = leg.fk(&random_q(leg, &mut rng));
+                let out = if k % 2 == 0 { Vector3::zeros() } else { Vector3::new(0.3, 0.0, 0.0) };
+                let target = TipTarget::pointing_down(tip.translation.vector + out);
+                let want = leg.ik(&target, &seed, &opts).unwrap();
+                assert_eq!(leg.ik_from_chain(&target, &leg.chain(&seed), &opts).unwrap(), want);
+                // Another leg's chain, or one off the joint box, is not used as the start.
+                let other = m.leg(if leg.id == LegId::AL { LegId::AR } else { LegId::AL });
+                let from_other = leg.ik_from_chain(&target, &other.chain(&seed), &opts).unwrap();
+                assert_eq!(from_other, leg.ik(&target, &other.chain(&seed).joints(), &opts).unwrap());
+                let off: [f64; 5] = std::array::from_fn(|i| seed[i] + 10.0);
+                assert_eq!(leg.ik_from_chain(&target, &leg.chain(&off), &opts).unwrap(), leg.ik(&target, &off, &opts).unwrap());
+            }
+        }
+    }
+}

@@ -329,6 +329,11 @@ impl<'a> LegSampler<'a> {
         self.chains.reserve(ticks as usize);
         let deriv = curve.derivative();
         let mut q = c.q;
+        // The chain at `q`: the last sample's (the cursor's joints are its joints).
+        let mut chain_q = match self.chains.last() {
+            Some(ch) if ch.joints() == q => *ch,
+            _ => leg.chain(&q),
+        };
         // The joints one sample before `q`, while the two samples up to `q` were reached.
         let mut q_before: Option<[f64; 5]> = None;
         let mut clamped_before = true;
@@ -353,12 +358,13 @@ impl<'a> LegSampler<'a> {
             // before were reached (the joints follow the curve smoothly, so the seed starts an
             // order closer). Not after a clamped sample: there the step is along the edge of
             // the workspace, and extrapolating it could carry the seed onto another branch.
-            let seed = match q_before {
-                Some(qb) => std::array::from_fn(|i| q[i] + (q[i] - qb[i])),
-                None => q,
-            };
             let ik_err = |source| PlanError::Kinematics { leg: leg.id, segment: seg.name.clone(), source };
-            let mut sol = leg.ik(&target, &seed, self.ik).map_err(ik_err)?;
+            let mut sol = match q_before {
+                Some(qb) => leg.ik(&target, &std::array::from_fn(|i| q[i] + (q[i] - qb[i])), self.ik),
+                // From the previous sample's own chain: no forward kinematics at the seed.
+                None => leg.ik_from_chain(&target, &chain_q, self.ik),
+            }
+            .map_err(ik_err)?;
             self.ik_solves += 1;
             self.ik_iterations += sol.iterations;
             let missed = |s: &legi_kinematics::IkSolution| {
@@ -441,6 +447,7 @@ impl<'a> LegSampler<'a> {
             };
             self.push_dir.push(dir);
             self.chains.push(chain);
+            chain_q = chain;
             rot_last = reached.rotation;
         }
         // Stretch for sustained overspeed, not for a few ticks where the joints jump
