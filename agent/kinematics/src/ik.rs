@@ -429,47 +429,44 @@ impl NormalEquations {
 /// Solve `a x = b` for a symmetric positive definite 5x5 `a`; `None` if it is not (or holds
 /// a non-number). LDL^T rather than Cholesky, with the pivots' reciprocals kept: five
 /// divisions and no square roots, which is what this small solve's dependent chain waits on.
+/// Written out for five unknowns (the loops, with their bounds depending on the column, were
+/// left as loops by the compiler); the operations and their order are those of the loop form
+/// (`tests::ldlt_reference`), so the results are the same to the bit.
 fn ldlt_solve(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]> {
-    let mut l = [[0.0; N]; N];
-    let mut d = [0.0; N];
-    let mut inv = [0.0; N];
-    for j in 0..N {
-        // l[j][k] * d[k], reused for the rows below.
-        let ld: [f64; N] = std::array::from_fn(|k| if k < j { l[j][k] * d[k] } else { 0.0 });
-        let mut dj = a[j][j];
-        for k in 0..j {
-            dj -= l[j][k] * ld[k];
-        }
-        if dj.is_nan() || dj <= 0.0 {
-            return None;
-        }
-        d[j] = dj;
-        inv[j] = 1.0 / dj;
-        for i in (j + 1)..N {
-            let mut s = a[i][j];
-            for k in 0..j {
-                s -= l[i][k] * ld[k];
-            }
-            l[i][j] = s * inv[j];
-        }
-    }
-    let mut y = [0.0; N];
-    for i in 0..N {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i][k] * y[k];
-        }
-        y[i] = s;
-    }
-    let mut x = [0.0; N];
-    for i in (0..N).rev() {
-        let mut s = y[i] * inv[i];
-        for k in (i + 1)..N {
-            s -= l[k][i] * x[k];
-        }
-        x[i] = s;
-    }
-    Some(x)
+    let pivot = |d: f64| if d.is_nan() || d <= 0.0 { None } else { Some((d, 1.0 / d)) };
+    // Column 0.
+    let (d0, i0) = pivot(a[0][0])?;
+    let (l10, l20, l30, l40) = (a[1][0] * i0, a[2][0] * i0, a[3][0] * i0, a[4][0] * i0);
+    // Column 1 (ld = l[j][k] d[k] of the row being eliminated).
+    let m10 = l10 * d0;
+    let (d1, i1) = pivot(a[1][1] - l10 * m10)?;
+    let l21 = (a[2][1] - l20 * m10) * i1;
+    let l31 = (a[3][1] - l30 * m10) * i1;
+    let l41 = (a[4][1] - l40 * m10) * i1;
+    // Column 2.
+    let (m20, m21) = (l20 * d0, l21 * d1);
+    let (d2, i2) = pivot(a[2][2] - l20 * m20 - l21 * m21)?;
+    let l32 = (a[3][2] - l30 * m20 - l31 * m21) * i2;
+    let l42 = (a[4][2] - l40 * m20 - l41 * m21) * i2;
+    // Column 3.
+    let (m30, m31, m32) = (l30 * d0, l31 * d1, l32 * d2);
+    let (d3, i3) = pivot(a[3][3] - l30 * m30 - l31 * m31 - l32 * m32)?;
+    let l43 = (a[4][3] - l40 * m30 - l41 * m31 - l42 * m32) * i3;
+    // Column 4.
+    let (m40, m41, m42, m43) = (l40 * d0, l41 * d1, l42 * d2, l43 * d3);
+    let (_, i4) = pivot(a[4][4] - l40 * m40 - l41 * m41 - l42 * m42 - l43 * m43)?;
+    // L y = b, then D L^T x = y.
+    let y0 = b[0];
+    let y1 = b[1] - l10 * y0;
+    let y2 = b[2] - l20 * y0 - l21 * y1;
+    let y3 = b[3] - l30 * y0 - l31 * y1 - l32 * y2;
+    let y4 = b[4] - l40 * y0 - l41 * y1 - l42 * y2 - l43 * y3;
+    let x4 = y4 * i4;
+    let x3 = y3 * i3 - l43 * x4;
+    let x2 = y2 * i2 - l32 * x3 - l42 * x4;
+    let x1 = y1 * i1 - l21 * x2 - l31 * x3 - l41 * x4;
+    let x0 = y0 * i0 - l10 * x1 - l20 * x2 - l30 * x3 - l40 * x4;
+    Some([x0, x1, x2, x3, x4])
 }
 
 /// Orientation error as a rotation vector (rad) and the projection that keeps only the
@@ -534,6 +531,85 @@ impl OrientationTarget {
 mod tests {
     use super::*;
     use nalgebra::Matrix5;
+
+    /// The LDL^T solve as loops over the columns, which `ldlt_solve` writes out.
+    // Solve `a x = b` for a symmetric positive definite 5x5 `a`; `None` if it is not (or holds
+    /// a non-number). LDL^T rather than Cholesky, with the pivots' reciprocals kept: five
+    /// divisions and no square roots, which is what this small solve's dependent chain waits on.
+    fn ldlt_reference(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]> {
+        let mut l = [[0.0; N]; N];
+        let mut d = [0.0; N];
+        let mut inv = [0.0; N];
+        for j in 0..N {
+            // l[j][k] * d[k], reused for the rows below.
+            let ld: [f64; N] = std::array::from_fn(|k| if k < j { l[j][k] * d[k] } else { 0.0 });
+            let mut dj = a[j][j];
+            for k in 0..j {
+                dj -= l[j][k] * ld[k];
+            }
+            if dj.is_nan() || dj <= 0.0 {
+                return None;
+            }
+            d[j] = dj;
+            inv[j] = 1.0 / dj;
+            for i in (j + 1)..N {
+                let mut s = a[i][j];
+                for k in 0..j {
+                    s -= l[i][k] * ld[k];
+                }
+                l[i][j] = s * inv[j];
+            }
+        }
+        let mut y = [0.0; N];
+        for i in 0..N {
+            let mut s = b[i];
+            for k in 0..i {
+                s -= l[i][k] * y[k];
+            }
+            y[i] = s;
+        }
+        let mut x = [0.0; N];
+        for i in (0..N).rev() {
+            let mut s = y[i] * inv[i];
+            for k in (i + 1)..N {
+                s -= l[k][i] * x[k];
+            }
+            x[i] = s;
+        }
+        Some(x)
+    }
+
+    #[test]
+    fn the_written_out_solve_is_the_loop_form_to_the_bit() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut solved = 0;
+        for k in 0..20_000 {
+            // J^T J + lambda^2 I of random 6x5 J over a wide range of scales and damping,
+            // some near singular; and plain random symmetric matrices (often indefinite).
+            let j = Matrix6x5::from_fn(|_, _| next() * 10f64.powi((k % 7) as i32 - 3));
+            let lambda2 = 10f64.powf(next() * 8.0 - 6.0);
+            let mut a: [[f64; N]; N] = std::array::from_fn(|r| std::array::from_fn(|c| j.column(r).dot(&j.column(c)) + if r == c { lambda2 } else { 0.0 }));
+            if k % 5 == 4 {
+                for r in 0..N {
+                    for c in 0..=r {
+                        a[r][c] = next();
+                        a[c][r] = a[r][c];
+                    }
+                }
+            }
+            let b: [f64; N] = std::array::from_fn(|_| next());
+            let (got, want) = (ldlt_solve(&a, &b), ldlt_reference(&a, &b));
+            assert_eq!(got.map(|x| x.map(f64::to_bits)), want.map(|x| x.map(f64::to_bits)), "case {k}");
+            solved += usize::from(got.is_some());
+        }
+        assert!(solved > 15_000, "{solved}");
+    }
 
     #[test]
     fn damped_step_matches_zeroed_columns_and_nalgebra() {
