@@ -18,34 +18,22 @@ const N: usize = JOINTS_PER_LEG;
 pub struct Chain {
     pub(crate) leg: LegId,
     pub(crate) q: [f64; N],
-    /// Joint i turns about `axis[i]` through `origin[i]`.
-    pub(crate) axis: [Vector3<f64>; N],
-    /// Frame origins of joints 1..5; `origin[N]` is the tip.
-    pub(crate) origin: [Vector3<f64>; N + 1],
+    pub(crate) frames: JointFrames,
     /// The tip frame's rotation; its x axis points along the tarsus.
     pub(crate) tip_rotation: Matrix3<f64>,
 }
 
-impl Chain {
-    pub fn leg(&self) -> LegId {
-        self.leg
-    }
+/// Where the joints are and which way they turn, at some joint angles: what link shapes and
+/// static torques need (a planner keeps one per sample, so it is kept small).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointFrames {
+    /// Joint i turns about `axis[i]` through `origin[i]`.
+    pub(crate) axis: [Vector3<f64>; N],
+    /// Frame origins of joints 1..5; `origin[N]` is the tip.
+    pub(crate) origin: [Vector3<f64>; N + 1],
+}
 
-    /// The joint angles it is the chain at.
-    pub fn joints(&self) -> [f64; N] {
-        self.q
-    }
-
-    pub fn tip(&self) -> Vector3<f64> {
-        self.origin[N]
-    }
-
-    /// The tip pose, as [`LegModel::fk`] gives it.
-    pub fn tip_pose(&self) -> Isometry3<f64> {
-        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.tip_rotation));
-        Isometry3::from_parts(Translation3::from(self.tip()), rot)
-    }
-
+impl JointFrames {
     /// End points of each link's segment, as [`LegModel::link_segments`].
     pub fn link_segments(&self) -> [(Point3<f64>, Point3<f64>); N] {
         let o = &self.origin;
@@ -57,14 +45,39 @@ impl Chain {
         let o = &self.origin;
         std::array::from_fn(|i| Point3::from((o[i] + o[i + 1]) * 0.5))
     }
+}
+
+impl Chain {
+    pub fn frames(&self) -> &JointFrames {
+        &self.frames
+    }
+
+    pub fn leg(&self) -> LegId {
+        self.leg
+    }
+
+    /// The joint angles it is the chain at.
+    pub fn joints(&self) -> [f64; N] {
+        self.q
+    }
+
+    pub fn tip(&self) -> Vector3<f64> {
+        self.frames.origin[N]
+    }
+
+    /// The tip pose, as [`LegModel::fk`] gives it.
+    pub fn tip_pose(&self) -> Isometry3<f64> {
+        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.tip_rotation));
+        Isometry3::from_parts(Translation3::from(self.tip()), rot)
+    }
 
     /// Geometric Jacobian of the tip, as [`LegModel::jacobian`].
     pub fn jacobian(&self) -> Matrix6x5<f64> {
         let tip = self.tip();
         let mut j = Matrix6x5::zeros();
         for i in 0..N {
-            let z = self.axis[i];
-            let v = z.cross(&(tip - self.origin[i]));
+            let z = self.frames.axis[i];
+            let v = z.cross(&(tip - self.frames.origin[i]));
             j.fixed_view_mut::<3, 1>(0, i).copy_from(&v);
             j.fixed_view_mut::<3, 1>(3, i).copy_from(&z);
         }
@@ -98,7 +111,7 @@ impl LegModel {
             z = z * ca - yr * sa;
         }
         origin[N] = p;
-        Chain { leg: self.id, q: *q, axis, origin, tip_rotation: Matrix3::from_columns(&[x, y, z]) }
+        Chain { leg: self.id, q: *q, frames: JointFrames { axis, origin }, tip_rotation: Matrix3::from_columns(&[x, y, z]) }
     }
 }
 
@@ -118,8 +131,8 @@ mod tests {
                 let frames = leg.link_frames(&q);
                 let c = leg.chain(&q);
                 for i in 0..5 {
-                    assert!((frames[i].translation.vector - c.origin[i]).amax() < 1e-12);
-                    assert!((frames[i].rotation * nalgebra::Vector3::z() - c.axis[i]).amax() < 1e-12);
+                    assert!((frames[i].translation.vector - c.frames.origin[i]).amax() < 1e-12);
+                    assert!((frames[i].rotation * nalgebra::Vector3::z() - c.frames.axis[i]).amax() < 1e-12);
                 }
                 assert!((frames[5].translation.vector - c.tip()).amax() < 1e-12);
                 assert!((frames[5].rotation.to_rotation_matrix().into_inner() - c.tip_rotation).amax() < 1e-12);
@@ -135,10 +148,10 @@ mod tests {
                 let fk = leg.fk(&q);
                 assert!((fk.to_homogeneous() - frames[5].to_homogeneous()).amax() < 1e-12);
                 // What a planner takes from a kept chain is what the leg gives from q.
-                assert_eq!(c.link_segments(), leg.link_segments(&q));
-                assert_eq!(c.link_centres(), leg.link_centres(&q));
+                assert_eq!(c.frames().link_segments(), leg.link_segments(&q));
+                assert_eq!(c.frames().link_centres(), leg.link_centres(&q));
                 let (f, g) = (nalgebra::Vector3::new(1.0, -2.0, 0.5), nalgebra::Vector3::new(0.0, 0.0, -9.81));
-                assert_eq!(leg.static_torques_at(&c, f, g), leg.static_torques(&q, f, g));
+                assert_eq!(leg.static_torques_at(c.frames(), f, g), leg.static_torques(&q, f, g));
             }
         }
     }

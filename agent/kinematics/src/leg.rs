@@ -1,6 +1,6 @@
 //! One leg: its DH chain, limits and masses; forward kinematics, Jacobian, static torques.
 
-use crate::chain::Chain;
+use crate::chain::JointFrames;
 use crate::dh::{DhConstants, DhRow};
 use legi_core::{LegId, JOINTS_PER_LEG};
 use nalgebra::{Isometry3, Matrix3, Matrix6x5, Point3, Vector3};
@@ -80,13 +80,13 @@ impl LegModel {
     /// Centre of mass of each link in base_link: the middle of its DH link (the model's
     /// documented assumption).
     pub fn link_centres(&self, q: &[f64; N]) -> [Point3<f64>; N] {
-        self.chain(q).link_centres()
+        self.chain(q).frames().link_centres()
     }
 
     /// End points of each link's segment (frame origin before and after its DH row), for
     /// capsule collision shapes.
     pub fn link_segments(&self, q: &[f64; N]) -> [(Point3<f64>, Point3<f64>); N] {
-        self.chain(q).link_segments()
+        self.chain(q).frames().link_segments()
     }
 
     /// Joint torques, N*m, that the motors must exert to hold the leg still at `q` against
@@ -100,12 +100,12 @@ impl LegModel {
         tip_force: Vector3<f64>,
         gravity: Vector3<f64>,
     ) -> [f64; N] {
-        self.static_torques_at(&self.chain(q), tip_force, gravity)
+        self.static_torques_at(self.chain(q).frames(), tip_force, gravity)
     }
 
-    /// [`LegModel::static_torques`] from the leg's chain at those joint angles.
-    pub fn static_torques_at(&self, c: &Chain, tip_force: Vector3<f64>, gravity: Vector3<f64>) -> [f64; N] {
-        let tip = c.tip();
+    /// [`LegModel::static_torques`] from the leg's joint frames at those joint angles.
+    pub fn static_torques_at(&self, c: &JointFrames, tip_force: Vector3<f64>, gravity: Vector3<f64>) -> [f64; N] {
+        let tip = c.origin[N];
         let centres: [Vector3<f64>; N] = std::array::from_fn(|k| (c.origin[k] + c.origin[k + 1]) * 0.5);
         std::array::from_fn(|i| {
             let z = c.axis[i];

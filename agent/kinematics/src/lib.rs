@@ -17,7 +17,7 @@ mod leg;
 mod model;
 mod motor;
 
-pub use chain::Chain;
+pub use chain::{Chain, JointFrames};
 pub use dh::DhRow;
 pub use error::{KinematicsError, ModelError};
 pub use ik::{IkOptions, IkSolution, OrientationTarget, TipTarget};

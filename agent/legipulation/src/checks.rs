@@ -58,7 +58,7 @@ pub(crate) fn run(
         .filter(|l| !moving.contains(l))
         .map(|&l| {
             let leg = model.leg(l);
-            let sh = leg_shapes(leg, &leg.chain(&start.get(l)));
+            let sh = leg_shapes(leg, leg.chain(&start.get(l)).frames());
             let bound = LinksBound::of(&sh[1..]);
             (sh, bound)
         })
@@ -69,7 +69,7 @@ pub(crate) fn run(
         .iter()
         .map(|r| {
             let leg = model.leg(r.plan.leg);
-            r.chains.iter().map(|c| leg_shapes(leg, c)).collect()
+            r.frames.iter().map(|f| leg_shapes(leg, f)).collect()
         })
         .collect();
 

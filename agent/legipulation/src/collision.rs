@@ -11,7 +11,7 @@
 //! margin), and the closed form is also some twenty times cheaper.
 
 use crate::target::ObstacleTarget;
-use legi_kinematics::{Chain, LegModel, RobotModel};
+use legi_kinematics::{JointFrames, LegModel, RobotModel};
 use nalgebra::{Point3, Vector3};
 use parry3d::math::{Pose, Vector};
 use parry3d::query;
@@ -70,8 +70,8 @@ impl LinkShape {
 }
 
 /// The five links of a leg at some joint angles.
-pub(crate) fn leg_shapes(leg: &LegModel, chain: &Chain) -> [LinkShape; 5] {
-    let seg = chain.link_segments();
+pub(crate) fn leg_shapes(leg: &LegModel, frames: &JointFrames) -> [LinkShape; 5] {
+    let seg = frames.link_segments();
     std::array::from_fn(|i| LinkShape::new(seg[i].0, seg[i].1, leg.link_radii[i]))
 }
 

@@ -18,10 +18,10 @@ pub(crate) fn predict(model: &RobotModel, config: &PlanConfig, runs: &[LegRun]) 
             let leg = model.leg(r.plan.leg);
             let mut peak = [0.0f64; 5];
             let mut when = [0.0f64; 5];
-            for ((s, dir), chain) in r.plan.samples.iter().zip(&r.push_dir).zip(&r.chains) {
+            for ((s, dir), frames) in r.plan.samples.iter().zip(&r.push_dir).zip(&r.frames) {
                 // The obstacle resists the push: the force on the tip is against the sweep.
                 let force = dir.map(|d| -d * push).unwrap_or_else(Vector3::zeros);
-                let tau = leg.static_torques_at(chain, force, GRAVITY);
+                let tau = leg.static_torques_at(frames, force, GRAVITY);
                 for i in 0..5 {
                     let e = model.motor.effort_ma(tau[i]).abs();
                     if e > peak[i] {

@@ -12,7 +12,7 @@ use crate::error::PlanError;
 use crate::plan::{DesiredPoint, LegPlan, Sample, SegmentPlan};
 use crate::target::ObstacleTarget;
 use legi_core::Pose;
-use legi_kinematics::{Chain, IkOptions, LegModel, OrientationTarget, TipTarget};
+use legi_kinematics::{Chain, IkOptions, JointFrames, LegModel, OrientationTarget, TipTarget};
 use nalgebra::{Isometry3, Rotation3, UnitQuaternion, Vector3};
 
 /// A segment is stretched at most this much for joint velocity limits; beyond, the per-tick
@@ -65,9 +65,9 @@ pub(crate) struct LegRun {
     pub plan: LegPlan,
     /// Per sample: the sweep direction (unit, horizontal) while contact is intended.
     pub push_dir: Vec<Option<Vector3<f64>>>,
-    /// Per sample: the leg's chain at its joints (what the IK ended at), for the link shapes
-    /// and the static torques.
-    pub chains: Vec<Chain>,
+    /// Per sample: the leg's joint frames at its joints (from the chain the IK ended at), for
+    /// the link shapes and the static torques.
+    pub frames: Vec<JointFrames>,
     /// Largest |dq|/(dt * max_vel) the IK asked for over the run (before the per-tick limit).
     pub velocity_ratio: f64,
     /// Position gap at each segment join, m (0 by construction; checked anyway).
@@ -100,7 +100,9 @@ pub(crate) struct LegSampler<'a> {
     safe: Option<Vector3<f64>>,
     samples: Vec<Sample>,
     push_dir: Vec<Option<Vector3<f64>>>,
-    chains: Vec<Chain>,
+    frames: Vec<JointFrames>,
+    /// The chain at the last sample's joints (the seed of the next solve).
+    last_chain: Chain,
     segments: Vec<SegmentPlan>,
     join_gaps: Vec<f64>,
     /// Per segment: 90th-percentile and peak joint-speed ratio.
@@ -152,7 +154,8 @@ impl<'a> LegSampler<'a> {
             safe,
             samples: vec![first],
             push_dir: vec![None],
-            chains: vec![chain0],
+            frames: vec![*chain0.frames()],
+            last_chain: chain0,
             segments: Vec::with_capacity(n),
             join_gaps: Vec::with_capacity(n),
             p90: Vec::with_capacity(n),
@@ -205,7 +208,7 @@ impl<'a> LegSampler<'a> {
     fn truncate_to(&mut self, k: usize, c: &Cursor) {
         self.samples.truncate(c.samples);
         self.push_dir.truncate(c.samples);
-        self.chains.truncate(c.samples);
+        self.frames.truncate(c.samples);
         self.segments.truncate(k);
         self.join_gaps.truncate(k.saturating_sub(1));
         self.p90.truncate(k);
@@ -242,7 +245,7 @@ impl<'a> LegSampler<'a> {
         LegRun {
             plan: LegPlan { leg: self.leg.id, segments: self.segments, samples: self.samples, contact_time },
             push_dir: self.push_dir,
-            chains: self.chains,
+            frames: self.frames,
             velocity_ratio: self.peak.iter().copied().fold(0.0, f64::max),
             join_gaps: self.join_gaps,
             ik_solves: self.ik_solves,
@@ -326,14 +329,11 @@ impl<'a> LegSampler<'a> {
         step_ratios.clear();
         self.samples.reserve(ticks as usize);
         self.push_dir.reserve(ticks as usize);
-        self.chains.reserve(ticks as usize);
+        self.frames.reserve(ticks as usize);
         let deriv = curve.derivative();
         let mut q = c.q;
-        // The chain at `q`: the last sample's (the cursor's joints are its joints).
-        let mut chain_q = match self.chains.last() {
-            Some(ch) if ch.joints() == q => *ch,
-            _ => leg.chain(&q),
-        };
+        // The chain at `q`: the last sample's, unless this resamples from an earlier cursor.
+        let mut chain_q = if self.last_chain.joints() == q { self.last_chain } else { leg.chain(&q) };
         // The joints one sample before `q`, while the two samples up to `q` were reached.
         let mut q_before: Option<[f64; 5]> = None;
         let mut clamped_before = true;
@@ -446,7 +446,7 @@ impl<'a> LegSampler<'a> {
                 _ => None,
             };
             self.push_dir.push(dir);
-            self.chains.push(chain);
+            self.frames.push(*chain.frames());
             chain_q = chain;
             rot_last = reached.rotation;
         }
@@ -477,6 +477,7 @@ impl<'a> LegSampler<'a> {
             duration,
             retimed: stretch > 1.0,
         });
+        self.last_chain = chain_q;
         let ticks_total = c.ticks_total + ticks;
         let cursor = Cursor {
             q,
