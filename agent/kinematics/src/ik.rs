@@ -390,15 +390,18 @@ struct NormalEquations {
 
 impl NormalEquations {
     fn new(jac: &Matrix6x5<f64>, err: &Vector6<f64>) -> Self {
+        // As a sum of the rows' outer products, row by row from zero: each entry is summed
+        // over the rows in the order nalgebra's `dot` of two columns uses (the same bits),
+        // and the inner loops run along a row, which the compiler vectorises.
         let mut jtj = [[0.0; N]; N];
         let mut jte = [0.0; N];
-        for i in 0..N {
-            let ci = jac.column(i);
-            jte[i] = ci.dot(err);
-            for k in 0..=i {
-                let v = ci.dot(&jac.column(k));
-                jtj[i][k] = v;
-                jtj[k][i] = v;
+        for r in 0..6 {
+            let row: [f64; N] = std::array::from_fn(|i| jac[(r, i)]);
+            for i in 0..N {
+                for k in 0..N {
+                    jtj[i][k] += row[i] * row[k];
+                }
+                jte[i] += row[i] * err[r];
             }
         }
         Self { jtj, jte }
@@ -631,6 +634,29 @@ mod tests {
                 let want = a.cholesky().map(|c| c.solve(&(j.transpose() * err))).unwrap_or_else(Vector5::zeros);
                 let got = normal.solve_damped(&locked, lambda2);
                 assert!((got - want).amax() < 1e-9 * (1.0 + want.amax()), "mask {mask:05b} lambda2 {lambda2}: {got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn normal_equations_are_nalgebras_column_dots_to_the_bit() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for k in 0..5_000 {
+            let scale = 10f64.powi((k % 9) as i32 - 4);
+            let jac = Matrix6x5::from_fn(|_, _| next() * scale);
+            let err = Vector6::from_fn(|_, _| next());
+            let n = NormalEquations::new(&jac, &err);
+            for i in 0..N {
+                assert_eq!(n.jte[i].to_bits(), jac.column(i).dot(&err).to_bits());
+                for c in 0..N {
+                    assert_eq!(n.jtj[i][c].to_bits(), jac.column(i).dot(&jac.column(c)).to_bits(), "case {k} ({i}, {c})");
+                }
             }
         }
     }

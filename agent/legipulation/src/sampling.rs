@@ -327,9 +327,12 @@ impl<'a> LegSampler<'a> {
 
         let mut step_ratios = std::mem::take(&mut self.step_ratios);
         step_ratios.clear();
-        self.samples.reserve(ticks as usize);
-        self.push_dir.reserve(ticks as usize);
-        self.frames.reserve(ticks as usize);
+        // Room for this segment at the largest stretch, so that resampling it stretched does
+        // not move what is already sampled (these vectors are most of a plan's memory).
+        let room = ((base * MAX_STRETCH / dt).ceil().max(ticks as f64) as usize).saturating_add(1);
+        self.samples.reserve(room);
+        self.push_dir.reserve(room);
+        self.frames.reserve(room);
         let deriv = curve.derivative();
         let mut q = c.q;
         // The chain at `q`: the last sample's, unless this resamples from an earlier cursor.
