@@ -48,6 +48,12 @@ impl JointFrames {
 }
 
 impl Chain {
+    /// A placeholder to be overwritten by [`LegModel::chain_into`].
+    pub(crate) fn empty(leg: LegId) -> Self {
+        let z = Vector3::zeros();
+        Chain { leg, q: [0.0; N], frames: JointFrames { axis: [z; N], origin: [z; N + 1] }, tip_rotation: Matrix3::zeros() }
+    }
+
     pub fn frames(&self) -> &JointFrames {
         &self.frames
     }
@@ -89,14 +95,19 @@ impl LegModel {
     /// The chain at `q`, by rotation-matrix columns (`T = Rz(theta + q) Tz(d) Tx(r) Rx(alpha)`
     /// applied to the frame so far).
     pub fn chain(&self, q: &[f64; N]) -> Chain {
+        let mut c = Chain::empty(self.id);
+        self.chain_into(q, &mut c);
+        c
+    }
+
+    /// [`LegModel::chain`] written into `out` (the IK's inner loop keeps its chains in place).
+    pub(crate) fn chain_into(&self, q: &[f64; N], out: &mut Chain) {
         let r0 = self.base_rot;
         let (mut x, mut y, mut z) = (r0.column(0).into_owned(), r0.column(1).into_owned(), r0.column(2).into_owned());
         let mut p = self.base_iso.translation.vector;
-        let mut axis = [Vector3::zeros(); N];
-        let mut origin = [Vector3::zeros(); N + 1];
         for i in 0..N {
-            axis[i] = z;
-            origin[i] = p;
+            out.frames.axis[i] = z;
+            out.frames.origin[i] = p;
             let k = &self.link_consts[i];
             let (s, c) = (k.theta + q[i]).sin_cos();
             // Rz(theta + q): x and y turn about z.
@@ -110,8 +121,10 @@ impl LegModel {
             y = yr * ca + z * sa;
             z = z * ca - yr * sa;
         }
-        origin[N] = p;
-        Chain { leg: self.id, q: *q, frames: JointFrames { axis, origin }, tip_rotation: Matrix3::from_columns(&[x, y, z]) }
+        out.frames.origin[N] = p;
+        out.tip_rotation = Matrix3::from_columns(&[x, y, z]);
+        out.leg = self.id;
+        out.q = *q;
     }
 }
 

@@ -6,7 +6,7 @@
 use crate::chain::Chain;
 use crate::error::KinematicsError;
 use crate::leg::LegModel;
-use legi_core::JOINTS_PER_LEG;
+use legi_core::{LegId, JOINTS_PER_LEG};
 use nalgebra::{Isometry3, Matrix3, Matrix6x5, Rotation3, UnitQuaternion, Vector3, Vector5, Vector6};
 
 const N: usize = JOINTS_PER_LEG;
@@ -180,6 +180,20 @@ struct TaskState {
 }
 
 impl TaskState {
+    fn empty(leg: LegId) -> Self {
+        TaskState { err: Vector6::zeros(), pos_err: 0.0, ori_err: 0.0, proj: Matrix3::zeros(), chain: Chain::empty(leg) }
+    }
+
+    /// The task error at the chain, for `target` with orientation weight `w`.
+    fn evaluate(&mut self, target: &TipTarget, w: f64) {
+        let e_p = target.position - self.chain.tip();
+        let (e_o, proj) = orientation_error(&self.chain.tip_rotation, &target.orientation);
+        self.err = Vector6::new(e_p.x, e_p.y, e_p.z, w * e_o.x, w * e_o.y, w * e_o.z);
+        self.pos_err = e_p.norm();
+        self.ori_err = e_o.norm();
+        self.proj = proj;
+    }
+
     /// The Jacobian matching `err` (weighted, projected). Formed only when a step is taken
     /// from this state: most states are a rejected trial or the last one.
     fn jacobian(&self, w: f64) -> Matrix6x5<f64> {
@@ -301,12 +315,20 @@ impl LegModel {
         let mut q = self.clamp_to_limits(seed);
         let mut lambda = opts.damping;
         let mut iterations = 0;
-        let mut state = match seed_chain {
+        // Two slots, the state and the trial, swapped by index on an accepted step: the
+        // states hold whole chains, and moving them was a tenth of the planner's time.
+        let first = match seed_chain {
             // Only the chain at exactly these joints (a seed off the limits is clamped first).
             Some(c) if c.leg == self.id && c.q == q => self.task_state(*c, target, w),
             _ => self.task_error(&q, target, w),
         };
+        let mut slots = [first, TaskState::empty(self.id)];
+        let mut cur = 0;
+        // The normal equations of the current state: after a rejected step only the damping
+        // changes, so they are formed again only once a step is accepted.
+        let mut normal: Option<NormalEquations> = None;
         loop {
+            let state = &slots[cur];
             // Converged well inside the tolerances (by `finish_fraction`), or out of budget.
             let cost = state.err.norm_squared();
             let f = opts.finish_fraction;
@@ -320,9 +342,9 @@ impl LegModel {
             // problem, so the others do the work instead of the clamp undoing it.
             let mut locked = [false; N];
             let mut dq = Vector5::zeros();
-            let normal = NormalEquations::new(&state.jacobian(w), &state.err);
+            let ne = normal.get_or_insert_with(|| NormalEquations::new(&state.jacobian(w), &state.err));
             for _ in 0..N {
-                dq = normal.solve_damped(&locked, lambda * lambda);
+                dq = ne.solve_damped(&locked, lambda * lambda);
                 let mut changed = false;
                 for i in 0..N {
                     let l = &self.limits[i];
@@ -341,11 +363,14 @@ impl LegModel {
                 dq *= opts.max_step / norm;
             }
             let next: [f64; N] = std::array::from_fn(|i| self.limits[i].clamp(q[i] + dq[i]));
-            let trial = self.task_error(&next, target, w);
+            let trial = &mut slots[1 - cur];
+            self.task_error_into(&next, target, w, trial);
             let trial_cost = trial.err.norm_squared();
             if trial_cost < cost {
                 q = next;
-                state = trial;
+                cur = 1 - cur;
+                normal = None;
+                let state = &slots[cur];
                 lambda = (lambda * 0.3).max(opts.min_damping.max(1e-12));
                 // Not reached and hardly improving: as near as this start gets.
                 let outside = state.pos_err > opts.position_tolerance || state.ori_err > opts.orientation_tolerance;
@@ -358,15 +383,20 @@ impl LegModel {
         }
     }
 
+    /// [`LegModel::task_error`] into `out`, whose chain is overwritten in place.
+    fn task_error_into(&self, q: &[f64; N], target: &TipTarget, w: f64, out: &mut TaskState) {
+        self.chain_into(q, &mut out.chain);
+        out.evaluate(target, w);
+    }
+
     fn task_error(&self, q: &[f64; N], target: &TipTarget, w: f64) -> TaskState {
         self.task_state(self.chain(q), target, w)
     }
 
     fn task_state(&self, chain: Chain, target: &TipTarget, w: f64) -> TaskState {
-        let e_p = target.position - chain.tip();
-        let (e_o, proj) = orientation_error(&chain.tip_rotation, &target.orientation);
-        let err = Vector6::new(e_p.x, e_p.y, e_p.z, w * e_o.x, w * e_o.y, w * e_o.z);
-        TaskState { err, pos_err: e_p.norm(), ori_err: e_o.norm(), proj, chain }
+        let mut s = TaskState { chain, ..TaskState::empty(self.id) };
+        s.evaluate(target, w);
+        s
     }
 }
 
