@@ -160,12 +160,13 @@ impl IkSolution {
     }
 }
 
+/// Where one start ended; its chain stays in the state slot `slot` of the solver's slots.
 struct Attempt {
     q: [f64; N],
     pos_err: f64,
     ori_err: f64,
     iterations: usize,
-    chain: Chain,
+    slot: usize,
 }
 
 /// One evaluation of the task at some joint angles.
@@ -203,8 +204,8 @@ impl TaskState {
         jac
     }
 
-    fn attempt(&self, q: [f64; N], iterations: usize) -> Attempt {
-        Attempt { q, pos_err: self.pos_err, ori_err: self.ori_err, iterations, chain: self.chain }
+    fn attempt(&self, q: [f64; N], iterations: usize, slot: usize) -> Attempt {
+        Attempt { q, pos_err: self.pos_err, ori_err: self.ori_err, iterations, slot }
     }
 }
 
@@ -251,17 +252,22 @@ impl LegModel {
             return Err(KinematicsError::NonFiniteJoints(*seed));
         }
 
-        let mut best = self.solve_from(&target, seed, seed_chain, opts);
+        // The states live in these slots (moving whole chains about was a tenth of a plan's
+        // time); restarts work in a second pair and the best chain is copied back.
+        let mut slots = [TaskState::empty(self.id), TaskState::empty(self.id)];
+        let mut best = self.solve_from(&target, seed, seed_chain, opts, &mut slots);
         let mut iterations = best.iterations;
         let reached = |a: &Attempt| {
             a.pos_err <= opts.position_tolerance && a.ori_err <= opts.orientation_tolerance
         };
         if !reached(&best) && opts.restarts {
+            let mut other = [TaskState::empty(self.id), TaskState::empty(self.id)];
             for start in self.restart_seeds() {
-                let a = self.solve_from(&target, &start, None, opts);
+                let a = self.solve_from(&target, &start, None, opts, &mut other);
                 iterations += a.iterations;
                 if a.cost(opts.orientation_weight) < best.cost(opts.orientation_weight) {
-                    best = a;
+                    slots[0].chain = other[a.slot].chain;
+                    best = Attempt { slot: 0, ..a };
                 }
                 if reached(&best) {
                     break;
@@ -281,8 +287,8 @@ impl LegModel {
             clamped: !reachable,
             at_limit,
             iterations,
-            tip: best.chain.tip_pose(),
-            chain: best.chain,
+            tip: slots[best.slot].chain.tip_pose(),
+            chain: slots[best.slot].chain,
         })
     }
 
@@ -310,19 +316,18 @@ impl LegModel {
     /// Levenberg-Marquardt flavoured DLS: the damping starts at `opts.damping`, shrinks
     /// after a step that lowers the error (fast convergence near a solution) and grows after
     /// one that does not (robust near singularities and the workspace edge).
-    fn solve_from(&self, target: &TipTarget, seed: &[f64; N], seed_chain: Option<&Chain>, opts: &IkOptions) -> Attempt {
+    fn solve_from(&self, target: &TipTarget, seed: &[f64; N], seed_chain: Option<&Chain>, opts: &IkOptions, slots: &mut [TaskState; 2]) -> Attempt {
         let w = opts.orientation_weight;
         let mut q = self.clamp_to_limits(seed);
         let mut lambda = opts.damping;
         let mut iterations = 0;
-        // Two slots, the state and the trial, swapped by index on an accepted step: the
-        // states hold whole chains, and moving them was a tenth of the planner's time.
-        let first = match seed_chain {
+        // The state and the trial in the two slots, swapped by index on an accepted step.
+        match seed_chain {
             // Only the chain at exactly these joints (a seed off the limits is clamped first).
-            Some(c) if c.leg == self.id && c.q == q => self.task_state(*c, target, w),
-            _ => self.task_error(&q, target, w),
-        };
-        let mut slots = [first, TaskState::empty(self.id)];
+            Some(c) if c.leg == self.id && c.q == q => slots[0].chain = *c,
+            _ => self.chain_into(&q, &mut slots[0].chain),
+        }
+        slots[0].evaluate(target, w);
         let mut cur = 0;
         // The normal equations of the current state: after a rejected step only the damping
         // changes, so they are formed again only once a step is accepted.
@@ -334,7 +339,7 @@ impl LegModel {
             let f = opts.finish_fraction;
             let converged = state.pos_err <= f * opts.position_tolerance && state.ori_err <= f * opts.orientation_tolerance;
             if converged || cost < 1e-26 || iterations >= opts.max_iterations || lambda > 1e4 {
-                return state.attempt(q, iterations);
+                return state.attempt(q, iterations, cur);
             }
             iterations += 1;
 
@@ -375,7 +380,7 @@ impl LegModel {
                 // Not reached and hardly improving: as near as this start gets.
                 let outside = state.pos_err > opts.position_tolerance || state.ori_err > opts.orientation_tolerance;
                 if outside && cost - trial_cost < opts.stall_fraction * cost {
-                    return state.attempt(q, iterations);
+                    return state.attempt(q, iterations, cur);
                 }
             } else {
                 lambda *= 5.0;
@@ -383,20 +388,10 @@ impl LegModel {
         }
     }
 
-    /// [`LegModel::task_error`] into `out`, whose chain is overwritten in place.
+    /// The task error at `q` into `out`, whose chain is overwritten in place.
     fn task_error_into(&self, q: &[f64; N], target: &TipTarget, w: f64, out: &mut TaskState) {
         self.chain_into(q, &mut out.chain);
         out.evaluate(target, w);
-    }
-
-    fn task_error(&self, q: &[f64; N], target: &TipTarget, w: f64) -> TaskState {
-        self.task_state(self.chain(q), target, w)
-    }
-
-    fn task_state(&self, chain: Chain, target: &TipTarget, w: f64) -> TaskState {
-        let mut s = TaskState { chain, ..TaskState::empty(self.id) };
-        s.evaluate(target, w);
-        s
     }
 }
 

@@ -410,12 +410,11 @@ impl<'a> LegSampler<'a> {
             }
             let scale = if step > 1.0 { 1.0 / step } else { 1.0 };
             let limited = scale < 1.0;
-            let (q_next, reached, chain) = if limited {
-                let q_next = std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale));
-                let chain = leg.chain(&q_next);
-                (q_next, chain.tip_pose(), chain)
-            } else {
-                (sol.q, sol.tip, sol.chain)
+            // The chain at the joints this sample ends at (borrowed: chains are large).
+            let limited_chain = limited.then(|| leg.chain(&std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale))));
+            let (q_next, reached, chain) = match &limited_chain {
+                Some(ch) => (ch.joints(), ch.tip_pose(), ch),
+                None => (sol.q, sol.tip, &sol.chain),
             };
             let (position_residual, orientation_residual) = if limited {
                 ((p - reached.translation.vector).norm(), target.orientation.residual(&reached.rotation))
@@ -450,7 +449,7 @@ impl<'a> LegSampler<'a> {
             };
             self.push_dir.push(dir);
             self.frames.push(*chain.frames());
-            chain_q = chain;
+            chain_q = *chain;
             rot_last = reached.rotation;
         }
         // Stretch for sustained overspeed, not for a few ticks where the joints jump
