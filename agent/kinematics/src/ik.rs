@@ -160,6 +160,52 @@ impl IkSolution {
     }
 }
 
+/// Where a start begins: the chain at the (clamped) seed is already in this slot, or is to
+/// be computed.
+#[derive(Clone, Copy)]
+enum Start {
+    InSlot(usize),
+    Compute,
+}
+
+/// What [`LegModel::ik_warm`] returns: an [`IkSolution`] without the tip and the chain, which
+/// stay in the [`IkWarm`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IkOutcome {
+    pub q: [f64; N],
+    pub reachable: bool,
+    pub position_residual: f64,
+    pub orientation_residual: f64,
+    pub clamped: bool,
+    pub at_limit: [bool; N],
+    pub iterations: usize,
+}
+
+/// The solver's states for a run of warm-started solves ([`LegModel::ik_warm`]).
+pub struct IkWarm {
+    slots: [TaskState; 2],
+    cur: usize,
+}
+
+impl IkWarm {
+    /// Starting at joints `q` of `leg`.
+    pub fn new(leg: &LegModel, q: &[f64; N]) -> Self {
+        let mut w = IkWarm { slots: [TaskState::empty(leg.id), TaskState::empty(leg.id)], cur: 0 };
+        w.set(leg, q);
+        w
+    }
+
+    /// The chain at the last solution's joints (or those last set).
+    pub fn chain(&self) -> &Chain {
+        &self.slots[self.cur].chain
+    }
+
+    /// Move the start to joints `q` (e.g. where a caller scaled the last step down).
+    pub fn set(&mut self, leg: &LegModel, q: &[f64; N]) {
+        leg.chain_into(q, &mut self.slots[self.cur].chain);
+    }
+}
+
 /// Where one start ended; its chain stays in the state slot `slot` of the solver's slots.
 struct Attempt {
     q: [f64; N],
@@ -242,6 +288,50 @@ impl LegModel {
         seed_chain: Option<&Chain>,
         opts: &IkOptions,
     ) -> Result<IkSolution, KinematicsError> {
+        let target = self.checked(target, seed, opts)?;
+        // The states live in these slots (moving whole chains about was a tenth of a plan's
+        // time).
+        let mut slots = [TaskState::empty(self.id), TaskState::empty(self.id)];
+        let start = match seed_chain {
+            // Only the chain at exactly these joints (a seed off the limits is clamped first).
+            Some(c) if c.leg == self.id && c.q == self.clamp_to_limits(seed) => {
+                slots[0].chain = *c;
+                Start::InSlot(0)
+            }
+            _ => Start::Compute,
+        };
+        let (out, slot) = self.solve(&target, seed, start, opts, &mut slots);
+        let chain = &slots[slot].chain;
+        Ok(IkSolution {
+            q: out.q,
+            reachable: out.reachable,
+            position_residual: out.position_residual,
+            orientation_residual: out.orientation_residual,
+            clamped: out.clamped,
+            at_limit: out.at_limit,
+            iterations: out.iterations,
+            tip: chain.tip_pose(),
+            chain: *chain,
+        })
+    }
+
+    /// As [`LegModel::ik`] for a run of targets, each seeded from the last solution (or
+    /// from `seed`), keeping the solver's states in `warm`: the chain at the solution stays
+    /// there ([`IkWarm::chain`]) as the next start, nothing is copied out. The same result
+    /// as `ik(target, seed or warm.chain().joints(), opts)`.
+    pub fn ik_warm(&self, target: &TipTarget, seed: Option<&[f64; N]>, warm: &mut IkWarm, opts: &IkOptions) -> Result<IkOutcome, KinematicsError> {
+        let from_last = warm.slots[warm.cur].chain.q;
+        let seed = seed.unwrap_or(&from_last);
+        let target = self.checked(target, seed, opts)?;
+        let c = &warm.slots[warm.cur].chain;
+        let start = if c.leg == self.id && c.q == self.clamp_to_limits(seed) { Start::InSlot(warm.cur) } else { Start::Compute };
+        let (out, slot) = self.solve(&target, seed, start, opts, &mut warm.slots);
+        warm.cur = slot;
+        Ok(out)
+    }
+
+    /// The checks every entry point makes; the target with its orientation normalised.
+    fn checked(&self, target: &TipTarget, seed: &[f64; N], opts: &IkOptions) -> Result<TipTarget, KinematicsError> {
         opts.validate()?;
         let p = target.position;
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
@@ -251,23 +341,26 @@ impl LegModel {
         if seed.iter().any(|v| !v.is_finite()) {
             return Err(KinematicsError::NonFiniteJoints(*seed));
         }
+        Ok(target)
+    }
 
-        // The states live in these slots (moving whole chains about was a tenth of a plan's
-        // time); restarts work in a second pair and the best chain is copied back.
-        let mut slots = [TaskState::empty(self.id), TaskState::empty(self.id)];
-        let mut best = self.solve_from(&target, seed, seed_chain, opts, &mut slots);
+    /// The seed, then (if it misses and restarts are on) the restarts; the slot holding the
+    /// best start's chain.
+    fn solve(&self, target: &TipTarget, seed: &[f64; N], start: Start, opts: &IkOptions, slots: &mut [TaskState; 2]) -> (IkOutcome, usize) {
+        let mut best = self.solve_from(target, seed, start, opts, slots);
         let mut iterations = best.iterations;
         let reached = |a: &Attempt| {
             a.pos_err <= opts.position_tolerance && a.ori_err <= opts.orientation_tolerance
         };
         if !reached(&best) && opts.restarts {
+            // A second pair for the restarts; the best chain is copied back.
             let mut other = [TaskState::empty(self.id), TaskState::empty(self.id)];
             for start in self.restart_seeds() {
-                let a = self.solve_from(&target, &start, None, opts, &mut other);
+                let a = self.solve_from(target, &start, Start::Compute, opts, &mut other);
                 iterations += a.iterations;
                 if a.cost(opts.orientation_weight) < best.cost(opts.orientation_weight) {
-                    slots[0].chain = other[a.slot].chain;
-                    best = Attempt { slot: 0, ..a };
+                    slots[best.slot].chain = other[a.slot].chain;
+                    best = Attempt { slot: best.slot, ..a };
                 }
                 if reached(&best) {
                     break;
@@ -279,7 +372,7 @@ impl LegModel {
             let l = &self.limits[i];
             best.q[i] <= l.min + 1e-9 || best.q[i] >= l.max - 1e-9
         });
-        Ok(IkSolution {
+        let out = IkOutcome {
             q: best.q,
             reachable,
             position_residual: best.pos_err,
@@ -287,9 +380,8 @@ impl LegModel {
             clamped: !reachable,
             at_limit,
             iterations,
-            tip: slots[best.slot].chain.tip_pose(),
-            chain: slots[best.slot].chain,
-        })
+        };
+        (out, best.slot)
     }
 
     /// Deterministic starts spread over the joint box: the stance, the unpacked pose, then
@@ -316,19 +408,20 @@ impl LegModel {
     /// Levenberg-Marquardt flavoured DLS: the damping starts at `opts.damping`, shrinks
     /// after a step that lowers the error (fast convergence near a solution) and grows after
     /// one that does not (robust near singularities and the workspace edge).
-    fn solve_from(&self, target: &TipTarget, seed: &[f64; N], seed_chain: Option<&Chain>, opts: &IkOptions, slots: &mut [TaskState; 2]) -> Attempt {
+    fn solve_from(&self, target: &TipTarget, seed: &[f64; N], start: Start, opts: &IkOptions, slots: &mut [TaskState; 2]) -> Attempt {
         let w = opts.orientation_weight;
         let mut q = self.clamp_to_limits(seed);
         let mut lambda = opts.damping;
         let mut iterations = 0;
         // The state and the trial in the two slots, swapped by index on an accepted step.
-        match seed_chain {
-            // Only the chain at exactly these joints (a seed off the limits is clamped first).
-            Some(c) if c.leg == self.id && c.q == q => slots[0].chain = *c,
-            _ => self.chain_into(&q, &mut slots[0].chain),
-        }
-        slots[0].evaluate(target, w);
-        let mut cur = 0;
+        let mut cur = match start {
+            Start::InSlot(s) => s,
+            Start::Compute => {
+                self.chain_into(&q, &mut slots[0].chain);
+                0
+            }
+        };
+        slots[cur].evaluate(target, w);
         // The normal equations of the current state: after a rejected step only the damping
         // changes, so they are formed again only once a step is accepted.
         let mut normal: Option<NormalEquations> = None;

@@ -20,7 +20,7 @@ mod motor;
 pub use chain::{Chain, JointFrames};
 pub use dh::DhRow;
 pub use error::{KinematicsError, ModelError};
-pub use ik::{IkOptions, IkSolution, OrientationTarget, TipTarget};
+pub use ik::{IkOptions, IkOutcome, IkSolution, IkWarm, OrientationTarget, TipTarget};
 pub use leg::{JointLimit, LegModel};
 pub use model::{BodyModel, RobotModel, BULLET_MODEL_TOML};
 pub use motor::MotorModel;

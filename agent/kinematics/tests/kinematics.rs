@@ -314,3 +314,32 @@ fn ik_from_a_chain_is_ik_from_its_joints() {
         }
     }
 }
+
+#[test]
+fn warm_started_runs_match_ik_from_the_last_solution() {
+    let m = RobotModel::bullet();
+    let mut rng = ChaCha8Rng::seed_from_u64(47);
+    let opts = IkOptions { max_iterations: 40, restarts: false, min_damping: 0.01, stall_fraction: 1e-3, finish_fraction: 0.1, position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..IkOptions::default() };
+    for leg in m.legs() {
+        let mut warm = IkWarm::new(leg, &leg.stance_joints());
+        let mut q = leg.stance_joints();
+        let from = leg.stance_tip;
+        // A straight run out of reach and back, every other solve with an explicit seed.
+        for k in 0..120 {
+            let f = (k as f64 / 60.0).min(2.0 - k as f64 / 60.0);
+            let target = TipTarget::pointing_down(from + Vector3::new(0.5 * f, 0.1 * f, 0.05 * f));
+            let seed: Option<[f64; 5]> = (k % 2 == 1).then(|| std::array::from_fn(|i| q[i] + 0.01 * (rng.random::<f64>() - 0.5)));
+            let want = leg.ik(&target, seed.as_ref().unwrap_or(&q), &opts).unwrap();
+            let got = leg.ik_warm(&target, seed.as_ref(), &mut warm, &opts).unwrap();
+            assert_eq!((got.q, got.clamped, got.iterations), (want.q, want.clamped, want.iterations), "{} step {k}", leg.id);
+            assert_eq!((got.position_residual, got.orientation_residual), (want.position_residual, want.orientation_residual));
+            assert_eq!(*warm.chain(), want.chain, "the chain in `warm` is the solution's");
+            q = got.q;
+            if k % 7 == 3 {
+                // A caller moving the start (a scaled-down step).
+                q = std::array::from_fn(|i| q[i] * 0.999);
+                warm.set(leg, &q);
+            }
+        }
+    }
+}

@@ -12,7 +12,7 @@ use crate::error::PlanError;
 use crate::plan::{DesiredPoint, LegPlan, Sample, SegmentPlan};
 use crate::target::ObstacleTarget;
 use legi_core::Pose;
-use legi_kinematics::{Chain, IkOptions, JointFrames, LegModel, OrientationTarget, TipTarget};
+use legi_kinematics::{IkOptions, IkWarm, JointFrames, LegModel, OrientationTarget, TipTarget};
 use nalgebra::{Isometry3, Rotation3, UnitQuaternion, Vector3};
 
 /// A segment is stretched at most this much for joint velocity limits; beyond, the per-tick
@@ -101,8 +101,8 @@ pub(crate) struct LegSampler<'a> {
     samples: Vec<Sample>,
     push_dir: Vec<Option<Vector3<f64>>>,
     frames: Vec<JointFrames>,
-    /// The chain at the last sample's joints (the seed of the next solve).
-    last_chain: Chain,
+    /// The IK's states; its chain is at the last sample's joints (the next solve's start).
+    warm: IkWarm,
     segments: Vec<SegmentPlan>,
     join_gaps: Vec<f64>,
     /// Per segment: 90th-percentile and peak joint-speed ratio.
@@ -119,7 +119,8 @@ pub(crate) struct LegSampler<'a> {
 
 impl<'a> LegSampler<'a> {
     pub fn new(leg: &'a LegModel, lb: &'a LegBehaviour, ctx: &'a Ctx<'a>, ik: &'a IkOptions, dt: f64, q0: [f64; 5]) -> Result<Self, PlanError> {
-        let chain0 = leg.chain(&q0);
+        let warm = IkWarm::new(leg, &q0);
+        let chain0 = warm.chain();
         let tip0 = chain0.tip_pose();
         let safe = match &lb.safe {
             Some(p) => Some(ctx.resolve(p, leg, tip0.translation.vector, None)?),
@@ -155,7 +156,7 @@ impl<'a> LegSampler<'a> {
             samples: vec![first],
             push_dir: vec![None],
             frames: vec![*chain0.frames()],
-            last_chain: chain0,
+            warm,
             segments: Vec::with_capacity(n),
             join_gaps: Vec::with_capacity(n),
             p90: Vec::with_capacity(n),
@@ -336,7 +337,10 @@ impl<'a> LegSampler<'a> {
         let deriv = curve.derivative();
         let mut q = c.q;
         // The chain at `q`: the last sample's, unless this resamples from an earlier cursor.
-        let mut chain_q = if self.last_chain.joints() == q { self.last_chain } else { leg.chain(&q) };
+        if self.warm.chain().joints() != q {
+            // Resampling from an earlier cursor.
+            self.warm.set(leg, &q);
+        }
         // The joints one sample before `q`, while the two samples up to `q` were reached.
         let mut q_before: Option<[f64; 5]> = None;
         let mut clamped_before = true;
@@ -362,15 +366,12 @@ impl<'a> LegSampler<'a> {
             // order closer). Not after a clamped sample: there the step is along the edge of
             // the workspace, and extrapolating it could carry the seed onto another branch.
             let ik_err = |source| PlanError::Kinematics { leg: leg.id, segment: seg.name.clone(), source };
-            let mut sol = match q_before {
-                Some(qb) => leg.ik(&target, &std::array::from_fn(|i| q[i] + (q[i] - qb[i])), self.ik),
-                // From the previous sample's own chain: no forward kinematics at the seed.
-                None => leg.ik_from_chain(&target, &chain_q, self.ik),
-            }
-            .map_err(ik_err)?;
+            let extrapolated: Option<[f64; 5]> = q_before.map(|qb| std::array::from_fn(|i| q[i] + (q[i] - qb[i])));
+            // Otherwise from the previous sample's own chain, kept in `warm`.
+            let mut sol = leg.ik_warm(&target, extrapolated.as_ref(), &mut self.warm, self.ik).map_err(ik_err)?;
             self.ik_solves += 1;
             self.ik_iterations += sol.iterations;
-            let missed = |s: &legi_kinematics::IkSolution| {
+            let missed = |s: &legi_kinematics::IkOutcome| {
                 s.clamped || s.position_residual > self.ik.position_tolerance || s.orientation_residual > self.ik.orientation_tolerance
             };
             if retry_from_stance && missed(&sol) {
@@ -383,8 +384,18 @@ impl<'a> LegSampler<'a> {
                 self.ik_solves += 1;
                 self.ik_retries += 1;
                 self.ik_iterations += alt.iterations;
-                if !missed(&alt) || alt.position_residual + 1e-9 < sol.position_residual {
-                    sol = alt;
+                let alt_out = legi_kinematics::IkOutcome {
+                    q: alt.q,
+                    reachable: alt.reachable,
+                    position_residual: alt.position_residual,
+                    orientation_residual: alt.orientation_residual,
+                    clamped: alt.clamped,
+                    at_limit: alt.at_limit,
+                    iterations: alt.iterations,
+                };
+                if !missed(&alt_out) || alt.position_residual + 1e-9 < sol.position_residual {
+                    sol = alt_out;
+                    self.warm.set(leg, &alt.q);
                 }
             }
             // Joint speed this step asks for, as a fraction of the limits. Above 1 the
@@ -410,12 +421,12 @@ impl<'a> LegSampler<'a> {
             }
             let scale = if step > 1.0 { 1.0 / step } else { 1.0 };
             let limited = scale < 1.0;
-            // The chain at the joints this sample ends at (borrowed: chains are large).
-            let limited_chain = limited.then(|| leg.chain(&std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale))));
-            let (q_next, reached, chain) = match &limited_chain {
-                Some(ch) => (ch.joints(), ch.tip_pose(), ch),
-                None => (sol.q, sol.tip, &sol.chain),
-            };
+            if limited {
+                self.warm.set(leg, &std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale)));
+            }
+            // The chain at the joints this sample ends at.
+            let chain = self.warm.chain();
+            let (q_next, reached) = (if limited { chain.joints() } else { sol.q }, chain.tip_pose());
             let (position_residual, orientation_residual) = if limited {
                 ((p - reached.translation.vector).norm(), target.orientation.residual(&reached.rotation))
             } else {
@@ -448,8 +459,7 @@ impl<'a> LegSampler<'a> {
                 _ => None,
             };
             self.push_dir.push(dir);
-            self.frames.push(*chain.frames());
-            chain_q = *chain;
+            self.frames.push(*self.warm.chain().frames());
             rot_last = reached.rotation;
         }
         // Stretch for sustained overspeed, not for a few ticks where the joints jump
@@ -479,7 +489,6 @@ impl<'a> LegSampler<'a> {
             duration,
             retimed: stretch > 1.0,
         });
-        self.last_chain = chain_q;
         let ticks_total = c.ticks_total + ticks;
         let cursor = Cursor {
             q,
