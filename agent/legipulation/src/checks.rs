@@ -46,6 +46,7 @@ pub(crate) fn run(
     runs: &[LegRun],
     start: &StartJoints,
     target: Option<&ObstacleTarget>,
+    shapes: &mut Vec<Vec<[LinkShape; 5]>>,
 ) -> Vec<Check> {
     let mut out = Vec::new();
     let margin = config.collision_margin;
@@ -64,14 +65,15 @@ pub(crate) fn run(
         })
         .collect();
     let ticks = runs.iter().map(|r| r.plan.samples.len()).max().unwrap_or(0);
-    // Shapes of every moving leg at every tick (a leg that has finished holds its last pose).
-    let shapes: Vec<Vec<[LinkShape; 5]>> = runs
-        .iter()
-        .map(|r| {
-            let leg = model.leg(r.plan.leg);
-            r.frames.iter().map(|f| leg_shapes(leg, f)).collect()
-        })
-        .collect();
+    // Shapes of every moving leg at every tick (a leg that has finished holds its last pose),
+    // in the buffers given.
+    shapes.resize_with(runs.len(), Vec::new);
+    for (sh, r) in shapes.iter_mut().zip(runs) {
+        let leg = model.leg(r.plan.leg);
+        sh.clear();
+        sh.extend(r.frames.iter().map(|f| leg_shapes(leg, f)));
+    }
+    let shapes = &shapes[..runs.len()];
 
     for (li, r) in runs.iter().enumerate() {
         let leg_id = r.plan.leg;

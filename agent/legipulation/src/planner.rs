@@ -13,7 +13,9 @@ use crate::profile::{PlanProfile, Still, Stopwatch};
 use crate::sampling::{next_stretch, Ctx, LegRun, LegSampler};
 use crate::target::ObstacleTarget;
 use legi_core::{Clock, LegId, LEG_COUNT};
-use legi_kinematics::{IkOptions, RobotModel};
+use crate::collision::LinkShape;
+use legi_kinematics::{IkOptions, JointFrames, RobotModel};
+use std::sync::Mutex;
 use nalgebra::Rotation3;
 
 /// Joint angles of all six legs when a plan starts.
@@ -41,6 +43,18 @@ pub struct Planner<'m> {
     model: &'m RobotModel,
     config: PlanConfig,
     ik: IkOptions,
+    scratch: Mutex<Scratch>,
+}
+
+/// Buffers a plan needs only while it is made (joint frames per sample, link shapes per
+/// sample), kept from one plan to the next: allocated afresh, their sizes pushed glibc into
+/// returning the heap to the system after each plan and faulting it back in during the next
+/// (up to 290 page faults a plan, 0.1 ms). Planning from several threads at once still works:
+/// a plan that finds them in use allocates its own.
+#[derive(Default)]
+pub(crate) struct Scratch {
+    pub frames: Vec<Vec<JointFrames>>,
+    pub shapes: Vec<Vec<[LinkShape; 5]>>,
 }
 
 impl<'m> Planner<'m> {
@@ -59,7 +73,7 @@ impl<'m> Planner<'m> {
             stall_fraction: 1e-3,
             ..IkOptions::default()
         };
-        Ok(Self { model, config, ik })
+        Ok(Self { model, config, ik, scratch: Mutex::new(Scratch::default()) })
     }
 
     pub fn model(&self) -> &RobotModel {
@@ -143,9 +157,11 @@ impl<'m> Planner<'m> {
         moving.sort_by_key(|(l, _)| *l);
         moving.dedup_by_key(|(l, _)| *l);
 
+        let mut scratch = self.scratch.try_lock().map(|mut s| std::mem::take(&mut *s)).unwrap_or_default();
         let mut runs = Vec::with_capacity(moving.len());
         for (leg, lb) in &moving {
-            runs.push(self.plan_leg(lb, *leg, start.get(*leg), &ctx)?);
+            let frames = scratch.frames.pop().unwrap_or_default();
+            runs.push(self.plan_leg(lb, *leg, start.get(*leg), &ctx, frames)?);
         }
 
         let sampling_us = watch.lap();
@@ -153,7 +169,7 @@ impl<'m> Planner<'m> {
         let ik_retries = runs.iter().map(|r| r.ik_retries).sum();
         let ik_iterations = runs.iter().map(|r| r.ik_iterations).sum();
 
-        let checks = checks::run(self.model, &self.config, &runs, start, target.as_ref());
+        let checks = checks::run(self.model, &self.config, &runs, start, target.as_ref(), &mut scratch.shapes);
         let checks_us = watch.lap();
         let effort = effort::predict(self.model, &self.config, &runs);
         let checks = checks.into_iter().chain(std::iter::once(effort::check(&effort))).collect::<Vec<_>>();
@@ -172,7 +188,16 @@ impl<'m> Planner<'m> {
             }
             _ => None,
         };
-        let legs: Vec<LegPlan> = runs.into_iter().map(|r| r.plan).collect();
+        let legs: Vec<LegPlan> = runs
+            .into_iter()
+            .map(|r| {
+                scratch.frames.push(r.frames);
+                r.plan
+            })
+            .collect();
+        if let Ok(mut s) = self.scratch.try_lock() {
+            *s = scratch;
+        }
         let duration = legs.iter().filter_map(|l| l.samples.last().map(|s| s.time)).fold(0.0, f64::max);
         let plan = Plan {
             behaviour: behaviour.name.clone(),
@@ -210,8 +235,8 @@ impl<'m> Planner<'m> {
         }
     }
 
-    fn plan_leg(&self, lb: &LegBehaviour, leg: LegId, q0: [f64; 5], ctx: &Ctx) -> Result<LegRun, PlanError> {
-        let mut sampler = LegSampler::new(self.model.leg(leg), lb, ctx, &self.ik, self.model.time_delta, q0)?;
+    fn plan_leg(&self, lb: &LegBehaviour, leg: LegId, q0: [f64; 5], ctx: &Ctx, frames: Vec<JointFrames>) -> Result<LegRun, PlanError> {
+        let mut sampler = LegSampler::new(self.model.leg(leg), lb, ctx, &self.ik, self.model.time_delta, q0, frames)?;
         let mut stretch = vec![1.0; lb.segments.len()];
         let passes = self.config.max_retime_passes;
         // A pass is provisional when a retiming pass follows it.

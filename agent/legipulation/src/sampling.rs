@@ -118,7 +118,8 @@ pub(crate) struct LegSampler<'a> {
 }
 
 impl<'a> LegSampler<'a> {
-    pub fn new(leg: &'a LegModel, lb: &'a LegBehaviour, ctx: &'a Ctx<'a>, ik: &'a IkOptions, dt: f64, q0: [f64; 5]) -> Result<Self, PlanError> {
+    /// `frames`: a buffer to keep the joint frames in (emptied first).
+    pub fn new(leg: &'a LegModel, lb: &'a LegBehaviour, ctx: &'a Ctx<'a>, ik: &'a IkOptions, dt: f64, q0: [f64; 5], mut frames: Vec<JointFrames>) -> Result<Self, PlanError> {
         let warm = IkWarm::new(leg, &q0);
         let chain0 = warm.chain();
         let tip0 = chain0.tip_pose();
@@ -155,7 +156,11 @@ impl<'a> LegSampler<'a> {
             safe,
             samples: vec![first],
             push_dir: vec![None],
-            frames: vec![*chain0.frames()],
+            frames: {
+                frames.clear();
+                frames.push(*chain0.frames());
+                frames
+            },
             warm,
             segments: Vec::with_capacity(n),
             join_gaps: Vec::with_capacity(n),
@@ -530,7 +535,7 @@ mod tests {
                 let leg = model.leg(id);
                 let stretch = vec![1.0; lb.segments.len()];
                 let sampler = |provisional| {
-                    let mut s = LegSampler::new(leg, lb, &ctx, planner.ik_options(), model.time_delta, leg.stance_joints()).unwrap();
+                    let mut s = LegSampler::new(leg, lb, &ctx, planner.ik_options(), model.time_delta, leg.stance_joints(), Vec::new()).unwrap();
                     s.sample_from(0, &stretch, provisional).unwrap();
                     s
                 };
