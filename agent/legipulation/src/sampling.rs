@@ -78,6 +78,12 @@ pub(crate) struct LegRun {
     pub ik_iterations: usize,
 }
 
+fn with_first<T>(first: T, capacity: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(capacity);
+    v.push(first);
+    v
+}
+
 /// The sampling state at the start of a segment.
 #[derive(Clone)]
 struct Cursor {
@@ -138,6 +144,16 @@ impl<'a> LegSampler<'a> {
             clamped: false,
         };
         let n = lb.segments.len();
+        // Room for every segment of known duration at the largest stretch: growing these
+        // vectors later copies their whole blocks.
+        let room = 1 + lb
+            .segments
+            .iter()
+            .filter_map(|s| s.duration)
+            .map(|d| (d * MAX_STRETCH / dt).ceil())
+            .filter(|v| v.is_finite() && *v >= 0.0)
+            .map(|v| (v as usize).min(1 << 20))
+            .sum::<usize>();
         let cursor = Cursor {
             q: q0,
             start: tip0.translation.vector,
@@ -154,10 +170,11 @@ impl<'a> LegSampler<'a> {
             ik,
             dt,
             safe,
-            samples: vec![first],
-            push_dir: vec![None],
+            samples: with_first(first, room),
+            push_dir: with_first(None, room),
             frames: {
                 frames.clear();
+                frames.reserve(room);
                 frames.push(*chain0.frames());
                 frames
             },
