@@ -219,33 +219,38 @@ struct Attempt {
 struct TaskState {
     /// Weighted task error (position, then `orientation_weight` x rotation vector).
     err: Vector6<f64>,
+    /// The rotation vector, unweighted.
+    e_o: Vector3<f64>,
+    /// |position error| and |rotation vector|: set by `residuals`, only for states the
+    /// solver keeps (a rejected trial needs no square roots).
     pos_err: f64,
     ori_err: f64,
-    /// Keeps the constrained rotational directions of the Jacobian.
-    proj: Matrix3<f64>,
     chain: Chain,
 }
 
 impl TaskState {
     fn empty(leg: LegId) -> Self {
-        TaskState { err: Vector6::zeros(), pos_err: 0.0, ori_err: 0.0, proj: Matrix3::zeros(), chain: Chain::empty(leg) }
+        TaskState { err: Vector6::zeros(), e_o: Vector3::zeros(), pos_err: 0.0, ori_err: 0.0, chain: Chain::empty(leg) }
     }
 
     /// The task error at the chain, for `target` with orientation weight `w`.
     fn evaluate(&mut self, target: &TipTarget, w: f64) {
         let e_p = target.position - self.chain.tip();
-        let (e_o, proj) = orientation_error(&self.chain.tip_rotation, &target.orientation);
+        let e_o = orientation_error(&self.chain.tip_rotation, &target.orientation);
         self.err = Vector6::new(e_p.x, e_p.y, e_p.z, w * e_o.x, w * e_o.y, w * e_o.z);
-        self.pos_err = e_p.norm();
-        self.ori_err = e_o.norm();
-        self.proj = proj;
+        self.e_o = e_o;
+    }
+
+    fn residuals(&mut self) {
+        self.pos_err = self.err.fixed_rows::<3>(0).norm();
+        self.ori_err = self.e_o.norm();
     }
 
     /// The Jacobian matching `err` (weighted, projected). Formed only when a step is taken
     /// from this state: most states are a rejected trial or the last one.
-    fn jacobian(&self, w: f64) -> Matrix6x5<f64> {
+    fn jacobian(&self, target: &TipTarget, w: f64) -> Matrix6x5<f64> {
         let mut jac: Matrix6x5<f64> = self.chain.jacobian();
-        let ang = self.proj * jac.fixed_view::<3, 5>(3, 0) * w;
+        let ang = orientation_projection(&self.chain.tip_rotation, &target.orientation) * jac.fixed_view::<3, 5>(3, 0) * w;
         jac.fixed_view_mut::<3, 5>(3, 0).copy_from(&ang);
         jac
     }
@@ -422,6 +427,7 @@ impl LegModel {
             }
         };
         slots[cur].evaluate(target, w);
+        slots[cur].residuals();
         // The normal equations of the current state: after a rejected step only the damping
         // changes, so they are formed again only once a step is accepted.
         let mut normal: Option<NormalEquations> = None;
@@ -440,7 +446,7 @@ impl LegModel {
             // problem, so the others do the work instead of the clamp undoing it.
             let mut locked = [false; N];
             let mut dq = Vector5::zeros();
-            let ne = normal.get_or_insert_with(|| NormalEquations::new(&state.jacobian(w), &state.err));
+            let ne = normal.get_or_insert_with(|| NormalEquations::new(&state.jacobian(target, w), &state.err));
             for _ in 0..N {
                 dq = ne.solve_damped(&locked, lambda * lambda);
                 let mut changed = false;
@@ -468,6 +474,7 @@ impl LegModel {
                 q = next;
                 cur = 1 - cur;
                 normal = None;
+                slots[cur].residuals();
                 let state = &slots[cur];
                 lambda = (lambda * 0.3).max(opts.min_damping.max(1e-12));
                 // Not reached and hardly improving: as near as this start gets.
@@ -590,11 +597,10 @@ fn ldlt_solve(a: &[[f64; N]; N], b: &[f64; N]) -> Option<[f64; N]> {
     Some([x0, x1, x2, x3, x4])
 }
 
-/// Orientation error as a rotation vector (rad) and the projection that keeps only the
-/// constrained rotational directions of the Jacobian.
-fn orientation_error(tip: &Matrix3<f64>, target: &OrientationTarget) -> (Vector3<f64>, Matrix3<f64>) {
+/// Orientation error as a rotation vector, rad.
+fn orientation_error(tip: &Matrix3<f64>, target: &OrientationTarget) -> Vector3<f64> {
     match target {
-        OrientationTarget::Free => (Vector3::zeros(), Matrix3::zeros()),
+        OrientationTarget::Free => Vector3::zeros(),
         OrientationTarget::TipAxis(want) => {
             let a: Vector3<f64> = tip.column(0).into_owned();
             let c = a.cross(want);
@@ -609,14 +615,25 @@ fn orientation_error(tip: &Matrix3<f64>, target: &OrientationTarget) -> (Vector3
             } else {
                 Vector3::zeros()
             };
-            // Rotation about the tip axis itself does not change where it points.
-            (axis * angle, Matrix3::identity() - a * a.transpose())
+            axis * angle
         }
         OrientationTarget::Full(want) => {
             let current = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*tip));
-            let e = (want * current.inverse()).scaled_axis();
-            (e, Matrix3::identity())
+            (want * current.inverse()).scaled_axis()
         }
+    }
+}
+
+/// The projection that keeps only the constrained rotational directions of the Jacobian.
+fn orientation_projection(tip: &Matrix3<f64>, target: &OrientationTarget) -> Matrix3<f64> {
+    match target {
+        OrientationTarget::Free => Matrix3::zeros(),
+        OrientationTarget::TipAxis(_) => {
+            // Rotation about the tip axis itself does not change where it points.
+            let a: Vector3<f64> = tip.column(0).into_owned();
+            Matrix3::identity() - a * a.transpose()
+        }
+        OrientationTarget::Full(_) => Matrix3::identity(),
     }
 }
 
@@ -644,7 +661,7 @@ fn normalise_orientation(t: &TipTarget) -> Result<TipTarget, KinematicsError> {
 impl OrientationTarget {
     /// Angle between a tip orientation and this target, rad (0 when free).
     pub fn residual(&self, current: &UnitQuaternion<f64>) -> f64 {
-        orientation_error(current.to_rotation_matrix().matrix(), self).0.norm()
+        orientation_error(current.to_rotation_matrix().matrix(), self).norm()
     }
 }
 
