@@ -219,10 +219,7 @@ struct Attempt {
 struct TaskState {
     /// Weighted task error (position, then `orientation_weight` x rotation vector).
     err: Vector6<f64>,
-    /// The rotation vector, unweighted.
-    e_o: Vector3<f64>,
-    /// |position error| and |rotation vector|: set by `residuals`, only for states the
-    /// solver keeps (a rejected trial needs no square roots).
+    /// |position error| and |rotation vector|.
     pos_err: f64,
     ori_err: f64,
     chain: Chain,
@@ -230,7 +227,7 @@ struct TaskState {
 
 impl TaskState {
     fn empty(leg: LegId) -> Self {
-        TaskState { err: Vector6::zeros(), e_o: Vector3::zeros(), pos_err: 0.0, ori_err: 0.0, chain: Chain::empty(leg) }
+        TaskState { err: Vector6::zeros(), pos_err: 0.0, ori_err: 0.0, chain: Chain::empty(leg) }
     }
 
     /// The task error at the chain, for `target` with orientation weight `w`.
@@ -238,12 +235,10 @@ impl TaskState {
         let e_p = target.position - self.chain.tip();
         let e_o = orientation_error(&self.chain.tip_rotation, &target.orientation);
         self.err = Vector6::new(e_p.x, e_p.y, e_p.z, w * e_o.x, w * e_o.y, w * e_o.z);
-        self.e_o = e_o;
-    }
-
-    fn residuals(&mut self) {
-        self.pos_err = self.err.fixed_rows::<3>(0).norm();
-        self.ori_err = self.e_o.norm();
+        // Square roots a rejected trial does not need, but which overlap with the rest here
+        // rather than wait on the acceptance test (computing them there was slower).
+        self.pos_err = e_p.norm();
+        self.ori_err = e_o.norm();
     }
 
     /// The Jacobian matching `err` (weighted, projected). Formed only when a step is taken
@@ -427,7 +422,6 @@ impl LegModel {
             }
         };
         slots[cur].evaluate(target, w);
-        slots[cur].residuals();
         // The normal equations of the current state: after a rejected step only the damping
         // changes, so they are formed again only once a step is accepted.
         let mut normal: Option<NormalEquations> = None;
@@ -474,7 +468,6 @@ impl LegModel {
                 q = next;
                 cur = 1 - cur;
                 normal = None;
-                slots[cur].residuals();
                 let state = &slots[cur];
                 lambda = (lambda * 0.3).max(opts.min_damping.max(1e-12));
                 // Not reached and hardly improving: as near as this start gets.
