@@ -106,17 +106,23 @@ impl LegModel {
     /// [`LegModel::static_torques`] from the leg's joint frames at those joint angles.
     pub fn static_torques_at(&self, c: &JointFrames, tip_force: Vector3<f64>, gravity: Vector3<f64>) -> [f64; N] {
         let tip = c.origin[N];
-        let centres: [Vector3<f64>; N] = std::array::from_fn(|k| (c.origin[k] + c.origin[k + 1]) * 0.5);
-        std::array::from_fn(|i| {
-            let z = c.axis[i];
+        let mut centres = [Vector3::zeros(); N];
+        let mut weights = [Vector3::zeros(); N];
+        for k in 0..N {
+            centres[k] = (c.origin[k] + c.origin[k + 1]) * 0.5;
+            weights[k] = gravity * self.link_masses[k];
+        }
+        let mut tau = [0.0; N];
+        for i in 0..N {
             let o = c.origin[i];
             // Moment about joint i of every load downstream of it.
             let mut m = (tip - o).cross(&tip_force);
             for k in i..N {
-                m += (centres[k] - o).cross(&(gravity * self.link_masses[k]));
+                m += (centres[k] - o).cross(&weights[k]);
             }
-            -z.dot(&m)
-        })
+            tau[i] = -c.axis[i].dot(&m);
+        }
+        tau
     }
 
     /// Joint angles of the stance tip (stance x, y at z = -body_clearance), tip pointing down.
