@@ -47,10 +47,10 @@ impl Bound {
     }
 }
 
-/// One link as a capsule.
+/// One link as a capsule. parry's (f32) capsule is made only when a link-to-link distance
+/// needs it: most links are cut by their bounds first.
 #[derive(Debug, Clone)]
 pub(crate) struct LinkShape {
-    capsule: Capsule,
     bound: Bound,
     a: Vector3<f64>,
     b: Vector3<f64>,
@@ -58,9 +58,12 @@ pub(crate) struct LinkShape {
 }
 
 impl LinkShape {
+    fn capsule(&self) -> Capsule {
+        Capsule::new(v(&self.a), v(&self.b), self.radius as f32)
+    }
+
     fn new(a: Point3<f64>, b: Point3<f64>, r: f64) -> Self {
         LinkShape {
-            capsule: Capsule::new(v(&a.coords), v(&b.coords), r as f32),
             bound: Bound::of_capsule(&a, &b, r),
             a: a.coords,
             b: b.coords,
@@ -149,7 +152,7 @@ pub(crate) fn link_near(a: &LinkShape, b: &LinkShape, margin: f64) -> Option<f64
     if !a.bound.overlaps(&b.bound, margin) {
         return None;
     }
-    let axes = query::details::distance_segment_segment(&Pose::IDENTITY, &a.capsule.segment, &b.capsule.segment);
+    let axes = query::details::distance_segment_segment(&Pose::IDENTITY, &a.capsule().segment, &b.capsule().segment);
     Some((axes as f64 - a.radius - b.radius).max(0.0))
 }
 
@@ -248,7 +251,7 @@ mod tests {
                 assert!(exact <= brute + 1e-12 && brute - exact < 1e-4, "case {k}: {exact} vs sampled {brute}");
             }
             let pose = Pose::new(v(&centre), Vector::new(0.0, 0.0, yaw as f32));
-            let gjk = query::distance(&pose, &Cuboid::new(v(&half)), &Pose::IDENTITY, &link.capsule).map(|d| d.distance as f64).unwrap_or(0.0);
+            let gjk = query::distance(&pose, &Cuboid::new(v(&half)), &Pose::IDENTITY, &link.capsule()).map(|d| d.distance as f64).unwrap_or(0.0);
             gjk_worst_short = gjk_worst_short.max(exact - gjk);
             if exact < 0.05 {
                 near += 1;
