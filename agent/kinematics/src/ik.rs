@@ -723,7 +723,7 @@ mod tests {
         for k in 0..20_000 {
             // J^T J + lambda^2 I of random 6x5 J over a wide range of scales and damping,
             // some near singular; and plain random symmetric matrices (often indefinite).
-            let j = Matrix6x5::from_fn(|_, _| next() * 10f64.powi((k % 7) as i32 - 3));
+            let j = Matrix6x5::from_fn(|_, _| next() * 10f64.powi(k % 7 - 3));
             let lambda2 = 10f64.powf(next() * 8.0 - 6.0);
             let mut a: [[f64; N]; N] = std::array::from_fn(|r| std::array::from_fn(|c| j.column(r).dot(&j.column(c)) + if r == c { lambda2 } else { 0.0 }));
             if k % 5 == 4 {
@@ -776,7 +776,7 @@ mod tests {
             (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
         };
         for k in 0..5_000 {
-            let scale = 10f64.powi((k % 9) as i32 - 4);
+            let scale = 10f64.powi(k % 9 - 4);
             let jac = Matrix6x5::from_fn(|_, _| next() * scale);
             let err = Vector6::from_fn(|_, _| next());
             let n = NormalEquations::new(&jac, &err);
