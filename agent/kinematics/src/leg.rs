@@ -1,5 +1,6 @@
 //! One leg: its DH chain, limits and masses; forward kinematics, Jacobian, static torques.
 
+use crate::chain::JointFrames;
 use crate::dh::{DhConstants, DhRow};
 use legi_core::{LegId, JOINTS_PER_LEG};
 use nalgebra::{Isometry3, Matrix3, Matrix6x5, Point3, Vector3};
@@ -79,15 +80,13 @@ impl LegModel {
     /// Centre of mass of each link in base_link: the middle of its DH link (the model's
     /// documented assumption).
     pub fn link_centres(&self, q: &[f64; N]) -> [Point3<f64>; N] {
-        let o = self.chain(q).origin;
-        std::array::from_fn(|i| Point3::from((o[i] + o[i + 1]) * 0.5))
+        self.chain(q).frames().link_centres()
     }
 
     /// End points of each link's segment (frame origin before and after its DH row), for
     /// capsule collision shapes.
     pub fn link_segments(&self, q: &[f64; N]) -> [(Point3<f64>, Point3<f64>); N] {
-        let o = self.chain(q).origin;
-        std::array::from_fn(|i| (Point3::from(o[i]), Point3::from(o[i + 1])))
+        self.chain(q).frames().link_segments()
     }
 
     /// Joint torques, N*m, that the motors must exert to hold the leg still at `q` against
@@ -101,19 +100,29 @@ impl LegModel {
         tip_force: Vector3<f64>,
         gravity: Vector3<f64>,
     ) -> [f64; N] {
-        let c = self.chain(q);
-        let tip = c.tip();
-        let centres: [Vector3<f64>; N] = std::array::from_fn(|k| (c.origin[k] + c.origin[k + 1]) * 0.5);
-        std::array::from_fn(|i| {
-            let z = c.axis[i];
+        self.static_torques_at(self.chain(q).frames(), tip_force, gravity)
+    }
+
+    /// [`LegModel::static_torques`] from the leg's joint frames at those joint angles.
+    pub fn static_torques_at(&self, c: &JointFrames, tip_force: Vector3<f64>, gravity: Vector3<f64>) -> [f64; N] {
+        let tip = c.origin[N];
+        let mut centres = [Vector3::zeros(); N];
+        let mut weights = [Vector3::zeros(); N];
+        for k in 0..N {
+            centres[k] = (c.origin[k] + c.origin[k + 1]) * 0.5;
+            weights[k] = gravity * self.link_masses[k];
+        }
+        let mut tau = [0.0; N];
+        for i in 0..N {
             let o = c.origin[i];
             // Moment about joint i of every load downstream of it.
             let mut m = (tip - o).cross(&tip_force);
             for k in i..N {
-                m += (centres[k] - o).cross(&(gravity * self.link_masses[k]));
+                m += (centres[k] - o).cross(&weights[k]);
             }
-            -z.dot(&m)
-        })
+            tau[i] = -c.axis[i].dot(&m);
+        }
+        tau
     }
 
     /// Joint angles of the stance tip (stance x, y at z = -body_clearance), tip pointing down.

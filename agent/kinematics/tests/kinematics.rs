@@ -101,6 +101,7 @@ fn fk_ik_round_trip_with_tip_axis_within_a_micrometre() {
             assert!(leg.within_limits(&sol.q));
             let got = leg.fk(&sol.q);
             assert!((sol.tip.to_homogeneous() - got.to_homogeneous()).amax() < 1e-12, "the solution's tip is fk(q)");
+            assert_eq!(sol.chain, leg.chain(&sol.q), "the solution's chain is the chain at q");
             if !sol.reachable || (got.translation.vector - target.position).norm() >= 1e-6 {
                 failures.push((leg.id, q, sol.position_residual));
             }
@@ -284,4 +285,61 @@ fn camera_mount_is_the_documented_choice() {
 fn total_mass_matches_the_source_sum() {
     // 6.0 + 6 * (0.2 + 0.2 + 0.2 + 0.4 + 0.152 + 0.076035), as the data README derives.
     assert!((RobotModel::bullet().total_mass() - 13.36821).abs() < 1e-9);
+}
+
+#[test]
+fn ik_from_a_chain_is_ik_from_its_joints() {
+    let m = RobotModel::bullet();
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    // As a planner sets it up (warm starts, stall exit), and with restarts.
+    let planner = IkOptions { max_iterations: 40, restarts: false, min_damping: 0.01, stall_fraction: 1e-3, finish_fraction: 0.1, position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..IkOptions::default() };
+    // Restarts on a clamped target run every start: fewer of those.
+    for (opts, n) in [(planner, 40), (IkOptions { max_iterations: 60, ..IkOptions::default() }, 4)] {
+        for leg in m.legs() {
+            for k in 0..n {
+                let seed = random_q(leg, &mut rng);
+                // Reachable tips, and tips 0.3 m further out (clamped).
+                let tip = leg.fk(&random_q(leg, &mut rng));
+                let out = if k % 2 == 0 { Vector3::zeros() } else { Vector3::new(0.3, 0.0, 0.0) };
+                let target = TipTarget::pointing_down(tip.translation.vector + out);
+                let want = leg.ik(&target, &seed, &opts).unwrap();
+                assert_eq!(leg.ik_from_chain(&target, &leg.chain(&seed), &opts).unwrap(), want);
+                // Another leg's chain, or one off the joint box, is not used as the start.
+                let other = m.leg(if leg.id == LegId::AL { LegId::AR } else { LegId::AL });
+                let from_other = leg.ik_from_chain(&target, &other.chain(&seed), &opts).unwrap();
+                assert_eq!(from_other, leg.ik(&target, &other.chain(&seed).joints(), &opts).unwrap());
+                let off: [f64; 5] = std::array::from_fn(|i| seed[i] + 10.0);
+                assert_eq!(leg.ik_from_chain(&target, &leg.chain(&off), &opts).unwrap(), leg.ik(&target, &off, &opts).unwrap());
+            }
+        }
+    }
+}
+
+#[test]
+fn warm_started_runs_match_ik_from_the_last_solution() {
+    let m = RobotModel::bullet();
+    let mut rng = ChaCha8Rng::seed_from_u64(47);
+    let opts = IkOptions { max_iterations: 40, restarts: false, min_damping: 0.01, stall_fraction: 1e-3, finish_fraction: 0.1, position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..IkOptions::default() };
+    for leg in m.legs() {
+        let mut warm = IkWarm::new(leg, &leg.stance_joints());
+        let mut q = leg.stance_joints();
+        let from = leg.stance_tip;
+        // A straight run out of reach and back, every other solve with an explicit seed.
+        for k in 0..120 {
+            let f = (k as f64 / 60.0).min(2.0 - k as f64 / 60.0);
+            let target = TipTarget::pointing_down(from + Vector3::new(0.5 * f, 0.1 * f, 0.05 * f));
+            let seed: Option<[f64; 5]> = (k % 2 == 1).then(|| std::array::from_fn(|i| q[i] + 0.01 * (rng.random::<f64>() - 0.5)));
+            let want = leg.ik(&target, seed.as_ref().unwrap_or(&q), &opts).unwrap();
+            let got = leg.ik_warm(&target, seed.as_ref(), &mut warm, &opts).unwrap();
+            assert_eq!((got.q, got.clamped, got.iterations), (want.q, want.clamped, want.iterations), "{} step {k}", leg.id);
+            assert_eq!((got.position_residual, got.orientation_residual), (want.position_residual, want.orientation_residual));
+            assert_eq!(*warm.chain(), want.chain, "the chain in `warm` is the solution's");
+            q = got.q;
+            if k % 7 == 3 {
+                // A caller moving the start (a scaled-down step).
+                q = std::array::from_fn(|i| q[i] * 0.999);
+                warm.set(leg, &q);
+            }
+        }
+    }
 }

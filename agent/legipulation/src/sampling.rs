@@ -12,8 +12,23 @@ use crate::error::PlanError;
 use crate::plan::{DesiredPoint, LegPlan, Sample, SegmentPlan};
 use crate::target::ObstacleTarget;
 use legi_core::Pose;
-use legi_kinematics::{IkOptions, LegModel, OrientationTarget, TipTarget};
+use legi_kinematics::{IkOptions, IkWarm, JointFrames, LegModel, OrientationTarget, TipTarget};
 use nalgebra::{Isometry3, Rotation3, UnitQuaternion, Vector3};
+
+/// A segment is stretched at most this much for joint velocity limits; beyond, the per-tick
+/// step limit makes the tip lag instead (reported as clamped samples).
+pub(crate) const MAX_STRETCH: f64 = 3.0;
+
+/// The stretch retiming gives a segment sampled at `stretch` whose 90th-percentile joint-speed
+/// ratio is `ratio`. Capped: a ratio that does not fall with time is a jump (e.g. a clamped
+/// pose changing branch) that the velocity check must report.
+pub(crate) fn next_stretch(stretch: f64, ratio: f64) -> f64 {
+    if ratio > 1.0 + 1e-9 {
+        (stretch * ratio * 1.05).min(MAX_STRETCH)
+    } else {
+        stretch
+    }
+}
 
 /// What control points are resolved against.
 pub(crate) struct Ctx<'a> {
@@ -50,6 +65,9 @@ pub(crate) struct LegRun {
     pub plan: LegPlan,
     /// Per sample: the sweep direction (unit, horizontal) while contact is intended.
     pub push_dir: Vec<Option<Vector3<f64>>>,
+    /// Per sample: the leg's joint frames at its joints (from the chain the IK ended at), for
+    /// the link shapes and the static torques.
+    pub frames: Vec<JointFrames>,
     /// Largest |dq|/(dt * max_vel) the IK asked for over the run (before the per-tick limit).
     pub velocity_ratio: f64,
     /// Position gap at each segment join, m (0 by construction; checked anyway).
@@ -58,6 +76,12 @@ pub(crate) struct LegRun {
     pub ik_solves: usize,
     pub ik_retries: usize,
     pub ik_iterations: usize,
+}
+
+fn with_first<T>(first: T, capacity: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(capacity);
+    v.push(first);
+    v
 }
 
 /// The sampling state at the start of a segment.
@@ -82,6 +106,9 @@ pub(crate) struct LegSampler<'a> {
     safe: Option<Vector3<f64>>,
     samples: Vec<Sample>,
     push_dir: Vec<Option<Vector3<f64>>>,
+    frames: Vec<JointFrames>,
+    /// The IK's states; its chain is at the last sample's joints (the next solve's start).
+    warm: IkWarm,
     segments: Vec<SegmentPlan>,
     join_gaps: Vec<f64>,
     /// Per segment: 90th-percentile and peak joint-speed ratio.
@@ -97,8 +124,11 @@ pub(crate) struct LegSampler<'a> {
 }
 
 impl<'a> LegSampler<'a> {
-    pub fn new(leg: &'a LegModel, lb: &'a LegBehaviour, ctx: &'a Ctx<'a>, ik: &'a IkOptions, dt: f64, q0: [f64; 5]) -> Result<Self, PlanError> {
-        let tip0 = leg.fk(&q0);
+    /// `frames`: a buffer to keep the joint frames in (emptied first).
+    pub fn new(leg: &'a LegModel, lb: &'a LegBehaviour, ctx: &'a Ctx<'a>, ik: &'a IkOptions, dt: f64, q0: [f64; 5], mut frames: Vec<JointFrames>) -> Result<Self, PlanError> {
+        let warm = IkWarm::new(leg, &q0);
+        let chain0 = warm.chain();
+        let tip0 = chain0.tip_pose();
         let safe = match &lb.safe {
             Some(p) => Some(ctx.resolve(p, leg, tip0.translation.vector, None)?),
             None => None,
@@ -114,6 +144,16 @@ impl<'a> LegSampler<'a> {
             clamped: false,
         };
         let n = lb.segments.len();
+        // Room for every segment of known duration at the largest stretch: growing these
+        // vectors later copies their whole blocks.
+        let room = 1 + lb
+            .segments
+            .iter()
+            .filter_map(|s| s.duration)
+            .map(|d| (d * MAX_STRETCH / dt).ceil())
+            .filter(|v| v.is_finite() && *v >= 0.0)
+            .map(|v| (v as usize).min(1 << 20))
+            .sum::<usize>();
         let cursor = Cursor {
             q: q0,
             start: tip0.translation.vector,
@@ -130,8 +170,15 @@ impl<'a> LegSampler<'a> {
             ik,
             dt,
             safe,
-            samples: vec![first],
-            push_dir: vec![None],
+            samples: with_first(first, room),
+            push_dir: with_first(None, room),
+            frames: {
+                frames.clear();
+                frames.reserve(room);
+                frames.push(*chain0.frames());
+                frames
+            },
+            warm,
             segments: Vec::with_capacity(n),
             join_gaps: Vec::with_capacity(n),
             p90: Vec::with_capacity(n),
@@ -150,21 +197,28 @@ impl<'a> LegSampler<'a> {
     }
 
     /// (Re)sample segments `from..` with these duration stretches; earlier ones are kept.
-    pub fn sample_from(&mut self, from: usize, stretch: &[f64]) -> Result<(), PlanError> {
+    /// `provisional`: the planner will retime after this pass, so the last segment may stop
+    /// as soon as its stretch is certain to reach [`MAX_STRETCH`] (it is then resampled at
+    /// that stretch whatever its remaining samples would have been).
+    pub fn sample_from(&mut self, from: usize, stretch: &[f64], provisional: bool) -> Result<(), PlanError> {
         let from = from.min(self.segments.len());
         let cursor = self.cursors[from].clone();
         self.truncate_to(from, &cursor);
         self.cursors.truncate(from + 1);
         let mut cursor = cursor;
+        let last = self.lb.segments.len().saturating_sub(1);
         for k in from..self.lb.segments.len() {
             let st = stretch.get(k).copied().unwrap_or(1.0);
-            let next = self.sample_segment(k, cursor.clone(), st, false)?;
-            cursor = if self.ends_short_of_a_reachable_end(k)? {
+            // Only the last segment: the ones after a segment cut short would go unsampled, and
+            // their own stretches are decided on this pass.
+            let may_stop = provisional && k == last && st < MAX_STRETCH;
+            let (next, stopped) = self.sample_segment(k, cursor.clone(), st, false, may_stop)?;
+            cursor = if !stopped && self.ends_short_of_a_reachable_end(k)? {
                 // Seeded only from the last pose the solver got stuck on a branch that never
                 // gets there: sample this segment again, retrying missed samples from stance.
                 // Only then, because the retries cost as much as the first solves.
                 self.truncate_to(k, &cursor);
-                self.sample_segment(k, cursor, st, true)?
+                self.sample_segment(k, cursor, st, true, false)?.0
             } else {
                 next
             };
@@ -177,6 +231,7 @@ impl<'a> LegSampler<'a> {
     fn truncate_to(&mut self, k: usize, c: &Cursor) {
         self.samples.truncate(c.samples);
         self.push_dir.truncate(c.samples);
+        self.frames.truncate(c.samples);
         self.segments.truncate(k);
         self.join_gaps.truncate(k.saturating_sub(1));
         self.p90.truncate(k);
@@ -186,9 +241,14 @@ impl<'a> LegSampler<'a> {
     /// The last sample of segment `k` misses its target, and the target can be reached from
     /// the stance pose.
     fn ends_short_of_a_reachable_end(&mut self, k: usize) -> Result<bool, PlanError> {
-        let Some(last) = self.samples.last().filter(|s| s.segment == k && s.clamped) else { return Ok(false) };
+        let Some(tip) = self.samples.last().filter(|s| s.segment == k && s.clamped).map(|s| s.tip) else { return Ok(false) };
+        self.reachable_from_stance(k, &tip)
+    }
+
+    /// The desired tip pose `tip` of segment `k` can be reached from the stance pose.
+    fn reachable_from_stance(&mut self, k: usize, tip: &Pose) -> Result<bool, PlanError> {
         let seg = &self.lb.segments[k];
-        let iso = last.tip.to_isometry();
+        let iso = tip.to_isometry();
         let p = iso.translation.vector;
         let target = match seg.orientation {
             OrientationSpec::Free => TipTarget::position(p),
@@ -208,6 +268,7 @@ impl<'a> LegSampler<'a> {
         LegRun {
             plan: LegPlan { leg: self.leg.id, segments: self.segments, samples: self.samples, contact_time },
             push_dir: self.push_dir,
+            frames: self.frames,
             velocity_ratio: self.peak.iter().copied().fold(0.0, f64::max),
             join_gaps: self.join_gaps,
             ik_solves: self.ik_solves,
@@ -216,7 +277,10 @@ impl<'a> LegSampler<'a> {
         }
     }
 
-    fn sample_segment(&mut self, k: usize, c: Cursor, stretch: f64, retry_from_stance: bool) -> Result<Cursor, PlanError> {
+    /// Samples segment `k` from `c`. With `may_stop`, stops once enough ticks ask for joint
+    /// speeds that make retiming stretch the segment to [`MAX_STRETCH`] (its recorded
+    /// 90th percentile is then a lower bound that still does); the flag says it stopped.
+    fn sample_segment(&mut self, k: usize, c: Cursor, stretch: f64, retry_from_stance: bool, may_stop: bool) -> Result<(Cursor, bool), PlanError> {
         let seg: &SegmentSpec = &self.lb.segments[k];
         let (leg, dt) = (self.leg, self.dt);
         let vmax = leg.max_velocity();
@@ -286,14 +350,31 @@ impl<'a> LegSampler<'a> {
 
         let mut step_ratios = std::mem::take(&mut self.step_ratios);
         step_ratios.clear();
-        self.samples.reserve(ticks as usize);
-        self.push_dir.reserve(ticks as usize);
+        // Room for this segment at the largest stretch, so that resampling it stretched does
+        // not move what is already sampled (these vectors are most of a plan's memory).
+        let room = ((base * MAX_STRETCH / dt).ceil().max(ticks as f64) as usize).saturating_add(1);
+        self.samples.reserve(room);
+        self.push_dir.reserve(room);
+        self.frames.reserve(room);
         let deriv = curve.derivative();
         let mut q = c.q;
+        // The chain at `q`: the last sample's, unless this resamples from an earlier cursor.
+        if self.warm.chain().joints() != q {
+            // Resampling from an earlier cursor.
+            self.warm.set(leg, &q);
+        }
         // The joints one sample before `q`, while the two samples up to `q` were reached.
         let mut q_before: Option<[f64; 5]> = None;
         let mut clamped_before = true;
         let mut rot_last = c.rot_start;
+        // For `may_stop`: the 90th percentile is ratio number `p90_rank` in ascending order,
+        // so once `ticks - p90_rank` ratios would each stretch the segment to the cap, the
+        // percentile does too (the stretch rule is monotonic in the ratio).
+        let p90_rank = (ticks as usize * 9) / 10;
+        let mut capping = 0usize;
+        let mut least_capping = f64::INFINITY;
+        let mut may_stop = may_stop;
+        let mut stopped = false;
         for j in 1..=ticks {
             let t = j as f64 / ticks as f64;
             let p = curve.eval(t);
@@ -306,15 +387,13 @@ impl<'a> LegSampler<'a> {
             // before were reached (the joints follow the curve smoothly, so the seed starts an
             // order closer). Not after a clamped sample: there the step is along the edge of
             // the workspace, and extrapolating it could carry the seed onto another branch.
-            let seed = match q_before {
-                Some(qb) => std::array::from_fn(|i| q[i] + (q[i] - qb[i])),
-                None => q,
-            };
             let ik_err = |source| PlanError::Kinematics { leg: leg.id, segment: seg.name.clone(), source };
-            let mut sol = leg.ik(&target, &seed, self.ik).map_err(ik_err)?;
+            let extrapolated: Option<[f64; 5]> = q_before.map(|qb| std::array::from_fn(|i| q[i] + (q[i] - qb[i])));
+            // Otherwise from the previous sample's own chain, kept in `warm`.
+            let mut sol = leg.ik_warm(&target, extrapolated.as_ref(), &mut self.warm, self.ik).map_err(ik_err)?;
             self.ik_solves += 1;
             self.ik_iterations += sol.iterations;
-            let missed = |s: &legi_kinematics::IkSolution| {
+            let missed = |s: &legi_kinematics::IkOutcome| {
                 s.clamped || s.position_residual > self.ik.position_tolerance || s.orientation_residual > self.ik.orientation_tolerance
             };
             if retry_from_stance && missed(&sol) {
@@ -327,8 +406,18 @@ impl<'a> LegSampler<'a> {
                 self.ik_solves += 1;
                 self.ik_retries += 1;
                 self.ik_iterations += alt.iterations;
-                if !missed(&alt) || alt.position_residual + 1e-9 < sol.position_residual {
-                    sol = alt;
+                let alt_out = legi_kinematics::IkOutcome {
+                    q: alt.q,
+                    reachable: alt.reachable,
+                    position_residual: alt.position_residual,
+                    orientation_residual: alt.orientation_residual,
+                    clamped: alt.clamped,
+                    at_limit: alt.at_limit,
+                    iterations: alt.iterations,
+                };
+                if !missed(&alt_out) || alt.position_residual + 1e-9 < sol.position_residual {
+                    sol = alt_out;
+                    self.warm.set(leg, &alt.q);
                 }
             }
             // Joint speed this step asks for, as a fraction of the limits. Above 1 the
@@ -336,14 +425,30 @@ impl<'a> LegSampler<'a> {
             // direction) and the segment gets stretched on the next pass.
             let step = (0..5).map(|i| (sol.q[i] - q[i]).abs() / (dt * vmax[i])).fold(0.0, f64::max);
             step_ratios.push(step);
+            if may_stop && next_stretch(stretch, step) >= MAX_STRETCH {
+                capping += 1;
+                least_capping = least_capping.min(step);
+                if capping >= ticks as usize - p90_rank {
+                    // Cut short only where the full pass would not have been sampled again
+                    // with retries from stance, i.e. where its end target is out of reach from
+                    // there (the test `ends_short_of_a_reachable_end` makes).
+                    let end = Pose::from_isometry(&Isometry3::from_parts(curve.eval(1.0).into(), slerp(1.0)));
+                    if self.reachable_from_stance(k, &end)? {
+                        may_stop = false;
+                    } else {
+                        stopped = true;
+                        break;
+                    }
+                }
+            }
             let scale = if step > 1.0 { 1.0 / step } else { 1.0 };
             let limited = scale < 1.0;
-            let (q_next, reached) = if limited {
-                let q_next = std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale));
-                (q_next, leg.fk(&q_next))
-            } else {
-                (sol.q, sol.tip)
-            };
+            if limited {
+                self.warm.set(leg, &std::array::from_fn(|i| leg.limits[i].clamp(q[i] + (sol.q[i] - q[i]) * scale)));
+            }
+            // The chain at the joints this sample ends at.
+            let chain = self.warm.chain();
+            let (q_next, reached) = (if limited { chain.joints() } else { sol.q }, chain.tip_pose());
             let (position_residual, orientation_residual) = if limited {
                 ((p - reached.translation.vector).norm(), target.orientation.residual(&reached.rotation))
             } else {
@@ -376,13 +481,15 @@ impl<'a> LegSampler<'a> {
                 _ => None,
             };
             self.push_dir.push(dir);
+            self.frames.push(*self.warm.chain().frames());
             rot_last = reached.rotation;
         }
         // Stretch for sustained overspeed, not for a few ticks where the joints jump
         // (a limit engaging, a branch change): those the per-tick limit absorbs, and no
         // duration would remove them. So the 90th percentile decides, not the peak.
         step_ratios.sort_by(|a, b| a.total_cmp(b));
-        self.p90.push(step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0));
+        let p90 = if stopped { least_capping } else { step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0) };
+        self.p90.push(p90);
         self.peak.push(step_ratios.last().copied().unwrap_or(0.0));
         self.step_ratios = step_ratios;
 
@@ -405,7 +512,7 @@ impl<'a> LegSampler<'a> {
             retimed: stretch > 1.0,
         });
         let ticks_total = c.ticks_total + ticks;
-        Ok(Cursor {
+        let cursor = Cursor {
             q,
             start: curve.end(),
             rot_start: rot_last,
@@ -413,6 +520,52 @@ impl<'a> LegSampler<'a> {
             prev: Some((curve, duration)),
             contact_time: c.contact_time.or(seg_contact),
             samples: self.samples.len(),
-        })
+        };
+        Ok((cursor, stopped))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Behaviour, PlanConfig, Planner};
+    use legi_kinematics::RobotModel;
+
+    /// A provisional pass may cut the last segment short only where the full pass would
+    /// have given it the same stretch: both then resample it identically.
+    #[test]
+    fn a_segment_cut_short_is_retimed_as_its_full_pass_would_be() {
+        let model = RobotModel::bullet();
+        let planner = Planner::new(&model, PlanConfig::default()).unwrap();
+        let mut cut_somewhere = false;
+        for (name, target) in [
+            ("push_aside", ObstacleTarget::paper_box()),
+            ("push_aside_near", ObstacleTarget::paper_box()),
+            ("push_aside", ObstacleTarget::paper_cylinder()),
+            ("dual_push", ObstacleTarget::paper_box()),
+        ] {
+            let behaviour = Behaviour::builtin(name).unwrap();
+            let target = target.with_standard_key_points();
+            let ctx = Ctx { target: Some(&target), behaviour: name, rotation: target.rotation(), clearance: model.body.clearance };
+            for lb in &behaviour.legs {
+                let crate::LegSelector::Leg(id) = lb.leg else { continue };
+                let leg = model.leg(id);
+                let stretch = vec![1.0; lb.segments.len()];
+                let sampler = |provisional| {
+                    let mut s = LegSampler::new(leg, lb, &ctx, planner.ik_options(), model.time_delta, leg.stance_joints(), Vec::new()).unwrap();
+                    s.sample_from(0, &stretch, provisional).unwrap();
+                    s
+                };
+                let (full, short) = (sampler(false), sampler(true));
+                let retimed = |s: &LegSampler| s.p90_ratios().iter().map(|&r| next_stretch(1.0, r)).collect::<Vec<_>>();
+                assert_eq!(retimed(&full), retimed(&short), "{name} {id}");
+                assert!(short.ik_solves <= full.ik_solves);
+                if short.samples.len() < full.samples.len() {
+                    cut_somewhere = true;
+                    assert_eq!(retimed(&short).last(), Some(&MAX_STRETCH), "only a segment bound for the cap is cut");
+                }
+            }
+        }
+        assert!(cut_somewhere, "the paper's push_aside on the box is cut short (its sweep is stretched 3x)");
     }
 }
