@@ -15,20 +15,31 @@ pub struct Clusterer {
     /// `members[spans[k].0 .. spans[k].1]`.
     pub members: Vec<u32>,
     pub spans: Vec<(u32, u32)>,
-    /// Per occupied grid cell, its points not labelled yet.
+    /// The points not labelled yet, grouped by occupied grid cell and by index within a cell:
+    /// cell c's are `pending[head[c]..head[c] + unseen[c]]`.
+    pending: Vec<Pending>,
+    head: Vec<u32>,
     unseen: Vec<u32>,
+}
+
+/// A point waiting to be labelled, with its coordinates, so the flood's distance tests read
+/// one contiguous list per cell.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    p: [f32; 3],
+    index: u32,
 }
 
 const UNSEEN: i32 = i32::MIN;
 
 /// One step of the flood fill: labelling the unseen neighbours of `p` in a grid cell.
 struct Flood<'a> {
-    points: &'a [[f32; 3]],
-    grid: &'a GridIndex,
     labels: &'a mut [i32],
     /// The queue: `members[..tail]`; one spare slot past the last point.
     members: &'a mut [u32],
     tail: usize,
+    pending: &'a mut [Pending],
+    head: &'a [u32],
     unseen: &'a mut [u32],
     label: i32,
     p: [f32; 3],
@@ -36,24 +47,31 @@ struct Flood<'a> {
 }
 
 impl Flood<'_> {
+    /// Labels the cell's unseen points within the tolerance and drops them from its pending
+    /// list, keeping the others in index order. So only unseen points are ever tested, and
+    /// they join in the order a plain flood fill over all the cell's points adds them.
     #[inline(always)]
     fn visit(&mut self, c: u32) {
-        let mut left = self.unseen[c as usize];
+        let c = c as usize;
+        let left = self.unseen[c] as usize;
         if left == 0 {
             return;
         }
+        let start = self.head[c] as usize;
+        let list = &mut self.pending[start..start + left];
+        let mut kept = 0;
         // Without branches: whether a point joins is data-dependent and unpredictable, and
         // mispredictions cost more than the few instructions saved.
-        for &j in self.grid.cell_points(c) {
-            let ju = j as usize;
-            let l = self.labels[ju];
-            let hit = (l == UNSEEN) & (dist2(&self.points[ju], &self.p) <= self.tol2);
-            self.labels[ju] = if hit { self.label } else { l };
-            self.members[self.tail] = j;
+        for k in 0..list.len() {
+            let e = list[k];
+            let hit = dist2(&e.p, &self.p) <= self.tol2;
+            self.labels[e.index as usize] = if hit { self.label } else { UNSEEN };
+            self.members[self.tail] = e.index;
             self.tail += usize::from(hit);
-            left -= u32::from(hit);
+            list[kept] = e;
+            kept += usize::from(!hit);
         }
-        self.unseen[c as usize] = left;
+        self.unseen[c] = kept as u32;
     }
 }
 
@@ -71,11 +89,12 @@ impl Clusterer {
         self.members.clear();
         self.members.resize(points.len() + 1, 0);
         self.spans.clear();
-        // Per occupied cell, its points not yet labelled: a cell the flood has emptied is
-        // skipped without looking at its points. That visits the same points in the same order
-        // minus ones already labelled, so the result is that of the plain flood fill.
+        self.pending.clear();
+        self.pending.extend(grid.order().iter().map(|&i| Pending { p: points[i as usize], index: i }));
+        self.head.clear();
+        self.head.extend((0..grid.cells() as u32).map(|c| grid.cell_offset(c)));
         self.unseen.clear();
-        self.unseen.extend((0..grid.cells() as u32).map(|c| grid.cell_points(c).len() as u32));
+        self.unseen.extend((0..grid.cells() as u32).map(|c| grid.cell_offset(c + 1) - grid.cell_offset(c)));
         let tol2 = tolerance * tolerance;
         let mut tail = 0;
         for seed in 0..points.len() {
@@ -87,7 +106,12 @@ impl Clusterer {
             self.labels[seed] = label;
             self.members[tail] = seed as u32;
             tail += 1;
-            if let Some(u) = self.unseen.get_mut(grid.cell_of(seed as u32) as usize) {
+            // Every point before the seed is labelled, so the seed is first in its cell's
+            // pending list.
+            let c = grid.cell_of(seed as u32) as usize;
+            if let (Some(h), Some(u)) = (self.head.get_mut(c), self.unseen.get_mut(c)) {
+                debug_assert_eq!(self.pending.get(*h as usize).map(|e| e.index), Some(seed as u32));
+                *h += 1;
                 *u -= 1;
             }
             // The member list doubles as the flood-fill queue.
@@ -96,7 +120,17 @@ impl Clusterer {
                 let i = self.members[head];
                 let p = points[i as usize];
                 head += 1;
-                let mut flood = Flood { points, grid, labels: &mut self.labels, members: &mut self.members, tail, unseen: &mut self.unseen, label, p, tol2 };
+                let mut flood = Flood {
+                    labels: &mut self.labels,
+                    members: &mut self.members,
+                    tail,
+                    pending: &mut self.pending,
+                    head: &self.head,
+                    unseen: &mut self.unseen,
+                    label,
+                    p,
+                    tol2,
+                };
                 match grid.block(i, &p, tolerance) {
                     Some((cells, mask)) => {
                         for &[c, offset] in cells {

@@ -174,6 +174,19 @@ impl GridIndex {
         &self.order[self.cell_start[c] as usize..self.cell_start[c + 1] as usize]
     }
 
+    /// All indexed points, cell by cell and by index within a cell; occupied cell `c` is
+    /// `order()[cell_offset(c)..cell_offset(c + 1)]`.
+    #[inline]
+    pub fn order(&self) -> &[u32] {
+        &self.order
+    }
+
+    /// Where occupied cell `c`'s points start in [`GridIndex::order`] (`c` up to `cells()`).
+    #[inline]
+    pub fn cell_offset(&self, c: u32) -> u32 {
+        self.cell_start[c as usize]
+    }
+
     /// The occupied cell of point `i`.
     #[inline]
     pub fn cell_of(&self, i: u32) -> u32 {

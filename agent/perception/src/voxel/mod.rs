@@ -16,7 +16,7 @@ const MAX_HASHED_CELLS: u64 = u32::MAX as u64 - 1;
 
 mod slots;
 
-use slots::{Bricked, Dense, Hashed, SlotTable, BRICK_BITS, MAX_BRICKS};
+use slots::{Bricked, Dense, Hashed, SlotTable, BRICK_BITS, EMPTY, MAX_BRICKS};
 
 /// Which slot table `begin` chose.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
@@ -375,17 +375,18 @@ fn add_chunk<T: SlotTable>(
             continue;
         }
         kept += 1;
-        let slot = table.slot(c, used as u32) as usize;
-        if slot == used {
-            sums[slot] = [xs[i], ys[i], zs[i], 1.0];
-            touched[slot] = c;
-            used += 1;
-        } else {
-            let s = &mut sums[slot];
+        let slot = table.lookup(c);
+        if slot != EMPTY {
+            let s = &mut sums[slot as usize];
             s[0] += xs[i];
             s[1] += ys[i];
             s[2] += zs[i];
             s[3] += 1.0;
+        } else {
+            table.insert(c, used as u32);
+            sums[used] = [xs[i], ys[i], zs[i], 1.0];
+            touched[used] = c;
+            used += 1;
         }
     }
     (kept, used)

@@ -3,22 +3,30 @@
 //! still. Slots are numbered in the order cells are first seen, so the centroids come out in
 //! that order whichever table is used.
 
-const EMPTY: u32 = u32::MAX;
+/// A cell with no slot yet.
+pub(super) const EMPTY: u32 = u32::MAX;
 
 /// Where a cell's accumulator is. Generic, so the first pass's per-point loop is compiled once
 /// per table kind with no per-point "which table" test.
+///
+/// Split into a read-only `lookup` and a separate `insert` because nearly every point falls in
+/// a cell seen before: the hot path is then a load or two and one well-predicted test, and the
+/// table is written only on the cold path of a new cell.
 pub(super) trait SlotTable {
     /// Cells are numbered brick by brick ([`Bricked`]) rather than row by row.
     const BRICKED: bool;
 
-    /// Makes room for `extra` more cells, so `slot` never reallocates: with no call in the
+    /// Makes room for `extra` more cells, so `insert` never reallocates: with no call in the
     /// per-point loop the compiler keeps the table's pointer and size in registers. False
     /// when that would take the table over its memory cap.
     fn reserve(&mut self, extra: usize) -> bool;
 
-    /// The slot of cell `c`; a cell not seen since the last reset gets `next`. At most
-    /// `extra` (of the last `reserve`) new cells.
-    fn slot(&mut self, c: u32, next: u32) -> u32;
+    /// The slot of cell `c`, or [`EMPTY`] for a cell not seen since the last reset.
+    fn lookup(&self, c: u32) -> u32;
+
+    /// Gives cell `c`, for which `lookup` returned [`EMPTY`], the slot `slot`. At most `extra`
+    /// (of the last `reserve`) new cells.
+    fn insert(&mut self, c: u32, slot: u32);
 
     /// Forgets every cell; `cells` are those seen since the last reset, by slot.
     fn reset(&mut self, cells: &[u32]);
@@ -47,12 +55,13 @@ impl SlotTable for Dense {
     }
 
     #[inline(always)]
-    fn slot(&mut self, c: u32, next: u32) -> u32 {
-        let s = &mut self.slots[c as usize];
-        if *s == EMPTY {
-            *s = next;
-        }
-        *s
+    fn lookup(&self, c: u32) -> u32 {
+        self.slots[c as usize]
+    }
+
+    #[inline(always)]
+    fn insert(&mut self, c: u32, slot: u32) {
+        self.slots[c as usize] = slot;
     }
 
     fn reset(&mut self, cells: &[u32]) {
@@ -91,7 +100,7 @@ impl Hashed {
         }
     }
 
-    fn insert(&mut self, c: u32, slot: u32) {
+    fn place(&mut self, c: u32, slot: u32) {
         let mask = self.entries.len() - 1;
         let mut h = bucket(c, self.bits);
         while self.entries[h][1] == self.stamp {
@@ -109,7 +118,7 @@ impl Hashed {
         self.entries.clear();
         self.entries.resize(1 << self.bits, [0, 0, 0]);
         for e in live {
-            self.insert(e[0], e[2]);
+            self.place(e[0], e[2]);
         }
     }
 }
@@ -125,22 +134,25 @@ impl SlotTable for Hashed {
     }
 
     #[inline(always)]
-    fn slot(&mut self, c: u32, next: u32) -> u32 {
+    fn lookup(&self, c: u32) -> u32 {
         let mask = self.entries.len() - 1;
         let mut h = bucket(c, self.bits);
         loop {
             let [k, s, v] = self.entries[h];
             if s != self.stamp {
-                break;
+                return EMPTY;
             }
             if k == c {
                 return v;
             }
             h = (h + 1) & mask;
         }
-        self.entries[h] = [c, self.stamp, next];
+    }
+
+    #[inline(always)]
+    fn insert(&mut self, c: u32, slot: u32) {
+        self.place(c, slot);
         self.len += 1;
-        next
     }
 
     fn reset(&mut self, _cells: &[u32]) {
@@ -168,22 +180,25 @@ const MAX_OPEN: usize = 1 << 16;
 /// Neighbouring pixels mostly share a brick, so the directory entry and the brick's slots stay
 /// in cache, and a lookup is two loads where open addressing per cell hashed, probed and
 /// scattered neighbouring cells over the whole table.
+///
+/// Block 0 of the pool is never opened and stays all [`EMPTY`]; a brick not open points at it,
+/// so `lookup` needs no test of its own for an unopened brick.
 #[derive(Debug, Default)]
 pub(super) struct Bricked {
-    /// Brick -> its block in `pool`; kept all-empty between frames by resetting only the
-    /// bricks a frame opened.
+    /// Brick -> its block in `pool` (0: not open); kept all-zero between frames by resetting
+    /// only the bricks a frame opened.
     dir: Vec<u32>,
-    /// The bricks opened this frame, `opened[..open]`; by index, so `slot` never pushes.
+    /// The bricks opened this frame, `opened[..open]`; by index, so `insert` never pushes.
     opened: Vec<u32>,
     open: usize,
-    /// `BRICK_CELLS` slots per open brick.
+    /// `BRICK_CELLS` slots per block; block `k` (from 1) belongs to `opened[k - 1]`.
     pool: Vec<u32>,
 }
 
 impl Bricked {
     pub(super) fn ensure(&mut self, bricks: usize) {
         if self.dir.len() < bricks {
-            self.dir.resize(bricks, EMPTY);
+            self.dir.resize(bricks, 0);
         }
     }
 }
@@ -199,35 +214,37 @@ impl SlotTable for Bricked {
         if self.opened.len() < open {
             self.opened.resize(open, 0);
         }
-        if self.pool.len() < open * BRICK_CELLS {
-            self.pool.resize(open * BRICK_CELLS, EMPTY);
+        if self.pool.len() < (open + 1) * BRICK_CELLS {
+            self.pool.resize((open + 1) * BRICK_CELLS, EMPTY);
         }
         true
     }
 
     #[inline(always)]
-    fn slot(&mut self, c: u32, next: u32) -> u32 {
+    fn lookup(&self, c: u32) -> u32 {
+        let block = self.dir[(c >> (3 * BRICK_BITS)) as usize] as usize;
+        self.pool[block * BRICK_CELLS + (c as usize & (BRICK_CELLS - 1))]
+    }
+
+    #[inline(always)]
+    fn insert(&mut self, c: u32, slot: u32) {
         let brick = (c >> (3 * BRICK_BITS)) as usize;
         let mut block = self.dir[brick];
-        if block == EMPTY {
-            block = self.open as u32;
-            self.dir[brick] = block;
+        if block == 0 {
             self.opened[self.open] = brick as u32;
             self.open += 1;
+            block = self.open as u32;
+            self.dir[brick] = block;
             // The block may hold an earlier frame's slots.
             let base = block as usize * BRICK_CELLS;
             self.pool[base..base + BRICK_CELLS].fill(EMPTY);
         }
-        let s = &mut self.pool[block as usize * BRICK_CELLS + (c as usize & (BRICK_CELLS - 1))];
-        if *s == EMPTY {
-            *s = next;
-        }
-        *s
+        self.pool[block as usize * BRICK_CELLS + (c as usize & (BRICK_CELLS - 1))] = slot;
     }
 
     fn reset(&mut self, _cells: &[u32]) {
         for &b in &self.opened[..self.open] {
-            self.dir[b as usize] = EMPTY;
+            self.dir[b as usize] = 0;
         }
         self.open = 0;
     }
@@ -256,11 +273,16 @@ mod tests {
             assert!(bricked.reserve(200_003 / BRICK_CELLS + 1));
             for &c in subset.iter().chain(subset) {
                 let next = seen.len() as u32;
-                let d = dense.slot(c, next);
-                assert_eq!(d, hashed.slot(c, next), "cell {c}");
-                assert_eq!(d, bricked.slot(c, next), "cell {c}");
-                if d == next {
+                let d = dense.lookup(c);
+                assert_eq!(d, hashed.lookup(c), "cell {c}");
+                assert_eq!(d, bricked.lookup(c), "cell {c}");
+                if d == EMPTY {
+                    dense.insert(c, next);
+                    hashed.insert(c, next);
+                    bricked.insert(c, next);
                     seen.push(c);
+                } else {
+                    assert!(d < next, "cell {c} has an earlier slot");
                 }
             }
             assert_eq!(seen.len(), subset.len());
@@ -281,10 +303,12 @@ mod tests {
     fn hash_stamp_wrap_clears_the_table() {
         let mut hashed = Hashed::default();
         hashed.ensure();
-        assert_eq!(hashed.slot(5, 0), 0);
+        assert_eq!(hashed.lookup(5), EMPTY);
+        hashed.insert(5, 0);
+        assert_eq!(hashed.lookup(5), 0);
         hashed.stamp = u32::MAX;
         hashed.reset(&[]);
         assert_eq!(hashed.stamp, 1);
-        assert_eq!(hashed.slot(5, 7), 7, "an entry of an old frame is gone");
+        assert_eq!(hashed.lookup(5), EMPTY, "an entry of an old frame is gone");
     }
 }
