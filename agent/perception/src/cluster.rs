@@ -16,9 +16,10 @@ pub struct Clusterer {
     pub members: Vec<u32>,
     pub spans: Vec<(u32, u32)>,
     /// The points not labelled yet, grouped by occupied grid cell and by index within a cell:
-    /// cell c's are `pending[head[c]..head[c] + unseen[c]]`.
+    /// cell c's are `pending[block[c]..block[c] + unseen[c]]`, in a block as long as the cell's
+    /// point count.
     pending: Vec<Pending>,
-    head: Vec<u32>,
+    block: Vec<u32>,
     unseen: Vec<u32>,
 }
 
@@ -32,42 +33,36 @@ struct Pending {
 
 const UNSEEN: i32 = i32::MIN;
 
-/// One step of the flood fill: labelling the unseen neighbours of `p` in a grid cell.
+/// One step of the flood fill: collecting the unseen neighbours of `p` in a grid cell.
 struct Flood<'a> {
-    labels: &'a mut [i32],
     /// The queue: `members[..tail]`; one spare slot past the last point.
     members: &'a mut [u32],
     tail: usize,
     pending: &'a mut [Pending],
-    head: &'a [u32],
+    block: &'a [u32],
     unseen: &'a mut [u32],
-    label: i32,
     p: [f32; 3],
     tol2: f32,
 }
 
 impl Flood<'_> {
-    /// Labels the cell's unseen points within the tolerance and drops them from its pending
+    /// Queues the cell's unseen points within the tolerance and drops them from its pending
     /// list, keeping the others in index order. So only unseen points are ever tested, and
     /// they join in the order a plain flood fill over all the cell's points adds them.
+    /// Without branches in the loop: whether a point joins is data-dependent and unpredictable.
     #[inline(always)]
     fn visit(&mut self, c: u32) {
         let c = c as usize;
         let left = self.unseen[c] as usize;
-        if left == 0 {
-            return;
-        }
-        let start = self.head[c] as usize;
+        let start = self.block[c] as usize;
         let list = &mut self.pending[start..start + left];
         let mut kept = 0;
-        // Without branches: whether a point joins is data-dependent and unpredictable, and
-        // mispredictions cost more than the few instructions saved.
         for k in 0..list.len() {
             let e = list[k];
             let hit = dist2(&e.p, &self.p) <= self.tol2;
-            self.labels[e.index as usize] = if hit { self.label } else { UNSEEN };
             self.members[self.tail] = e.index;
             self.tail += usize::from(hit);
+            // In-place stable compaction: `kept` never passes the entry being read.
             list[kept] = e;
             kept += usize::from(!hit);
         }
@@ -89,31 +84,22 @@ impl Clusterer {
         self.members.clear();
         self.members.resize(points.len() + 1, 0);
         self.spans.clear();
-        self.pending.clear();
-        self.pending.extend(grid.order().iter().map(|&i| Pending { p: points[i as usize], index: i }));
-        self.head.clear();
-        self.head.extend((0..grid.cells() as u32).map(|c| grid.cell_offset(c)));
-        self.unseen.clear();
-        self.unseen.extend((0..grid.cells() as u32).map(|c| grid.cell_offset(c + 1) - grid.cell_offset(c)));
+        self.fill_blocks(points, grid);
         let tol2 = tolerance * tolerance;
         let mut tail = 0;
+        // Cells to visit for one queued point: those its cube overlaps that still have unseen
+        // points, found without branching before any is visited (a visit changes only its
+        // own cell, so this is the plain flood fill's sequence of visits). A test per cell
+        // of whether it was empty mispredicted about as often as not.
+        let mut todo = [0u32; 27];
         for seed in 0..points.len() {
             if self.labels[seed] != UNSEEN {
                 continue;
             }
-            let label = self.spans.len() as i32;
             let start = tail;
-            self.labels[seed] = label;
             self.members[tail] = seed as u32;
             tail += 1;
-            // Every point before the seed is labelled, so the seed is first in its cell's
-            // pending list.
-            let c = grid.cell_of(seed as u32) as usize;
-            if let (Some(h), Some(u)) = (self.head.get_mut(c), self.unseen.get_mut(c)) {
-                debug_assert_eq!(self.pending.get(*h as usize).map(|e| e.index), Some(seed as u32));
-                *h += 1;
-                *u -= 1;
-            }
+            self.remove_seed(grid.cell_of(seed as u32) as usize, seed as u32);
             // The member list doubles as the flood-fill queue.
             let mut head = start;
             while head < tail {
@@ -121,38 +107,69 @@ impl Clusterer {
                 let p = points[i as usize];
                 head += 1;
                 let mut flood = Flood {
-                    labels: &mut self.labels,
                     members: &mut self.members,
                     tail,
                     pending: &mut self.pending,
-                    head: &self.head,
+                    block: &self.block,
                     unseen: &mut self.unseen,
-                    label,
                     p,
                     tol2,
                 };
                 match grid.block(i, &p, tolerance) {
                     Some((cells, mask)) => {
-                        for &[c, offset] in cells {
-                            if mask >> offset & 1 == 1 {
-                                flood.visit(c);
-                            }
+                        let mut n = 0;
+                        for &[c, offset] in cells.iter().take(todo.len()) {
+                            todo[n] = c;
+                            n += usize::from((mask >> offset & 1 == 1) & (flood.unseen[c as usize] != 0));
+                        }
+                        for &c in &todo[..n] {
+                            flood.visit(c);
                         }
                     }
                     None => grid.for_each_cell_near(&p, tolerance, |c| flood.visit(c)),
                 }
                 tail = flood.tail;
             }
-            if tail - start >= min_points {
+            // Labels are written per component, once it is complete: the flood itself tracks
+            // who is unseen through the pending lists.
+            let kept = tail - start >= min_points;
+            let label = if kept { self.spans.len() as i32 } else { NOISE };
+            for &m in &self.members[start..tail] {
+                self.labels[m as usize] = label;
+            }
+            if kept {
                 self.spans.push((start as u32, tail as u32));
             } else {
-                for &m in &self.members[start..tail] {
-                    self.labels[m as usize] = NOISE;
-                }
                 tail = start;
             }
         }
         self.members.truncate(tail);
+    }
+
+    /// Copies the grid's points with their coordinates, cell by cell.
+    fn fill_blocks(&mut self, points: &[[f32; 3]], grid: &GridIndex) {
+        self.pending.clear();
+        self.block.clear();
+        self.unseen.clear();
+        let order = grid.order();
+        for c in 0..grid.cells() as u32 {
+            let (s, e) = (grid.cell_offset(c) as usize, grid.cell_offset(c + 1) as usize);
+            self.block.push(self.pending.len() as u32);
+            self.unseen.push((e - s) as u32);
+            self.pending.extend(order[s..e].iter().map(|&i| Pending { p: points[i as usize], index: i }));
+        }
+    }
+
+    /// Drops the seed from its cell's pending list. Every point before the seed is labelled,
+    /// so it is the list's first entry.
+    fn remove_seed(&mut self, c: usize, seed: u32) {
+        let (Some(&b), Some(u)) = (self.block.get(c), self.unseen.get_mut(c)) else { return };
+        let (b, n) = (b as usize, *u as usize);
+        debug_assert_eq!(self.pending.get(b).map(|e| e.index), Some(seed));
+        if n > 0 && self.pending.get(b).map(|e| e.index) == Some(seed) {
+            self.pending.copy_within(b + 1..b + n, b);
+            *u -= 1;
+        }
     }
 
     pub fn cluster(&self, k: usize) -> &[u32] {
