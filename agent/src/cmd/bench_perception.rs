@@ -3,7 +3,7 @@
 //! reference (../shared/bench/pcl) when it is built, so the ratio comes from one run.
 
 use super::detect::{camera_pose, emit, load_config};
-use crate::clock::WallClock;
+use crate::clock::{ThreadCpuClock, WallClock};
 use anyhow::Context;
 use legi_core::{Clock, Pose};
 use legi_perception::{read_path, Detector, Frame, PerceptionConfig, SeedPoint, StageTimes};
@@ -39,18 +39,6 @@ pub struct Args {
 pub enum TimeBase {
     Wall,
     Cpu,
-}
-
-/// This thread's CPU time (CLOCK_THREAD_CPUTIME_ID), s.
-struct ThreadCpuClock;
-
-impl Clock for ThreadCpuClock {
-    fn now(&self) -> f64 {
-        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-        // SAFETY: clock_gettime writes one timespec through a valid pointer.
-        let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-        if rc == 0 { ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9 } else { f64::NAN }
-    }
 }
 
 #[derive(Debug, Clone, Copy, Serialize)]
