@@ -157,14 +157,45 @@ fn free_port() -> u16 {
 }
 
 /// The Rerun CLI that ships with the Python rerun-sdk, receiving a gRPC stream into a file.
+/// In a process group of its own: `python -m rerun` runs the real binary as a child and does
+/// not pass signals on, and a test run from a background shell inherits SIGINT as ignored, so
+/// it is stopped by `stop_rerun_cli`, not by a signal it may never act on.
 fn rerun_cli(args: &[String]) -> std::process::Child {
+    use std::os::unix::process::CommandExt;
     Command::new(python())
         .args(["-m", "rerun"])
         .args(args)
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .process_group(0)
         .spawn()
         .expect("start python -m rerun")
+}
+
+/// Ends a `rerun_cli` (the wrapper and the binary it started).
+fn stop_rerun_cli(child: &mut std::process::Child) {
+    // SAFETY: kill(2) on the process group our own child leads.
+    unsafe {
+        libc::kill(-(child.id() as i32), libc::SIGKILL);
+    }
+    let _ = child.wait();
+}
+
+/// The file's summary once `path` has `want` rows (the receiving CLI writes as data arrives),
+/// or whatever it has after `secs`.
+fn summary_when(rrd: &std::path::Path, path: &str, want: i64, secs: u64) -> serde_json::Value {
+    let start = std::time::Instant::now();
+    loop {
+        let out = Command::new(python()).arg(workspace_root().join("tests/python/rrd_summary.py")).arg(rrd).output();
+        if let Some(s) = out.ok().filter(|o| o.status.success()).and_then(|o| serde_json::from_slice::<serde_json::Value>(&o.stdout).ok()) {
+            if rows(&s, path) >= want || start.elapsed().as_secs() >= secs {
+                return s;
+            }
+        } else if start.elapsed().as_secs() >= secs {
+            return summary_of(rrd);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
 }
 
 fn summary_of(rrd: &std::path::Path) -> serde_json::Value {
@@ -208,13 +239,9 @@ fn connect_sink_streams_the_run_to_a_viewer_with_the_depth_image() {
         .expect("run agent sim");
     let result: serde_json::Value = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("no JSON ({e}): {}", String::from_utf8_lossy(&out.stderr)));
-    // SAFETY: kill(2) on our own child; SIGINT is how the Rerun CLI is told to finish the file.
-    unsafe {
-        libc::kill(server.id() as i32, libc::SIGINT);
-    }
-    let _ = server.wait();
-    let s = summary_of(&rrd);
     let ticks = result["mission_ticks"].as_i64().expect("mission_ticks");
+    let s = summary_when(&rrd, "/robot1/robot/legs", ticks, 30);
+    stop_rerun_cli(&mut server);
     assert_eq!(rows(&s, "/robot1/robot/legs"), ticks, "every tick streamed: {s}");
     assert!(rows(&s, "/robot1/camera/depth") >= 1, "the depth image was asked for: {s}");
     assert!(rows(&s, "/robot1/perception/key_points") >= 1);
@@ -252,19 +279,9 @@ fn serve_sink_lets_a_viewer_attach_while_the_robot_runs() {
     let out = agent.wait_with_output().expect("agent sim");
     let result: serde_json::Value = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("no JSON ({e}): {}", String::from_utf8_lossy(&out.stderr)));
-    let start = std::time::Instant::now();
-    while viewer.try_wait().ok().flatten().is_none() && start.elapsed().as_secs() < 20 {
-        std::thread::sleep(std::time::Duration::from_millis(100));
-    }
-    if viewer.try_wait().ok().flatten().is_none() {
-        // SAFETY: kill(2) on our own child.
-        unsafe {
-            libc::kill(viewer.id() as i32, libc::SIGINT);
-        }
-        let _ = viewer.wait();
-    }
-    let s = summary_of(&rrd);
     let ticks = result["mission_ticks"].as_i64().expect("mission_ticks");
+    let s = summary_when(&rrd, "/robot1/robot/legs", ticks, 30);
+    stop_rerun_cli(&mut viewer);
     assert_eq!(rows(&s, "/robot1/robot/legs"), ticks, "the late viewer got every tick from the server's buffer: {s}");
     assert!(rows(&s, "/robot1/camera") >= 1);
     assert_eq!(rows(&s, "/robot1/camera/depth"), 0, "no depth image unless asked for");
