@@ -710,15 +710,19 @@ mod tests {
         Some(x)
     }
 
-    #[test]
-    fn the_written_out_solve_is_the_loop_form_to_the_bit() {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
+    /// Seeded uniform values in [-1, 1) (xorshift64): many cheap, reproducible test inputs.
+    fn uniform(mut state: u64) -> impl FnMut() -> f64 {
+        move || {
             state ^= state << 13;
             state ^= state >> 7;
             state ^= state << 17;
             (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        }
+    }
+
+    #[test]
+    fn the_written_out_solve_is_the_loop_form_to_the_bit() {
+        let mut next = uniform(0x2545_f491_4f6c_dd1d);
         let mut solved = 0;
         for k in 0..20_000 {
             // J^T J + lambda^2 I of random 6x5 J over a wide range of scales and damping,
@@ -768,13 +772,7 @@ mod tests {
 
     #[test]
     fn normal_equations_are_nalgebras_column_dots_to_the_bit() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut next = uniform(0x9e37_79b9_7f4a_7c15);
         for k in 0..5_000 {
             let scale = 10f64.powi(k % 9 - 4);
             let jac = Matrix6x5::from_fn(|_, _| next() * scale);
