@@ -145,6 +145,12 @@ pub struct IkSolution {
 }
 
 impl IkSolution {
+    /// The solution without its chain and tip, as [`LegModel::ik_warm`] reports one.
+    pub fn outcome(&self) -> IkOutcome {
+        let IkSolution { q, reachable, position_residual, orientation_residual, clamped, at_limit, iterations, .. } = *self;
+        IkOutcome { q, reachable, position_residual, orientation_residual, clamped, at_limit, iterations }
+    }
+
     /// The solution if the target was reached, else a typed error.
     pub fn require_reachable(self, leg: &LegModel, target: &TipTarget) -> Result<Self, KinematicsError> {
         if self.reachable {
@@ -179,6 +185,14 @@ pub struct IkOutcome {
     pub clamped: bool,
     pub at_limit: [bool; N],
     pub iterations: usize,
+}
+
+impl IkOutcome {
+    /// The full solution: this outcome with the chain it ended at and that chain's tip.
+    pub fn with_chain(self, chain: &Chain) -> IkSolution {
+        let IkOutcome { q, reachable, position_residual, orientation_residual, clamped, at_limit, iterations } = self;
+        IkSolution { q, reachable, position_residual, orientation_residual, clamped, at_limit, iterations, tip: chain.tip_pose(), chain: *chain }
+    }
 }
 
 /// The solver's states for a run of warm-started solves ([`LegModel::ik_warm`]).
@@ -302,17 +316,7 @@ impl LegModel {
         };
         let (out, slot) = self.solve(&target, seed, start, opts, &mut slots);
         let chain = &slots[slot].chain;
-        Ok(IkSolution {
-            q: out.q,
-            reachable: out.reachable,
-            position_residual: out.position_residual,
-            orientation_residual: out.orientation_residual,
-            clamped: out.clamped,
-            at_limit: out.at_limit,
-            iterations: out.iterations,
-            tip: chain.tip_pose(),
-            chain: *chain,
-        })
+        Ok(out.with_chain(chain))
     }
 
     /// As [`LegModel::ik`] for a run of targets, each seeded from the last solution (or

@@ -406,15 +406,7 @@ impl<'a> LegSampler<'a> {
                 self.ik_solves += 1;
                 self.ik_retries += 1;
                 self.ik_iterations += alt.iterations;
-                let alt_out = legi_kinematics::IkOutcome {
-                    q: alt.q,
-                    reachable: alt.reachable,
-                    position_residual: alt.position_residual,
-                    orientation_residual: alt.orientation_residual,
-                    clamped: alt.clamped,
-                    at_limit: alt.at_limit,
-                    iterations: alt.iterations,
-                };
+                let alt_out = alt.outcome();
                 if !missed(&alt_out) || alt.position_residual + 1e-9 < sol.position_residual {
                     sol = alt_out;
                     self.warm.set(leg, &alt.q);
