@@ -117,16 +117,79 @@ fn set_time(rec: &rerun::RecordingStream, t: f64) {
     rec.set_duration_secs("robot_time", t);
 }
 
-/// Logs one message; ticks are not logged here but batched by the caller (`log_ticks`).
-pub(super) fn log_msg(rec: &rerun::RecordingStream, robot: &str, msg: &VizMsg) {
-    match msg {
-        VizMsg::Frame(f) => log_frame(rec, robot, f),
-        VizMsg::Plan(p) => log_plan(rec, robot, p),
-        VizMsg::Tick(t) => eprintln!("warning: tick at {} s not batched; dropped", t.time),
-        VizMsg::Event { time, level, text } => {
-            set_time(rec, *time);
-            warn_on_error(rec.log(format!("{robot}/events"), &rerun::TextLog::new(text.as_str()).with_level(*level)));
+/// Control ticks logged together, as columns (0.25 s at 100 Hz), and the longest a tick waits
+/// for its batch.
+const TICK_BATCH: usize = 25;
+const TICK_LAG: std::time::Duration = std::time::Duration::from_millis(250);
+
+/// The logging thread's side: the stream, what it draws, and the control ticks waiting for
+/// their batch.
+pub(super) struct Logger {
+    rec: rerun::RecordingStream,
+    robot: String,
+    scene: Scene,
+    ticks: Vec<TickViz>,
+    /// When the oldest waiting tick arrived.
+    oldest: Option<std::time::Instant>,
+}
+
+impl Logger {
+    /// Sends the layout and what never moves, and starts logging.
+    pub(super) fn new(rec: rerun::RecordingStream, robot: String, scene: Scene) -> Self {
+        send_blueprint(&rec, &robot);
+        warn_on_error(rec.log_static(format!("{robot}/robot/body"), &rerun::LineStrips3D::new(scene.body.iter().cloned())));
+        Self { rec, robot, scene, ticks: Vec::with_capacity(TICK_BATCH), oldest: None }
+    }
+
+    /// Logs one message; a tick waits for its batch. A frame record is handed back for reuse.
+    pub(super) fn log(&mut self, msg: VizMsg) -> Option<Box<FrameViz>> {
+        let (rec, robot) = (&self.rec, self.robot.as_str());
+        match msg {
+            VizMsg::Tick(t) => {
+                self.ticks.push(*t);
+                self.oldest.get_or_insert_with(std::time::Instant::now);
+                if self.ticks.len() >= TICK_BATCH {
+                    self.flush_ticks();
+                }
+                None
+            }
+            VizMsg::Frame(f) => {
+                log_frame(rec, robot, &f);
+                Some(f)
+            }
+            VizMsg::Plan(p) => {
+                log_plan(rec, robot, &p);
+                None
+            }
+            VizMsg::Event { time, level, text } => {
+                set_time(rec, time);
+                warn_on_error(rec.log(format!("{robot}/events"), &rerun::TextLog::new(text.as_str()).with_level(level)));
+                None
+            }
         }
+    }
+
+    /// Sends the waiting ticks once the oldest has waited `TICK_LAG`: a robot that stops
+    /// ticking still shows its last ticks.
+    pub(super) fn flush_stale(&mut self) {
+        if self.oldest.is_some_and(|t| t.elapsed() >= TICK_LAG) {
+            self.flush_ticks();
+        }
+    }
+
+    /// Sends what waits and flushes every sink (bounded: a gRPC sink whose viewer went away
+    /// would block forever; a file is flushed well within it).
+    pub(super) fn finish(mut self) {
+        self.flush_ticks();
+        if let Err(e) = self.rec.flush_with_timeout(std::time::Duration::from_secs(10)) {
+            eprintln!("warning: rerun flush failed: {e}");
+        }
+    }
+
+    fn flush_ticks(&mut self) {
+        log_ticks(&self.rec, &self.robot, &self.scene, &self.ticks);
+        self.ticks.clear();
+        self.oldest = None;
     }
 }
 
@@ -241,7 +304,7 @@ fn log_plan(rec: &rerun::RecordingStream, robot: &str, p: &PlanViz) {
 
 /// Control ticks as columns: one chunk per entity for a whole batch of ticks. Logged one tick
 /// at a time, the dozen rows of each tick cost more CPU than the tick itself.
-pub(super) fn log_ticks(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, ticks: &[TickViz]) {
+fn log_ticks(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, ticks: &[TickViz]) {
     use legi_core::{JointId, LegId};
     use rerun::TimeColumn;
     if ticks.is_empty() {
@@ -308,13 +371,8 @@ pub(super) fn log_ticks(rec: &rerun::RecordingStream, robot: &str, scene: &Scene
     }
 }
 
-/// What never moves in base_footprint: logged once, static.
-pub(super) fn log_static_scene(rec: &rerun::RecordingStream, robot: &str, scene: &Scene) {
-    warn_on_error(rec.log_static(format!("{robot}/robot/body"), &rerun::LineStrips3D::new(scene.body.iter().cloned())));
-}
-
 /// The layout a newcomer sees: the 3D scene, the efforts against their limits, the event log.
-pub(super) fn send_blueprint(rec: &rerun::RecordingStream, robot: &str) {
+fn send_blueprint(rec: &rerun::RecordingStream, robot: &str) {
     use rerun::blueprint::{Blueprint, ContainerLike, Horizontal, Spatial3DView, TextLogView, TimeSeriesView, Vertical};
     let scene = Spatial3DView::new("scene").with_origin(robot.to_string()).with_contents([
         format!("{robot}/**"),

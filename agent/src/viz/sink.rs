@@ -1,6 +1,6 @@
 //! Where the recording goes, and the thread that writes it.
 
-use super::log::{log_msg, log_static_scene, log_ticks, FrameViz, Scene, TickViz, VizMsg};
+use super::log::{FrameViz, Logger, Scene, VizMsg};
 use std::path::PathBuf;
 use std::str::FromStr;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -147,27 +147,14 @@ impl Viz {
                     return;
                 }
             };
-            super::log::send_blueprint(&rec, &robot);
-            log_static_scene(&rec, &robot, &scene);
-            let mut ticks: Vec<TickViz> = Vec::with_capacity(TICK_BATCH);
-            let mut oldest: Option<std::time::Instant> = None;
+            let mut logger = Logger::new(rec, robot, scene);
             // Polled, not woken per message: a send then never has a sleeping thread to wake,
             // so queueing costs the control loop no system call.
             'drain: loop {
                 loop {
                     match rx.try_recv() {
-                        Ok(VizMsg::Tick(t)) => {
-                            ticks.push(*t);
-                            oldest.get_or_insert_with(std::time::Instant::now);
-                            if ticks.len() >= TICK_BATCH {
-                                log_ticks(&rec, &robot, &scene, &ticks);
-                                ticks.clear();
-                                oldest = None;
-                            }
-                        }
                         Ok(msg) => {
-                            log_msg(&rec, &robot, &msg);
-                            if let VizMsg::Frame(f) = msg {
+                            if let Some(f) = logger.log(msg) {
                                 // Freed here otherwise; handing it back also keeps the
                                 // loop's buffers out of this thread's allocator.
                                 let _ = spare_tx.try_send(f);
@@ -177,21 +164,11 @@ impl Viz {
                         Err(TryRecvError::Disconnected) => break 'drain,
                     }
                 }
-                // A robot that stops ticking still shows its last ticks within TICK_LAG.
-                if oldest.is_some_and(|t| t.elapsed() >= TICK_LAG) {
-                    log_ticks(&rec, &robot, &scene, &ticks);
-                    ticks.clear();
-                    oldest = None;
-                }
+                logger.flush_stale();
                 std::thread::sleep(DRAIN_PERIOD);
             }
-            log_ticks(&rec, &robot, &scene, &ticks);
             // Flushing on the way out is what makes the file complete.
-            // A gRPC sink whose viewer went away would block forever; a file is flushed well
-            // within the bound.
-            if let Err(e) = rec.flush_with_timeout(std::time::Duration::from_secs(10)) {
-                eprintln!("warning: rerun flush failed: {e}");
-            }
+            logger.finish();
         })?;
         match ready_rx.recv() {
             Ok(Ok(())) => {}
@@ -277,13 +254,8 @@ fn open_stream(specs: &[SinkSpec]) -> anyhow::Result<rerun::RecordingStream> {
 }
 
 /// How often the logging thread takes what the loop queued: a tenth of a 10 Hz frame period,
-/// one control tick at 100 Hz; also the most a recording lags behind the robot.
+/// one control tick at 100 Hz (ticks then wait for their batch, see `Logger`).
 const DRAIN_PERIOD: std::time::Duration = std::time::Duration::from_millis(10);
-
-/// Control ticks logged together, as columns (0.25 s at 100 Hz), and the longest a tick waits
-/// for its batch.
-const TICK_BATCH: usize = 25;
-const TICK_LAG: std::time::Duration = std::time::Duration::from_millis(250);
 
 /// Frame records kept for reuse (a few: frames come at 10 Hz and are logged within a drain).
 const SPARE_FRAMES: usize = 4;
