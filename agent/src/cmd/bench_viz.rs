@@ -105,20 +105,17 @@ fn process_cpu_s() -> f64 {
     if rc == 0 { ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9 } else { f64::NAN }
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// The value at fraction `q` of the sorted values (nearest rank), NaN for none.
+fn quantile(v: &mut [f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-fn p99(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * 0.99).round() as usize]
+fn median(v: &mut [f64]) -> f64 {
+    quantile(v, 0.5)
 }
 
 fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -> anyhow::Result<Run> {
@@ -241,7 +238,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             ticks = r.ticks_ms.len();
             let e = &mut per_mode[i];
             e.tick.push(median(&mut r.ticks_ms));
-            e.tick_p99.push(p99(&mut r.ticks_ms));
+            e.tick_p99.push(quantile(&mut r.ticks_ms, 0.99));
             e.tick_cpu.push(median(&mut r.ticks_cpu_ms));
             e.tick_handoff.push(median(&mut r.tick_handoff_ms));
             e.frame.push(median(&mut r.frames_ms));
@@ -255,15 +252,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let _ = std::fs::remove_file(&save);
     // Cost: within each repeat, the mode against the off run next to it; the median of those
     // paired ratios, so load that changes between repeats cancels.
-    let paired = |x: &[f64], base: &[f64]| -> f64 {
-        let mut r: Vec<f64> = x.iter().zip(base).map(|(a, b)| 100.0 * (a / b - 1.0)).collect();
-        median(&mut r)
-    };
-    let iqr = |x: &[f64], base: &[f64]| -> [f64; 2] {
-        let mut r: Vec<f64> = x.iter().zip(base).map(|(a, b)| 100.0 * (a / b - 1.0)).collect();
-        r.sort_by(f64::total_cmp);
-        let at = |q: f64| r.get(((r.len().max(1) - 1) as f64 * q).round() as usize).copied().unwrap_or(f64::NAN);
-        [at(0.25), at(0.75)]
+    let costs = |x: &[f64], base: &[f64]| -> Vec<f64> { x.iter().zip(base).map(|(a, b)| 100.0 * (a / b - 1.0)).collect() };
+    let paired = |x: &[f64], base: &[f64]| median(&mut costs(x, base));
+    let iqr = |x: &[f64], base: &[f64]| {
+        let mut c = costs(x, base);
+        [quantile(&mut c, 0.25), quantile(&mut c, 0.75)]
     };
     let off = per_mode[0].clone();
     let mut results: Vec<ModeResult> = Vec::new();
