@@ -173,8 +173,8 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
     }
 }
 
-/// What one control tick shows in Rerun: the body and legs by forward kinematics, commanded
-/// and actual tips and the efforts of the manipulating legs.
+/// One control tick for Rerun, as the loop hands it over: every leg's joint angles and the
+/// manipulating legs' commanded and actual tips and efforts (the logging thread draws them).
 pub(crate) fn tick_viz(robot: &SimRobot, tick: &TickRecord) -> TickViz {
     let mut v = TickViz { time: tick.time, ..TickViz::default() };
     for (i, leg) in LegId::ALL.into_iter().enumerate() {
