@@ -87,10 +87,11 @@ impl Clusterer {
         self.fill_blocks(points, grid);
         let tol2 = tolerance * tolerance;
         let mut tail = 0;
-        // Cells to visit for one queued point: those its cube overlaps that still have unseen
+        // Cells to visit for one queued point: those of its block that still have unseen
         // points, found without branching before any is visited (a visit changes only its
-        // own cell, so this is the plain flood fill's sequence of visits). A test per cell
-        // of whether it was empty mispredicted about as often as not.
+        // own cell, so this is the plain flood fill's sequence of visits: a block cell the
+        // query cube misses holds no point within the tolerance). A test per cell of whether
+        // it was empty mispredicted about as often as not.
         let mut todo = [0u32; 27];
         for seed in 0..points.len() {
             if self.labels[seed] != UNSEEN {
@@ -115,12 +116,12 @@ impl Clusterer {
                     p,
                     tol2,
                 };
-                match grid.block(i, &p, tolerance) {
-                    Some((cells, mask)) => {
+                match grid.neighbours(i, &p, tolerance) {
+                    Some(cells) => {
                         let mut n = 0;
-                        for &[c, offset] in cells.iter().take(todo.len()) {
+                        for &c in cells.iter().take(todo.len()) {
                             todo[n] = c;
-                            n += usize::from((mask >> offset & 1 == 1) & (flood.unseen[c as usize] != 0));
+                            n += usize::from(flood.unseen[c as usize] != 0);
                         }
                         for &c in &todo[..n] {
                             flood.visit(c);

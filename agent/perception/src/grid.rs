@@ -28,10 +28,10 @@ pub struct GridIndex {
     point_cell: Vec<u32>,
     /// Per occupied cell: its (x, y, z), and the occupied cells of its 3 x 3 x 3 block
     /// (itself included) `neighbours[neighbour_start[c]..neighbour_start[c + 1]]`, in the
-    /// order z, y, x, each with its offset in the block `9 (dz + 1) + 3 (dy + 1) + dx + 1`.
+    /// order z, y, x.
     cell_xyz: Vec<[u32; 3]>,
     neighbour_start: Vec<u32>,
-    neighbours: Vec<[u32; 2]>,
+    neighbours: Vec<u32>,
     /// Build scratch: per point its row and x; points by x; per row a write cursor.
     point_row: Vec<u32>,
     point_x: Vec<u32>,
@@ -139,14 +139,13 @@ impl GridIndex {
                     };
                 }
             }
-            for (k, (_, e, cursor)) in rows.iter_mut().enumerate() {
+            for (_, e, cursor) in rows.iter_mut() {
                 while *cursor < *e && self.cell_x[*cursor] + 1 < x {
                     *cursor += 1;
                 }
                 let mut n = *cursor;
                 while n < *e && self.cell_x[n] <= x + 1 {
-                    let offset = 9 * (k as u32 / 3) + 3 * (k as u32 % 3) + (self.cell_x[n] + 1 - x);
-                    self.neighbours.push([n as u32, offset]);
+                    self.neighbours.push(n as u32);
                     n += 1;
                 }
             }
@@ -243,56 +242,33 @@ impl GridIndex {
         }
     }
 
-    /// The cells of [`GridIndex::for_each_cell_near`] around indexed point `i` at `q`, from
-    /// the precomputed block of `i`'s cell: its occupied cells and the mask of block offsets
-    /// the cube overlaps. `None` when the cube is not within the block (possible only for `r`
-    /// above the cell size, or by rounding); the caller then asks `for_each_cell_near`.
+    /// The occupied cells of indexed point `i`'s 3 x 3 x 3 block (its own included), in the
+    /// order z, y, x, when the cube of half-size `r` around the point at `q` stays within that
+    /// block: then they are every cell [`GridIndex::for_each_cell_near`] visits, in the same
+    /// order, and the few the cube misses (at r = cell size it overlaps all 27, so telling
+    /// which would cost more than visiting them). `None` when the cube leaves the block (r
+    /// above the cell size, or by rounding at r = cell size); the caller then asks
+    /// `for_each_cell_near`.
     #[inline]
-    pub fn block(&self, i: u32, q: &[f32; 3], r: f32) -> Option<(&[[u32; 2]], u32)> {
-        // Per axis, a 3-bit set of the allowed offsets -1, 0, 1 spread to the block's 27 bits.
-        const SPREAD: [[u32; 8]; 3] = {
-            let mut t = [[0u32; 8]; 3];
-            let mut axis = 0;
-            while axis < 3 {
-                let mut set = 0;
-                while set < 8 {
-                    let mut bit = 0;
-                    while bit < 27 {
-                        let d = [bit % 3, bit / 3 % 3, bit / 9];
-                        if set >> d[axis] & 1 == 1 {
-                            t[axis][set] |= 1 << bit;
-                        }
-                        bit += 1;
-                    }
-                    set += 1;
-                }
-                axis += 1;
-            }
-            t
-        };
+    pub fn neighbours(&self, i: u32, q: &[f32; 3], r: f32) -> Option<&[u32]> {
         if !(r >= 0.0) || !q.iter().all(|v| v.is_finite()) {
             return None;
         }
         let c = *self.point_cell.get(i as usize)? as usize;
         let at = self.cell_xyz[c];
-        let mut mask = u32::MAX;
         for a in 0..3 {
-            // The cube's cells are floor(l) ..= floor(h) as in `cube`, compared with the
-            // point's cell `at` in float (exact for these integers) instead of converting:
-            // floor(l) <= at - 1 iff l < at, floor(h) >= at + 1 iff h >= at + 1, and offset 0
-            // is always in (l <= (q - origin) / cell <= h). At the grid's edge the float test
-            // may admit offset -1 or +1 where clamping would not, but no cell lies there.
+            // The cube's cells are floor(l) ..= floor(h) as in `cube`; compared with the
+            // point's cell in float (exact for these integers): floor(l) >= at - 1 iff
+            // l >= at - 1, floor(h) <= at + 1 iff h < at + 2.
             let l = (q[a] - r - self.origin[a]) / self.cell;
             let h = (q[a] + r - self.origin[a]) / self.cell;
             let at = at[a] as f32;
-            if h < 0.0 || l >= self.dims[a] as f32 || l < at - 1.0 || h >= at + 2.0 {
+            if l < at - 1.0 || h >= at + 2.0 {
                 return None;
             }
-            let set = 0b010 | usize::from(l < at) | usize::from(h >= at + 1.0) << 2;
-            mask &= SPREAD[a][set];
         }
         let (s, e) = (self.neighbour_start[c] as usize, self.neighbour_start[c + 1] as usize);
-        Some((&self.neighbours[s..e], mask))
+        Some(&self.neighbours[s..e])
     }
 
     /// Calls `f(index)` for every point in the cells overlapping the cube of half-size `r`
@@ -407,30 +383,35 @@ mod tests {
     }
 
     #[test]
-    fn a_points_block_gives_the_same_cells_as_the_general_query() {
-        // Cells of 0.02 with radii up to and above it; with r above the cell size the cube may
-        // leave the block and `block` must say so.
+    fn a_points_block_holds_the_general_querys_cells_in_order() {
+        // Cells of 0.02 with radii up to and above it.
         let pts = cloud(3_000, 0.25);
         let mut g = GridIndex::new();
         g.build(&pts, 0.02);
-        let mut outside = 0;
-        for r in [0.004f32, 0.013, 0.02, 0.03] {
+        let (mut extra, mut outside) = (0, 0);
+        for r in [0.0f32, 0.004, 0.013, 0.02, 0.03] {
             for (i, p) in pts.iter().enumerate() {
                 let mut want = Vec::new();
                 g.for_each_cell_near(p, r, |c| want.push(c));
-                match g.block(i as u32, p, r) {
-                    Some((cells, mask)) => {
-                        let got: Vec<u32> = cells.iter().filter(|e| mask >> e[1] & 1 == 1).map(|e| e[0]).collect();
-                        assert_eq!(got, want, "point {i} r {r}");
-                    }
-                    None => {
-                        // At r = cell size only by rounding (q + r lands on the next boundary).
-                        assert!(r >= g.cell_size(), "point {i} r {r}: the cube of r < cell stays in the block");
-                        outside += 1;
-                    }
+                let Some(block) = g.neighbours(i as u32, p, r) else {
+                    // At r = cell size only by rounding (q + r lands on the next boundary).
+                    assert!(r >= g.cell_size(), "point {i} r {r}: the cube of r < cell stays in the block");
+                    outside += 1;
+                    continue;
+                };
+                let mut rest = block.iter();
+                for c in &want {
+                    assert!(rest.any(|b| b == c), "point {i} r {r}: cell {c} missing or out of order in {block:?}");
                 }
+                let at = g.cell_xyz[g.cell_of(i as u32) as usize];
+                for &c in block {
+                    let xyz = g.cell_xyz[c as usize];
+                    assert!((0..3).all(|a| xyz[a].abs_diff(at[a]) <= 1), "point {i}: {xyz:?} not next to {at:?}");
+                }
+                extra += block.len() - want.len();
             }
         }
+        assert!(extra > 0, "small radii miss some of the block's cells");
         assert!(outside > 0, "r above the cell size leaves the block");
     }
 }
