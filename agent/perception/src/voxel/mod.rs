@@ -252,8 +252,10 @@ impl VoxelGrid {
 const CHUNK: usize = 128;
 const REJECT: u32 = u32::MAX;
 
-/// The cell numbering set up by `begin`: cell `(ix, iy, iz)` is `(iz * ny + iy) * nx + ix`;
+/// The cell numbering set up by `begin`: cell `(ix, iy, iz)` is `(iz * nx + ix) * ny + iy`;
 /// for bricks, `brick * 64 + local`, with bricks and cells within a brick numbered the same way.
+/// y runs fastest because a depth image's rows run across the view: neighbouring pixels mostly
+/// differ in y, so their table entries share cache lines.
 struct Geometry {
     /// Corner of cell (0, 0, 0).
     origin: [f32; 3],
@@ -271,10 +273,10 @@ impl Geometry {
     fn number<T: SlotTable>(&self, ix: u32, iy: u32, iz: u32) -> u32 {
         if T::BRICKED {
             let (b, m) = (BRICK_BITS, (1 << BRICK_BITS) - 1);
-            let brick = ((iz >> b) * self.bricks[1] + (iy >> b)) * self.bricks[0] + (ix >> b);
-            (brick << (3 * b)) | ((iz & m) << (2 * b)) | ((iy & m) << b) | (ix & m)
+            let brick = ((iz >> b) * self.bricks[0] + (ix >> b)) * self.bricks[1] + (iy >> b);
+            (brick << (3 * b)) | ((iz & m) << (2 * b)) | ((ix & m) << b) | (iy & m)
         } else {
-            (iz * self.ny + iy) * self.nx + ix
+            (iz * self.nx + ix) * self.ny + iy
         }
     }
 }
