@@ -1,8 +1,9 @@
 //! Voxel-grid downsampling: one point per occupied cell, the centroid of its points, with cells
 //! aligned to multiples of the leaf as PCL's VoxelGrid aligns them (so counts compare).
 //!
-//! PCL sorts (cell, point) pairs; here a cell table over the crop box (dense, or bricks or a
-//! hash table when the box is wide; see `slots`) maps each cell to its accumulator in one pass,
+//! PCL sorts (cell, point) pairs; here a cell table over the crop box (dense; when the box is
+//! wide, dense over the part the points fill, or bricks or a hash table; see `slots`) maps each
+//! cell to its accumulator in one pass,
 //! fused with the transform and crop, so a frame costs one read of the points and no
 //! allocation once the buffers have grown. On x86-64 that pass runs as AVX2 code when the CPU
 //! has it.
@@ -13,16 +14,32 @@ const MAX_DENSE_CELLS: usize = 1 << 19;
 /// Up to this many cells (u32 cell numbers, one value kept as the reject marker) the hash table
 /// replaces the dense one.
 const MAX_HASHED_CELLS: u64 = u32::MAX as u64 - 1;
+/// Largest dense table over the part of a wide box that a frame fills (16 MB of u32 slots);
+/// the grabber frame's part, with its margin and ring, is ~1.8 M cells.
+const MAX_PART_CELLS: u64 = 1 << 22;
+/// The sample that finds that part: runs of `SAMPLE_RUN` consecutive points, one every
+/// `SAMPLE_STRIDE` (~2,500 of a 640 x 480 frame). Runs, because single points this far apart
+/// each cost a cache miss (~40 ns: with single points one in 127 the sample took 5 % of the
+/// frame); a stride of three 640-pixel rows and 37 pixels, so the runs walk across the columns.
+const SAMPLE_RUN: usize = 16;
+const SAMPLE_STRIDE: usize = 3 * 640 + 37;
+/// Cells added on each side of the sampled part, so that most points the sample missed at its
+/// edges still fall inside (the others take the slower path beyond it).
+const SAMPLE_MARGIN: i64 = 6;
+/// The part's corners are rounded outward to multiples of this many cells, so that similar
+/// frames get the same part and its ring need not be marked again.
+const PART_QUANTUM: i64 = 8;
 
 mod slots;
 
-use slots::{Bricked, Dense, Hashed, SlotTable, BRICK_BITS, EMPTY, MAX_BRICKS};
+use slots::{Bricked, Dense, Hashed, Part, SlotTable, BRICK_BITS, EMPTY, MAX_BRICKS, RING};
 
 /// Which slot table `begin` chose.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 enum Table {
     #[default]
     Dense,
+    Part,
     Bricked,
     Hashed,
 }
@@ -36,6 +53,8 @@ pub struct VoxelGrid {
     /// dense table of megabytes would miss the cache on every lookup. Bricks while their
     /// directory is small enough, else a hash table.
     bricks: Bricked,
+    /// Dense over the part of a wide box the points fill.
+    part: Part,
     hash: Hashed,
     table: Table,
     /// Per occupied cell: sum of x, y, z and the count.
@@ -184,17 +203,38 @@ impl VoxelGrid {
             return (0, points.len());
         }
         let leaf = 1.0 / f64::from(self.inv);
-        let geometry = Geometry {
+        let crop = Geometry {
             origin: [0, 1, 2].map(|a| (self.lo[a] as f64 * leaf) as f32),
             inv: self.inv,
             max: self.dims.map(|n| (n - 1) as f32),
             nx: nx as u32,
             ny: ny as u32,
             bricks: [nx, ny].map(|n| n.div_ceil(1 << BRICK_BITS) as u32),
+            in_crop: [0; 3],
+            crop: self.dims.map(|n| n as u32),
         };
+        let mut geometry = crop;
+        if self.table != Table::Dense {
+            if let Some((lo, max)) = sampled_part(&crop, points, r, t, lim, max_abs) {
+                self.part.shape(max);
+                // Cells counted from the ring box's corner, so the pass is the dense table's
+                // (same arithmetic, same constants) and the clamp to the box is the one the
+                // pass already does.
+                geometry = Geometry {
+                    origin: [0, 1, 2].map(|a| ((self.lo[a] + i64::from(lo[a])) as f64 * leaf) as f32),
+                    max: max.map(|m| m as f32),
+                    nx: max[0] + 1,
+                    ny: max[1] + 1,
+                    in_crop: lo,
+                    ..crop
+                };
+                self.table = Table::Part;
+            }
+        }
         let (sums, touched) = (&mut self.sums, &mut self.touched);
         let counts = match self.table {
             Table::Dense => crop_into(&mut self.dense, sums, touched, &geometry, points, r, t, lim, max_abs),
+            Table::Part => crop_into(&mut self.part, sums, touched, &geometry, points, r, t, lim, max_abs),
             Table::Bricked => crop_into(&mut self.bricks, sums, touched, &geometry, points, r, t, lim, max_abs),
             Table::Hashed => crop_into(&mut self.hash, sums, touched, &geometry, points, r, t, lim, max_abs),
         };
@@ -216,6 +256,7 @@ impl VoxelGrid {
         out.clear();
         match self.table {
             Table::Dense => self.dense.reset(&self.touched),
+            Table::Part => self.part.reset(&self.touched),
             Table::Bricked => self.bricks.reset(&self.touched),
             Table::Hashed => self.hash.reset(&self.touched),
         }
@@ -256,6 +297,7 @@ const REJECT: u32 = u32::MAX;
 /// for bricks, `brick * 64 + local`, with bricks and cells within a brick numbered the same way.
 /// y runs fastest because a depth image's rows run across the view: neighbouring pixels mostly
 /// differ in y, so their table entries share cache lines.
+#[derive(Clone, Copy)]
 struct Geometry {
     /// Corner of cell (0, 0, 0).
     origin: [f32; 3],
@@ -266,6 +308,11 @@ struct Geometry {
     ny: u32,
     /// Bricks along x and y.
     bricks: [u32; 2],
+    /// Where cell (0, 0, 0) is in the crop box's cells (not 0 for a [`Part`] table, whose
+    /// cells are counted from the corner of the ring box around its part), and the crop box's
+    /// cells per axis.
+    in_crop: [i32; 3],
+    crop: [u32; 3],
 }
 
 impl Geometry {
@@ -279,6 +326,54 @@ impl Geometry {
             (iz * self.nx + ix) * self.ny + iy
         }
     }
+
+    /// The cell of transformed point `q` in the crop box's own numbering (rows), on the same
+    /// basis as `number`'s (so two points of one cell get one number whichever table saw
+    /// them): for a point beyond a [`Part`] table's part.
+    fn crop_number(&self, q: [f32; 3]) -> u32 {
+        let mut cell = [0u32; 3];
+        for a in 0..3 {
+            let c = cell_of(q[a] - self.origin[a], self.inv) + i64::from(self.in_crop[a]);
+            cell[a] = c.clamp(0, i64::from(self.crop[a]) - 1) as u32;
+        }
+        (cell[2] * self.crop[0] + cell[0]) * self.crop[1] + cell[1]
+    }
+}
+
+/// The part of the crop box that the sampled points kept fall in, widened by `SAMPLE_MARGIN`
+/// cells each side and rounded out to `PART_QUANTUM`, with a ring of one cell around it (the
+/// ring box kept within one cell of the crop box): the ring box's lowest cell in crop box
+/// cells, and its highest relative to that, if its cells fit a dense table of
+/// `MAX_PART_CELLS`. This only picks the table: a point beyond the part still gets its own
+/// cell, through the slower hash table.
+fn sampled_part(g: &Geometry, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> Option<([i32; 3], [u32; 3])> {
+    let (mut lo, mut hi) = ([u32::MAX; 3], [0u32; 3]);
+    // Plain loops: an array `map` here stayed an out-of-line call per point.
+    for p in points.chunks(SAMPLE_STRIDE).flat_map(|c| &c[..c.len().min(SAMPLE_RUN)]) {
+        let zero = p[0] == 0.0 && p[1] == 0.0 && p[2] == 0.0;
+        let mut cell = [0u32; 3];
+        let mut inside = !zero;
+        for a in 0..3 {
+            let q = r[a][0] * p[0] + r[a][1] * p[1] + r[a][2] * p[2] + t[a];
+            inside &= q.abs() <= max_abs && q >= lim[a][0] && q <= lim[a][1];
+            cell[a] = to_cell((q - g.origin[a]) * g.inv, g.max[a]);
+        }
+        if inside {
+            for a in 0..3 {
+                lo[a] = lo[a].min(cell[a]);
+                hi[a] = hi[a].max(cell[a]);
+            }
+        }
+    }
+    if lo[0] > hi[0] {
+        return None;
+    }
+    let q = PART_QUANTUM;
+    let ring_lo = lo.map(|l| ((i64::from(l) - SAMPLE_MARGIN).div_euclid(q) * q - 1).max(-1));
+    let ring_hi = [0, 1, 2].map(|a| ((i64::from(hi[a]) + SAMPLE_MARGIN + q).div_euclid(q) * q).min(i64::from(g.crop[a])));
+    let ring_max = [0, 1, 2].map(|a| (ring_hi[a] - ring_lo[a]) as u32);
+    let cells = ring_max.iter().map(|&m| u64::from(m) + 1).product::<u64>();
+    (cells <= MAX_PART_CELLS).then(|| (ring_lo.map(|v| v as i32), ring_max))
 }
 
 /// The loop of [`VoxelGrid::crop_accumulate`] for one kind of slot table.
@@ -347,7 +442,7 @@ fn crop_into<T: SlotTable>(
         if !table.reserve(CHUNK) {
             return None;
         }
-        let (k, u) = add_chunk(table, sums, touched, used, &cells[..n], &xs, &ys, &zs);
+        let (k, u) = add_chunk(table, sums, touched, g, used, &cells[..n], &xs, &ys, &zs);
         kept += k;
         used = u;
     }
@@ -364,6 +459,7 @@ fn add_chunk<T: SlotTable>(
     table: &mut T,
     sums: &mut [[f32; 4]],
     touched: &mut [u32],
+    g: &Geometry,
     mut used: usize,
     cells: &[u32],
     xs: &[f32; CHUNK],
@@ -378,20 +474,45 @@ fn add_chunk<T: SlotTable>(
         }
         kept += 1;
         let slot = table.lookup(c);
-        if slot != EMPTY {
+        if slot < RING {
             let s = &mut sums[slot as usize];
             s[0] += xs[i];
             s[1] += ys[i];
             s[2] += zs[i];
             s[3] += 1.0;
-        } else {
+        } else if !T::RING || slot == EMPTY {
             table.insert(c, used as u32);
             sums[used] = [xs[i], ys[i], zs[i], 1.0];
             touched[used] = c;
             used += 1;
+        } else {
+            used = beyond_part(table, sums, touched, g, used, [xs[i], ys[i], zs[i]]);
         }
     }
     (kept, used)
+}
+
+/// Point `q` fell on the ring of a [`Part`] table: it is beyond the part, and its true cell is
+/// in the hash table (its slot found, or `used` given to it; returns the next free slot). The
+/// ring entry stays as it is. Out of line: rare, and kept out of the per-point loop's registers.
+#[cold]
+#[inline(never)]
+fn beyond_part<T: SlotTable>(table: &mut T, sums: &mut [[f32; 4]], touched: &mut [u32], g: &Geometry, used: usize, q: [f32; 3]) -> usize {
+    let whole = g.crop_number(q);
+    let slot = table.lookup_beyond(whole);
+    if slot != EMPTY {
+        let s = &mut sums[slot as usize];
+        s[0] += q[0];
+        s[1] += q[1];
+        s[2] += q[2];
+        s[3] += 1.0;
+        return used;
+    }
+    table.insert_beyond(whole, used as u32);
+    sums[used] = [q[0], q[1], q[2], 1.0];
+    // Nothing to reset in the part's table for it.
+    touched[used] = EMPTY;
+    used + 1
 }
 
 #[cfg(test)]
@@ -447,42 +568,117 @@ mod tests {
         }
     }
 
-    #[test]
-    fn wide_box_tables_give_the_same_centroids() {
+    /// 40,000 points in a 0.6 x 0.4 x 0.3 m block around `c`.
+    fn block(c: [f32; 3]) -> Vec<[f32; 3]> {
         let frac = |v: f64| (v - v.floor()) as f32;
-        let pts: Vec<[f32; 3]> = (0..40_000)
+        (0..40_000)
             .map(|i| {
                 let f = f64::from(i);
-                [frac(f * 0.618_034) * 0.6 - 0.3, frac(f * 0.414_214) * 0.4 - 0.2, frac(f * 0.732_051) * 0.3]
+                [c[0] + frac(f * 0.618_034) * 0.6 - 0.3, c[1] + frac(f * 0.414_214) * 0.4 - 0.2, c[2] + frac(f * 0.732_051) * 0.3]
             })
-            .collect();
+            .collect()
+    }
+
+    /// Whether two centroid sets are the same cells: equal but where f32 rounding of
+    /// (v - origin) / leaf differs between two origins within a few ulps of a cell boundary.
+    fn same_cells(a: &[[f32; 3]], b: &[[f32; 3]]) {
+        let key = |p: &[f32; 3]| p.map(|v| (v * 1e5).round() as i64);
+        let mut ka: Vec<_> = a.iter().map(key).collect();
+        let mut kb: Vec<_> = b.iter().map(key).collect();
+        ka.sort();
+        kb.sort();
+        let common = ka.iter().filter(|k| kb.binary_search(k).is_ok()).count();
+        assert!(ka.len().abs_diff(kb.len()) <= ka.len() / 200, "{} vs {} cells", ka.len(), kb.len());
+        assert!(common as f64 >= 0.99 * ka.len() as f64, "{common} of {} centroids shared", ka.len());
+    }
+
+    #[test]
+    fn wide_box_tables_give_the_same_centroids() {
+        let pts = block([0.0; 3]);
         let tight = bounds_of(&pts);
         let mut g = VoxelGrid::new();
         let mut a = Vec::new();
         g.downsample(&pts, &tight, 0.01, &mut a);
         assert_eq!(g.table, Table::Dense);
         assert!(a.len() > 5_000, "enough cells to open many bricks and grow the hash table: {}", a.len());
-        // Far wider bounds: more cells than the dense table takes; wider still, more bricks
-        // than their directory takes.
-        for (half, table) in [(2.0, Table::Bricked), (3.5, Table::Hashed)] {
+        // Far wider bounds: more cells than the dense table takes, so a dense table over the
+        // part the sample finds. With two points at the box's corners first in the input (so in
+        // the sample), the part is the whole box: bricks, or wider still, more bricks than
+        // their directory takes: the hash table.
+        for (half, corners, table) in [(2.0, false, Table::Part), (2.0, true, Table::Bricked), (3.5, true, Table::Hashed)] {
             let wide = Bounds { min: [-half; 3], max: [half; 3] };
+            let ends = [[-half + 0.001; 3], [half - 0.001; 3]];
+            let input: Vec<[f32; 3]> = if corners { ends.iter().chain(&pts).copied().collect() } else { pts.clone() };
             let mut b = Vec::new();
-            g.downsample(&pts, &wide, 0.01, &mut b);
-            assert_eq!(g.table, table);
-            let key = |p: &[f32; 3]| p.map(|v| (v * 1e5).round() as i64);
-            let mut ka: Vec<_> = a.iter().map(key).collect();
-            let mut kb: Vec<_> = b.iter().map(key).collect();
-            ka.sort();
-            kb.sort();
-            // The same cells, except where f32 rounding of (v - origin) / leaf differs between
-            // the two origins within a few ulps of a cell boundary.
-            let common = ka.iter().filter(|k| kb.binary_search(k).is_ok()).count();
-            assert!(ka.len().abs_diff(kb.len()) <= ka.len() / 200, "{} vs {} cells", ka.len(), kb.len());
-            assert!(common as f64 >= 0.99 * ka.len() as f64, "{common} of {} centroids shared", ka.len());
+            g.downsample(&input, &wide, 0.01, &mut b);
+            assert_eq!(g.table, table, "box of half-size {half}, corners {corners}");
+            if corners {
+                // A single point is its own centroid, and first seen comes first.
+                assert_eq!(b[..2], ends);
+                b.drain(..2);
+            }
+            same_cells(&a, &b);
             // And the table is clean for the next frame.
             let first = b.clone();
-            g.downsample(&pts, &wide, 0.01, &mut b);
+            g.downsample(&input, &wide, 0.01, &mut b);
+            if corners {
+                b.drain(..2);
+            }
             assert_eq!(b, first);
+        }
+    }
+
+    #[test]
+    fn points_beyond_the_sampled_part_keep_their_own_cells() {
+        // The sample takes runs of SAMPLE_RUN points every SAMPLE_STRIDE: these indices are in
+        // none, and their points lie far beyond the block, so beyond the part the sample finds.
+        let mut pts = block([0.0; 3]);
+        let far = [[1.5, 1.5, 1.5], [1.503, 1.504, 1.505], [-1.7, 0.0, 0.2], [0.0, 1.95, -1.0]];
+        for (k, p) in [20, 5_000, 9_999, 30_001].into_iter().zip(far) {
+            assert!(k % SAMPLE_STRIDE >= SAMPLE_RUN);
+            pts[k] = p;
+        }
+        let wide = Bounds { min: [-2.0; 3], max: [2.0; 3] };
+        let mut g = VoxelGrid::new();
+        let mut out = Vec::new();
+        g.downsample(&pts, &wide, 0.01, &mut out);
+        assert_eq!(g.table, Table::Part);
+        // The first two share a cell: one centroid, their mean; the others are their own.
+        let mean = [0, 1, 2].map(|a| (far[0][a] + far[1][a]) / 2.0);
+        for p in [mean, far[2], far[3]] {
+            assert_eq!(out.iter().filter(|q| q.iter().zip(&p).all(|(a, b)| (a - b).abs() < 1e-6)).count(), 1, "{p:?} once in the output");
+        }
+        // The rest are the block's cells, as the dense table over the block gives them.
+        let block_only: Vec<[f32; 3]> = pts.iter().filter(|p| p[0].abs() < 1.0 && p[1].abs() < 1.0 && p[2].abs() < 1.0).copied().collect();
+        let mut reference = Vec::new();
+        VoxelGrid::new().downsample(&block_only, &bounds_of(&block_only), 0.01, &mut reference);
+        let rest: Vec<[f32; 3]> = out.iter().filter(|p| p[0].abs() < 1.0 && p[1].abs() < 1.0 && p[2].abs() < 1.0).copied().collect();
+        same_cells(&reference, &rest);
+        assert_eq!(out.len(), rest.len() + 3);
+        // The next frame sees clean tables, the ring still marked.
+        let first = out.clone();
+        g.downsample(&pts, &wide, 0.01, &mut out);
+        assert_eq!(out, first);
+    }
+
+    #[test]
+    fn a_new_part_shape_clears_the_old_ring() {
+        // Frames whose parts differ in size (so in the table's shape), then the first again:
+        // the same output as a fresh grid gives for each.
+        let wide = Bounds { min: [-2.0; 3], max: [2.0; 3] };
+        let small = block([0.5, 0.0, 0.0]);
+        let large: Vec<[f32; 3]> = block([-0.5, 0.0, 0.0]).into_iter().chain(block([0.5, 0.6, 0.4])).collect();
+        let fresh = |pts: &[[f32; 3]]| {
+            let mut out = Vec::new();
+            VoxelGrid::new().downsample(pts, &wide, 0.01, &mut out);
+            out
+        };
+        let mut g = VoxelGrid::new();
+        let mut out = Vec::new();
+        for pts in [&small, &large, &small, &large] {
+            g.downsample(pts, &wide, 0.01, &mut out);
+            assert_eq!(g.table, Table::Part);
+            assert_eq!(out, fresh(pts));
         }
     }
 
@@ -511,7 +707,7 @@ mod tests {
 
     #[test]
     fn dispatched_and_baseline_first_pass_agree_bit_for_bit() {
-        // Valid, NaN, inf, (0, 0, 0) and far points, in a rotated frame, through both tables;
+        // Valid, NaN, inf, (0, 0, 0) and far points, in a rotated frame, through every table;
         // 1,000 points is not a multiple of the chunk, so the padded tail is exercised too.
         let frac = |v: f64| (v - v.floor()) as f32;
         let pts: Vec<[f32; 3]> = (0..1_000)
@@ -529,7 +725,25 @@ mod tests {
         let (c, s) = (0.8f32, 0.6f32);
         let r = [[0.0, -s, c], [-1.0, 0.0, 0.0], [0.0, -c, -s]];
         let t = [0.1, 0.0, 0.3];
-        for (lim, table) in [([[0.2, 0.9], [-0.4, 0.4], [-0.3, 0.1]], Table::Dense), ([[0.0, 1.5], [-2.0, 2.0], [-2.0, 2.0]], Table::Bricked), ([[-3.5, 3.5], [-3.5, 3.5], [-3.5, 3.5]], Table::Hashed)] {
+        // The point that lands at q (r is a rotation).
+        let at = |q: [f32; 3]| [0, 1, 2].map(|k| (0..3).map(|a| r[a][k] * (q[a] - t[a])).sum::<f32>());
+        let wide = [[0.0, 1.5], [-2.0, 2.0], [-2.0, 2.0]];
+        let wider = [[-3.5, 3.5]; 3];
+        // The first points are the sample that finds the part a wide box's dense table covers:
+        // as they are, a part around a few of them, which most points lie beyond; with two
+        // points at the box's corners in front, the whole box, too large for that table.
+        let corners = |lim: [[f32; 2]; 3]| -> Vec<[f32; 3]> {
+            let near = lim.map(|l| l[0] + 0.01);
+            let far = lim.map(|l| l[1] - 0.01);
+            [at(near), at(far)].into_iter().chain(pts.iter().copied()).collect()
+        };
+        let cases = [
+            ([[0.2, 0.9], [-0.4, 0.4], [-0.3, 0.1]], pts.clone(), Table::Dense),
+            (wide, pts.clone(), Table::Part),
+            (wide, corners(wide), Table::Bricked),
+            (wider, corners(wider), Table::Hashed),
+        ];
+        for (lim, pts, table) in cases {
             let bounds = Bounds { min: lim.map(|l| l[0]), max: lim.map(|l| l[1]) };
             let run = |dispatch: bool| {
                 let mut g = VoxelGrid::new();

@@ -1,10 +1,14 @@
 //! Cell number -> accumulator slot for the voxel grid: a dense table when the crop box has few
-//! enough cells, bricks when it is wide and mostly empty, open addressing when it is wider
-//! still. Slots are numbered in the order cells are first seen, so the centroids come out in
-//! that order whichever table is used.
+//! enough cells; when it is wide and mostly empty, a dense table over the part of it the
+//! frame's points fill, else bricks, else open addressing. Slots are numbered in the order
+//! cells are first seen, so the centroids come out in that order whichever table is used.
 
 /// A cell with no slot yet.
 pub(super) const EMPTY: u32 = u32::MAX;
+/// A [`Part`] table's entry for the ring of cells around its part: points beyond the part are
+/// clamped onto it. Above every slot, like [`EMPTY`], so the per-point loop's one test
+/// `slot < RING` sends both to the new-cell path.
+pub(super) const RING: u32 = u32::MAX - 1;
 
 /// Where a cell's accumulator is. Generic, so the first pass's per-point loop is compiled once
 /// per table kind with no per-point "which table" test.
@@ -15,13 +19,16 @@ pub(super) const EMPTY: u32 = u32::MAX;
 pub(super) trait SlotTable {
     /// Cells are numbered brick by brick ([`Bricked`]) rather than row by row.
     const BRICKED: bool;
+    /// Entries may hold [`RING`] (a [`Part`] table).
+    const RING: bool = false;
 
     /// Makes room for `extra` more cells, so `insert` never reallocates: with no call in the
     /// per-point loop the compiler keeps the table's pointer and size in registers. False
     /// when that would take the table over its memory cap.
     fn reserve(&mut self, extra: usize) -> bool;
 
-    /// The slot of cell `c`, or [`EMPTY`] for a cell not seen since the last reset.
+    /// The slot of cell `c`, or [`EMPTY`] for a cell not seen since the last reset (or, in a
+    /// [`Part`] table, [`RING`]).
     fn lookup(&self, c: u32) -> u32;
 
     /// Gives cell `c`, for which `lookup` returned [`EMPTY`], the slot `slot`. At most `extra`
@@ -30,6 +37,14 @@ pub(super) trait SlotTable {
 
     /// Forgets every cell; `cells` are those seen since the last reset, by slot.
     fn reset(&mut self, cells: &[u32]);
+
+    /// `lookup` and `insert` for a cell beyond a [`Part`] table's part, numbered over the whole
+    /// crop box; other tables have no such cells.
+    fn lookup_beyond(&self, _c: u32) -> u32 {
+        EMPTY
+    }
+
+    fn insert_beyond(&mut self, _c: u32, _slot: u32) {}
 }
 
 #[derive(Debug, Default)]
@@ -68,6 +83,94 @@ impl SlotTable for Dense {
         for &c in cells {
             self.slots[c as usize] = EMPTY;
         }
+    }
+}
+
+/// For a crop box too wide for a dense table: a dense table over the part of it that a frame's
+/// points fill (estimated from a sample, see `sampled_part`) and a ring of one cell around it,
+/// whose entries hold [`RING`]. A lookup is one load, where bricks take two. A point beyond the
+/// part is clamped onto the ring and finds its true cell, numbered over the whole box, in the
+/// hash table `beyond`.
+#[derive(Debug, Default)]
+pub(super) struct Part {
+    slots: Vec<u32>,
+    /// The ring marked in `slots`: its highest cell per axis relative to its lowest (the
+    /// table's shape), if any.
+    marked: Option<[u32; 3]>,
+    beyond: Hashed,
+}
+
+impl Part {
+    /// Shapes the table for a ring box of `max + 1` cells per axis, marking its ring. Keeps the
+    /// marks when the shape is the previous frame's (a slowly moving view keeps its part).
+    pub(super) fn shape(&mut self, max: [u32; 3]) {
+        self.beyond.ensure();
+        if self.marked == Some(max) {
+            return;
+        }
+        if let Some(old) = self.marked.take() {
+            mark_ring(&mut self.slots, old, EMPTY);
+        }
+        let cells = max.iter().map(|&m| m as usize + 1).product();
+        if self.slots.len() < cells {
+            self.slots.resize(cells, EMPTY);
+        }
+        mark_ring(&mut self.slots, max, RING);
+        self.marked = Some(max);
+    }
+}
+
+/// Sets the entries of the outer layer of a box of `max + 1` cells per axis, numbered
+/// `(z * nx + x) * ny + y`.
+fn mark_ring(slots: &mut [u32], max: [u32; 3], value: u32) {
+    let [nx, ny, nz] = max.map(|m| m as usize + 1);
+    for z in 0..nz {
+        for x in 0..nx {
+            let row = &mut slots[(z * nx + x) * ny..(z * nx + x + 1) * ny];
+            if z == 0 || z == nz - 1 || x == 0 || x == nx - 1 {
+                row.fill(value);
+            } else {
+                row[0] = value;
+                row[ny - 1] = value;
+            }
+        }
+    }
+}
+
+impl SlotTable for Part {
+    const BRICKED: bool = false;
+    const RING: bool = true;
+
+    fn reserve(&mut self, extra: usize) -> bool {
+        self.beyond.reserve(extra)
+    }
+
+    #[inline(always)]
+    fn lookup(&self, c: u32) -> u32 {
+        self.slots[c as usize]
+    }
+
+    #[inline(always)]
+    fn insert(&mut self, c: u32, slot: u32) {
+        self.slots[c as usize] = slot;
+    }
+
+    fn lookup_beyond(&self, c: u32) -> u32 {
+        self.beyond.lookup(c)
+    }
+
+    fn insert_beyond(&mut self, c: u32, slot: u32) {
+        self.beyond.insert(c, slot);
+    }
+
+    /// `cells` hold [`EMPTY`] for a cell beyond the part: its ring entry stays marked.
+    fn reset(&mut self, cells: &[u32]) {
+        for &c in cells {
+            if c != EMPTY {
+                self.slots[c as usize] = EMPTY;
+            }
+        }
+        self.beyond.reset(cells);
     }
 }
 
