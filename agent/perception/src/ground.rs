@@ -142,39 +142,61 @@ impl GroundFitter {
                 _ => break,
             }
         }
-        let c = count_inliers(points, &n, d, thr, None);
-        if c < cfg.min_inliers as usize || !spans(points, &n, d, thr, cfg.min_extent) {
+        let (c, spans) = count_and_spans(points, &n, d, thr, cfg.min_extent);
+        if c < cfg.min_inliers as usize || !spans {
             return None;
         }
         Some(PlaneFit { plane: Plane { normal: [n.x, n.y, n.z], offset: d }, inliers: c, iterations })
     }
 
     /// Least-squares plane through the points within `thr` of (n, d): the eigenvector of the
-    /// smallest eigenvalue of their covariance. The inlier test runs once; the sums add the
-    /// inliers in point order, as summing over the points twice did.
+    /// smallest eigenvalue of their covariance. The first pass tests a chunk of points at a
+    /// time in a vectorised loop, then a short serial loop appends the chunk's inliers and adds
+    /// them to the sum, without branching (whether a point is an inlier is data-dependent: a
+    /// branch on it mispredicted, and so did `Vec::push`'s; a `select` in the serial loop, the
+    /// compiler turned back into that branch, so the masks come from memory). The sums are
+    /// those of adding the inliers in point order: a point that is not an inlier adds +0.0,
+    /// which leaves any sum but -0.0 unchanged, and a sum that starts at +0.0 is never -0.0
+    /// (round to nearest gives -0.0 only for -0.0 + -0.0). A second pass over the inliers
+    /// accumulates the covariance, as before.
     #[inline(always)]
     fn refit(&mut self, points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> Option<(Vector3<f64>, f64)> {
         let point = |i: usize| {
             let p = points[i];
             Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
         };
-        self.inliers.clear();
-        for i in 0..points.len() {
-            if (n.dot(&point(i)) + d).abs() <= thr {
-                self.inliers.push(i as u32);
+        // A slot per point, so the unconditional store below always has one (k <= i); the
+        // buffer only grows (no clearing: every slot read is written first).
+        if self.inliers.len() < points.len() {
+            self.inliers.resize(points.len(), 0);
+        }
+        let mut k = 0usize;
+        let mut sum = [0.0f64; 3];
+        let mut keep = [0u64; CHUNK];
+        for (c, chunk) in points.chunks(CHUNK).enumerate() {
+            let q = columns(chunk);
+            for (l, m) in keep.iter_mut().enumerate() {
+                // As `n.dot(&q) + d`: nalgebra's dot of three is (a + b) + c.
+                let hit = (n.x * q[0][l] + n.y * q[1][l] + n.z * q[2][l] + d).abs() <= thr;
+                *m = 0u64.wrapping_sub(u64::from(hit));
+            }
+            for l in 0..chunk.len() {
+                if let Some(slot) = self.inliers.get_mut(k) {
+                    *slot = (c * CHUNK + l) as u32;
+                }
+                k += (keep[l] & 1) as usize;
+                for a in 0..3 {
+                    sum[a] += f64::from_bits(q[a][l].to_bits() & keep[l]);
+                }
             }
         }
-        if self.inliers.len() < 3 {
+        if k < 3 {
             return None;
         }
-        let mut sum = Vector3::zeros();
-        for &i in &self.inliers {
-            sum += point(i as usize);
-        }
-        let mean = sum / self.inliers.len() as f64;
+        let mean = Vector3::from(sum) / k as f64;
         // The six distinct entries of the sum of r r^T (a product is the same either way round).
         let mut c = [0.0f64; 6];
-        for &i in &self.inliers {
+        for &i in &self.inliers[..k] {
             let r = point(i as usize) - mean;
             c[0] += r.x * r.x;
             c[1] += r.x * r.y;
@@ -197,7 +219,22 @@ impl GroundFitter {
         }
         Some((m, -m.dot(&mean)))
     }
+}
 
+/// Points per chunk of the ground fit's vectorised loops.
+const CHUNK: usize = 64;
+
+/// A chunk of up to [`CHUNK`] points as f64 columns x, y, z (structure of arrays, so the
+/// per-point arithmetic vectorises), padded with zeros.
+#[inline(always)]
+fn columns(chunk: &[[f32; 3]]) -> [[f64; CHUNK]; 3] {
+    let mut q = [[0.0f64; CHUNK]; 3];
+    for (l, p) in chunk.iter().enumerate().take(CHUNK) {
+        for a in 0..3 {
+            q[a][l] = f64::from(p[a]);
+        }
+    }
+    q
 }
 
 /// Points within `thr` of the plane (n, d), in f32 as the ground mask decides. With `to_beat`,
@@ -224,28 +261,48 @@ fn count_inliers(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64, to_bea
     count
 }
 
-/// True when the inliers extend at least `min_extent` along both in-plane axes: a thin
-/// horizontal slice through a wall gathers many inliers but is no floor.
+/// The final plane's inlier count (the f32 test of [`count_inliers`], which the ground mask
+/// also uses) and whether its inliers by the f64 test of the refit extend at least
+/// `min_extent` along both in-plane axes (a thin horizontal slice through a wall gathers many
+/// inliers but is no floor), in one pass over chunks of points. Only the extremes matter,
+/// whatever order they are taken in, so each lane of a chunk keeps its own and the loop
+/// vectorises; a point that is not an inlier offers +-inf.
 #[inline(always)]
-fn spans(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64, min_extent: f64) -> bool {
+fn count_and_spans(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64, min_extent: f64) -> (usize, bool) {
     let mut u = Vector3::x() - n * n.x;
     if u.norm() < 1e-6 {
         u = Vector3::y() - n * n.y;
     }
     let u = u.normalize();
     let v = n.cross(&u);
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in points {
-        let q = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        if (n.dot(&q) + d).abs() <= thr {
-            let a = [u.dot(&q), v.dot(&q)];
+    let (nx, ny, nz, d32, t32) = (n.x as f32, n.y as f32, n.z as f32, d as f32, thr as f32);
+    let (mut lo, mut hi) = ([[f64::INFINITY; CHUNK]; 2], [[f64::NEG_INFINITY; CHUNK]; 2]);
+    let mut count = [0u32; CHUNK];
+    for chunk in points.chunks(CHUNK) {
+        let q = columns(chunk);
+        let len = chunk.len();
+        for l in 0..CHUNK {
+            let (x, y, z) = (q[0][l], q[1][l], q[2][l]);
+            // The f32 values are the points' own (f32 -> f64 -> f32 is exact).
+            let near = (nx * x as f32 + ny * y as f32 + nz * z as f32 + d32).abs() <= t32;
+            count[l] += u32::from(near && l < len);
+            let hit = (n.x * x + n.y * y + n.z * z + d).abs() <= thr && l < len;
+            let a = [u.x * x + u.y * y + u.z * z, v.x * x + v.y * y + v.z * z];
             for k in 0..2 {
-                lo[k] = lo[k].min(a[k]);
-                hi[k] = hi[k].max(a[k]);
+                // Finite values: `if`s rather than `min`/`max`, which also handle NaN.
+                let (l_in, h_in) = if hit { (a[k], a[k]) } else { (f64::INFINITY, f64::NEG_INFINITY) };
+                lo[k][l] = if l_in < lo[k][l] { l_in } else { lo[k][l] };
+                hi[k][l] = if h_in > hi[k][l] { h_in } else { hi[k][l] };
             }
         }
     }
-    (0..2).all(|k| hi[k] - lo[k] >= min_extent)
+    let count = count.iter().map(|&c| c as usize).sum();
+    let spans = (0..2).all(|k| {
+        let lo = lo[k].iter().fold(f64::INFINITY, |m, &x| m.min(x));
+        let hi = hi[k].iter().fold(f64::NEG_INFINITY, |m, &x| m.max(x));
+        hi - lo >= min_extent
+    });
+    (count, spans)
 }
 
 /// [`GroundFitter::fit`] with fresh buffers.
@@ -333,6 +390,93 @@ mod tests {
         assert_eq!(a.plane.offset.to_bits(), b.plane.offset.to_bits());
         assert_eq!((a.inliers, a.iterations), (b.inliers, b.iterations));
         assert!((a.plane.tilt_deg() - 7.0).abs() < 0.5, "{:?}", a.plane);
+    }
+
+    /// The refit and the extent check as they were before the chunked passes: inliers pushed
+    /// one by one, then summed, then the covariance; the extent with `min`/`max` over them.
+    fn plain_refit(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> Option<(Vector3<f64>, f64)> {
+        let point = |p: &[f32; 3]| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        let inl: Vec<Vector3<f64>> = points.iter().map(point).filter(|q| (n.dot(q) + d).abs() <= thr).collect();
+        if inl.len() < 3 {
+            return None;
+        }
+        let mut sum = Vector3::zeros();
+        inl.iter().for_each(|q| sum += q);
+        let mean = sum / inl.len() as f64;
+        let mut c = [0.0f64; 6];
+        for q in &inl {
+            let r = q - mean;
+            c[0] += r.x * r.x;
+            c[1] += r.x * r.y;
+            c[2] += r.x * r.z;
+            c[3] += r.y * r.y;
+            c[4] += r.y * r.z;
+            c[5] += r.z * r.z;
+        }
+        let eig = SymmetricEigen::new(Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]));
+        let mut m: Vector3<f64> = eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+        m /= m.norm();
+        if m.z < 0.0 {
+            m = -m;
+        }
+        Some((m, -m.dot(&mean)))
+    }
+
+    fn plain_extent(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> [f64; 2] {
+        let mut u = Vector3::x() - n * n.x;
+        if u.norm() < 1e-6 {
+            u = Vector3::y() - n * n.y;
+        }
+        let u = u.normalize();
+        let v = n.cross(&u);
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in points {
+            let q = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            if (n.dot(&q) + d).abs() <= thr {
+                let a = [u.dot(&q), v.dot(&q)];
+                for k in 0..2 {
+                    lo[k] = lo[k].min(a[k]);
+                    hi[k] = hi[k].max(a[k]);
+                }
+            }
+        }
+        [hi[0] - lo[0], hi[1] - lo[1]]
+    }
+
+    #[test]
+    fn chunked_refit_and_extent_give_the_plain_loops_bits() {
+        // A noisy tilted floor (negative coordinates included) with clutter, a point count
+        // that is no multiple of the chunk, and planes a little off so some points drop out.
+        let frac = |v: f64| v - v.floor();
+        let mut pts = grid_plane(7.0, -0.02);
+        for (i, p) in pts.iter_mut().enumerate() {
+            p[2] += (frac(i as f64 * 0.618_034) * 0.01 - 0.005) as f32;
+            p[0] -= 0.1;
+        }
+        pts.extend((0..413).map(|i| {
+            let f = f64::from(i);
+            [(frac(f * 0.414_214) * 0.4) as f32, (frac(f * 0.732_051) * 0.4 - 0.2) as f32, (0.05 + frac(f * 0.236_068) * 0.2) as f32]
+        }));
+        let tilt = 7f64.to_radians();
+        let thr = 0.015;
+        for (dn, dd) in [(0.0, 0.0), (0.02, 0.003), (-0.03, -0.004)] {
+            let n = Vector3::new(-(tilt + dn).sin(), 0.0, (tilt + dn).cos());
+            let d = 0.02 * tilt.cos() + dd;
+            for len in [pts.len(), 2, 3, 65, 130] {
+                let pts = &pts[..len];
+                let got = GroundFitter::new().refit(pts, &n, d, thr);
+                let want = plain_refit(pts, &n, d, thr);
+                let bits = |r: Option<(Vector3<f64>, f64)>| r.map(|(m, e)| (m.map(f64::to_bits), e.to_bits()));
+                assert_eq!(bits(got), bits(want), "len {len} dn {dn}");
+                let extent = plain_extent(pts, &n, d, thr);
+                for min_extent in [0.0, 0.1, extent[0].min(extent[1]), extent[0].min(extent[1]) + 1e-9, 10.0] {
+                    let want_spans = extent.iter().all(|&e| e >= min_extent);
+                    let (count, spans) = count_and_spans(pts, &n, d, thr, min_extent);
+                    assert_eq!(spans, want_spans, "len {len} min_extent {min_extent}");
+                    assert_eq!(count, count_inliers(pts, &n, d, thr, None));
+                }
+            }
+        }
     }
 
     #[test]
