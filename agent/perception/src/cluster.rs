@@ -21,6 +21,12 @@ pub struct Clusterer {
     pending: Vec<Pending>,
     block: Vec<u32>,
     unseen: Vec<u32>,
+    /// Per occupied cell, the cells of its grid block that may still hold unseen points:
+    /// `near[near_start[c]..near_start[c] + near_len[c]]`, in the block's order. A cell found
+    /// empty is dropped from the list for good (no point becomes unseen again).
+    near: Vec<u32>,
+    near_start: Vec<u32>,
+    near_len: Vec<u32>,
 }
 
 /// A point waiting to be labelled, with its coordinates, so the flood's distance tests read
@@ -91,8 +97,8 @@ impl Clusterer {
         // points, found without branching before any is visited (a visit changes only its
         // own cell, so this is the plain flood fill's sequence of visits: a block cell the
         // query cube misses holds no point within the tolerance). A test per cell of whether
-        // it was empty mispredicted about as often as not.
-        let mut todo = [0u32; 27];
+        // it was empty mispredicted about as often as not. The filter compacts the cell's
+        // list in place, so the next point of the cell skips the cells found empty.
         for seed in 0..points.len() {
             if self.labels[seed] != UNSEEN {
                 continue;
@@ -117,13 +123,19 @@ impl Clusterer {
                     tol2,
                 };
                 match grid.neighbours(i, &p, tolerance) {
-                    Some(cells) => {
+                    Some(_) => {
+                        let own = grid.cell_of(i) as usize;
+                        let (s, len) = (self.near_start[own] as usize, self.near_len[own] as usize);
+                        let cells = &mut self.near[s..s + len];
                         let mut n = 0;
-                        for &c in cells.iter().take(todo.len()) {
-                            todo[n] = c;
+                        for k in 0..cells.len() {
+                            let c = cells[k];
+                            // In-place stable compaction: `n` never passes `k`.
+                            cells[n] = c;
                             n += usize::from(flood.unseen[c as usize] != 0);
                         }
-                        for &c in &todo[..n] {
+                        self.near_len[own] = n as u32;
+                        for &c in &cells[..n] {
                             flood.visit(c);
                         }
                     }
@@ -152,8 +164,15 @@ impl Clusterer {
         self.pending.clear();
         self.block.clear();
         self.unseen.clear();
+        self.near.clear();
+        self.near_start.clear();
+        self.near_len.clear();
         let order = grid.order();
         for c in 0..grid.cells() as u32 {
+            let block = grid.block(c);
+            self.near_start.push(self.near.len() as u32);
+            self.near_len.push(block.len() as u32);
+            self.near.extend_from_slice(block);
             let (s, e) = (grid.cell_offset(c) as usize, grid.cell_offset(c + 1) as usize);
             self.block.push(self.pending.len() as u32);
             self.unseen.push((e - s) as u32);

@@ -271,6 +271,14 @@ impl GridIndex {
         Some(&self.neighbours[s..e])
     }
 
+    /// The occupied cells of occupied cell `c`'s 3 x 3 x 3 block (its own included), in the
+    /// order z, y, x: what [`GridIndex::neighbours`] gives for the cell's points.
+    #[inline]
+    pub fn block(&self, c: u32) -> &[u32] {
+        let c = c as usize;
+        &self.neighbours[self.neighbour_start[c] as usize..self.neighbour_start[c + 1] as usize]
+    }
+
     /// Calls `f(index)` for every point in the cells overlapping the cube of half-size `r`
     /// around `q` (a superset of the ball; callers check the distance), cell by cell in the
     /// order z, y, x, and by index within a cell.
