@@ -27,6 +27,8 @@ pub struct Clusterer {
     near: Vec<u32>,
     near_start: Vec<u32>,
     near_len: Vec<u32>,
+    /// Per occupied cell, the bounding box of its points (min, max).
+    bounds: Vec<[[f32; 3]; 2]>,
 }
 
 /// A point waiting to be labelled, with its coordinates, so the flood's distance tests read
@@ -99,6 +101,13 @@ impl Clusterer {
         // query cube misses holds no point within the tolerance). A test per cell of whether
         // it was empty mispredicted about as often as not. The filter compacts the cell's
         // list in place, so the next point of the cell skips the cells found empty.
+        //
+        // It also skips a cell whose points' bounding box is beyond the tolerance: its point
+        // nearest to p is no nearer than the box's, in float too (rounding is monotonic, so
+        // each |p_a - q_a| is at least the box's on that axis, and so are the squares and the
+        // sums, added in `dist2`'s order), so none of its points would join and the visit
+        // would change nothing.
+        let mut todo = [0u32; 27];
         for seed in 0..points.len() {
             if self.labels[seed] != UNSEEN {
                 continue;
@@ -127,15 +136,22 @@ impl Clusterer {
                         let own = grid.cell_of(i) as usize;
                         let (s, len) = (self.near_start[own] as usize, self.near_len[own] as usize);
                         let cells = &mut self.near[s..s + len];
-                        let mut n = 0;
-                        for k in 0..cells.len() {
+                        let (mut n, mut m) = (0, 0);
+                        for k in 0..cells.len().min(todo.len()) {
                             let c = cells[k];
                             // In-place stable compaction: `n` never passes `k`.
                             cells[n] = c;
-                            n += usize::from(flood.unseen[c as usize] != 0);
+                            let live = flood.unseen[c as usize] != 0;
+                            n += usize::from(live);
+                            let [lo, hi] = self.bounds[c as usize];
+                            // The box's point nearest to p (`min`/`max`, not `clamp`, which
+                            // panics on the inverted box of a cell without finite points).
+                            let b = [0, 1, 2].map(|a| p[a].max(lo[a]).min(hi[a]));
+                            todo[m] = c;
+                            m += usize::from(live & (dist2(&b, &p) <= tol2));
                         }
                         self.near_len[own] = n as u32;
-                        for &c in &cells[..n] {
+                        for &c in &todo[..m] {
                             flood.visit(c);
                         }
                     }
@@ -167,6 +183,7 @@ impl Clusterer {
         self.near.clear();
         self.near_start.clear();
         self.near_len.clear();
+        self.bounds.clear();
         let order = grid.order();
         for c in 0..grid.cells() as u32 {
             let block = grid.block(c);
@@ -177,6 +194,15 @@ impl Clusterer {
             self.block.push(self.pending.len() as u32);
             self.unseen.push((e - s) as u32);
             self.pending.extend(order[s..e].iter().map(|&i| Pending { p: points[i as usize], index: i }));
+            let mut b = [[f32::INFINITY; 3], [f32::NEG_INFINITY; 3]];
+            for &i in &order[s..e] {
+                let p = points[i as usize];
+                for a in 0..3 {
+                    b[0][a] = b[0][a].min(p[a]);
+                    b[1][a] = b[1][a].max(p[a]);
+                }
+            }
+            self.bounds.push(b);
         }
     }
 
