@@ -142,8 +142,8 @@ impl GroundFitter {
                 _ => break,
             }
         }
-        let (c, spans) = count_and_spans(points, &n, d, thr, cfg.min_extent);
-        if c < cfg.min_inliers as usize || !spans {
+        let c = count_inliers(points, &n, d, thr, None);
+        if c < cfg.min_inliers as usize || !spans(points, &n, d, thr, cfg.min_extent) {
             return None;
         }
         Some(PlaneFit { plane: Plane { normal: [n.x, n.y, n.z], offset: d }, inliers: c, iterations })
@@ -261,48 +261,28 @@ fn count_inliers(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64, to_bea
     count
 }
 
-/// The final plane's inlier count (the f32 test of [`count_inliers`], which the ground mask
-/// also uses) and whether its inliers by the f64 test of the refit extend at least
-/// `min_extent` along both in-plane axes (a thin horizontal slice through a wall gathers many
-/// inliers but is no floor), in one pass over chunks of points. Only the extremes matter,
-/// whatever order they are taken in, so each lane of a chunk keeps its own and the loop
-/// vectorises; a point that is not an inlier offers +-inf.
+/// True when the inliers extend at least `min_extent` along both in-plane axes: a thin
+/// horizontal slice through a wall gathers many inliers but is no floor.
 #[inline(always)]
-fn count_and_spans(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64, min_extent: f64) -> (usize, bool) {
+fn spans(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64, min_extent: f64) -> bool {
     let mut u = Vector3::x() - n * n.x;
     if u.norm() < 1e-6 {
         u = Vector3::y() - n * n.y;
     }
     let u = u.normalize();
     let v = n.cross(&u);
-    let (nx, ny, nz, d32, t32) = (n.x as f32, n.y as f32, n.z as f32, d as f32, thr as f32);
-    let (mut lo, mut hi) = ([[f64::INFINITY; CHUNK]; 2], [[f64::NEG_INFINITY; CHUNK]; 2]);
-    let mut count = [0u32; CHUNK];
-    for chunk in points.chunks(CHUNK) {
-        let q = columns(chunk);
-        let len = chunk.len();
-        for l in 0..CHUNK {
-            let (x, y, z) = (q[0][l], q[1][l], q[2][l]);
-            // The f32 values are the points' own (f32 -> f64 -> f32 is exact).
-            let near = (nx * x as f32 + ny * y as f32 + nz * z as f32 + d32).abs() <= t32;
-            count[l] += u32::from(near && l < len);
-            let hit = (n.x * x + n.y * y + n.z * z + d).abs() <= thr && l < len;
-            let a = [u.x * x + u.y * y + u.z * z, v.x * x + v.y * y + v.z * z];
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in points {
+        let q = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        if (n.dot(&q) + d).abs() <= thr {
+            let a = [u.dot(&q), v.dot(&q)];
             for k in 0..2 {
-                // Finite values: `if`s rather than `min`/`max`, which also handle NaN.
-                let (l_in, h_in) = if hit { (a[k], a[k]) } else { (f64::INFINITY, f64::NEG_INFINITY) };
-                lo[k][l] = if l_in < lo[k][l] { l_in } else { lo[k][l] };
-                hi[k][l] = if h_in > hi[k][l] { h_in } else { hi[k][l] };
+                lo[k] = lo[k].min(a[k]);
+                hi[k] = hi[k].max(a[k]);
             }
         }
     }
-    let count = count.iter().map(|&c| c as usize).sum();
-    let spans = (0..2).all(|k| {
-        let lo = lo[k].iter().fold(f64::INFINITY, |m, &x| m.min(x));
-        let hi = hi[k].iter().fold(f64::NEG_INFINITY, |m, &x| m.max(x));
-        hi - lo >= min_extent
-    });
-    (count, spans)
+    (0..2).all(|k| hi[k] - lo[k] >= min_extent)
 }
 
 /// [`GroundFitter::fit`] with fresh buffers.
@@ -392,8 +372,8 @@ mod tests {
         assert!((a.plane.tilt_deg() - 7.0).abs() < 0.5, "{:?}", a.plane);
     }
 
-    /// The refit and the extent check as they were before the chunked passes: inliers pushed
-    /// one by one, then summed, then the covariance; the extent with `min`/`max` over them.
+    /// The refit as it was before the chunked pass: inliers pushed one by one, then summed,
+    /// then the covariance.
     fn plain_refit(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> Option<(Vector3<f64>, f64)> {
         let point = |p: &[f32; 3]| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
         let inl: Vec<Vector3<f64>> = points.iter().map(point).filter(|q| (n.dot(q) + d).abs() <= thr).collect();
@@ -422,29 +402,8 @@ mod tests {
         Some((m, -m.dot(&mean)))
     }
 
-    fn plain_extent(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> [f64; 2] {
-        let mut u = Vector3::x() - n * n.x;
-        if u.norm() < 1e-6 {
-            u = Vector3::y() - n * n.y;
-        }
-        let u = u.normalize();
-        let v = n.cross(&u);
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for p in points {
-            let q = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            if (n.dot(&q) + d).abs() <= thr {
-                let a = [u.dot(&q), v.dot(&q)];
-                for k in 0..2 {
-                    lo[k] = lo[k].min(a[k]);
-                    hi[k] = hi[k].max(a[k]);
-                }
-            }
-        }
-        [hi[0] - lo[0], hi[1] - lo[1]]
-    }
-
     #[test]
-    fn chunked_refit_and_extent_give_the_plain_loops_bits() {
+    fn chunked_refit_gives_the_plain_loops_bits() {
         // A noisy tilted floor (negative coordinates included) with clutter, a point count
         // that is no multiple of the chunk, and planes a little off so some points drop out.
         let frac = |v: f64| v - v.floor();
@@ -468,13 +427,6 @@ mod tests {
                 let want = plain_refit(pts, &n, d, thr);
                 let bits = |r: Option<(Vector3<f64>, f64)>| r.map(|(m, e)| (m.map(f64::to_bits), e.to_bits()));
                 assert_eq!(bits(got), bits(want), "len {len} dn {dn}");
-                let extent = plain_extent(pts, &n, d, thr);
-                for min_extent in [0.0, 0.1, extent[0].min(extent[1]), extent[0].min(extent[1]) + 1e-9, 10.0] {
-                    let want_spans = extent.iter().all(|&e| e >= min_extent);
-                    let (count, spans) = count_and_spans(pts, &n, d, thr, min_extent);
-                    assert_eq!(spans, want_spans, "len {len} min_extent {min_extent}");
-                    assert_eq!(count, count_inliers(pts, &n, d, thr, None));
-                }
             }
         }
     }
