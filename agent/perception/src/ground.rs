@@ -150,31 +150,53 @@ impl GroundFitter {
     }
 
     /// Least-squares plane through the points within `thr` of (n, d): the eigenvector of the
-    /// smallest eigenvalue of their covariance. The inlier test runs once; the sums add the
-    /// inliers in point order, as summing over the points twice did.
+    /// smallest eigenvalue of their covariance. The first pass tests a chunk of points at a
+    /// time in a vectorised loop, then a short serial loop appends the chunk's inliers and adds
+    /// them to the sum, without branching (whether a point is an inlier is data-dependent: a
+    /// branch on it mispredicted, and so did `Vec::push`'s; a `select` in the serial loop, the
+    /// compiler turned back into that branch, so the masks come from memory). The sums are
+    /// those of adding the inliers in point order: a point that is not an inlier adds +0.0,
+    /// which leaves any sum but -0.0 unchanged, and a sum that starts at +0.0 is never -0.0
+    /// (round to nearest gives -0.0 only for -0.0 + -0.0). A second pass over the inliers
+    /// accumulates the covariance, as before.
     #[inline(always)]
     fn refit(&mut self, points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> Option<(Vector3<f64>, f64)> {
         let point = |i: usize| {
             let p = points[i];
             Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
         };
-        self.inliers.clear();
-        for i in 0..points.len() {
-            if (n.dot(&point(i)) + d).abs() <= thr {
-                self.inliers.push(i as u32);
+        // A slot per point, so the unconditional store below always has one (k <= i); the
+        // buffer only grows (no clearing: every slot read is written first).
+        if self.inliers.len() < points.len() {
+            self.inliers.resize(points.len(), 0);
+        }
+        let mut k = 0usize;
+        let mut sum = [0.0f64; 3];
+        let mut keep = [0u64; CHUNK];
+        for (c, chunk) in points.chunks(CHUNK).enumerate() {
+            let q = columns(chunk);
+            for (l, m) in keep.iter_mut().enumerate() {
+                // As `n.dot(&q) + d`: nalgebra's dot of three is (a + b) + c.
+                let hit = (n.x * q[0][l] + n.y * q[1][l] + n.z * q[2][l] + d).abs() <= thr;
+                *m = 0u64.wrapping_sub(u64::from(hit));
+            }
+            for l in 0..chunk.len() {
+                if let Some(slot) = self.inliers.get_mut(k) {
+                    *slot = (c * CHUNK + l) as u32;
+                }
+                k += (keep[l] & 1) as usize;
+                for a in 0..3 {
+                    sum[a] += f64::from_bits(q[a][l].to_bits() & keep[l]);
+                }
             }
         }
-        if self.inliers.len() < 3 {
+        if k < 3 {
             return None;
         }
-        let mut sum = Vector3::zeros();
-        for &i in &self.inliers {
-            sum += point(i as usize);
-        }
-        let mean = sum / self.inliers.len() as f64;
+        let mean = Vector3::from(sum) / k as f64;
         // The six distinct entries of the sum of r r^T (a product is the same either way round).
         let mut c = [0.0f64; 6];
-        for &i in &self.inliers {
+        for &i in &self.inliers[..k] {
             let r = point(i as usize) - mean;
             c[0] += r.x * r.x;
             c[1] += r.x * r.y;
@@ -197,7 +219,22 @@ impl GroundFitter {
         }
         Some((m, -m.dot(&mean)))
     }
+}
 
+/// Points per chunk of the ground fit's vectorised loops.
+const CHUNK: usize = 64;
+
+/// A chunk of up to [`CHUNK`] points as f64 columns x, y, z (structure of arrays, so the
+/// per-point arithmetic vectorises), padded with zeros.
+#[inline(always)]
+fn columns(chunk: &[[f32; 3]]) -> [[f64; CHUNK]; 3] {
+    let mut q = [[0.0f64; CHUNK]; 3];
+    for (l, p) in chunk.iter().enumerate().take(CHUNK) {
+        for a in 0..3 {
+            q[a][l] = f64::from(p[a]);
+        }
+    }
+    q
 }
 
 /// Points within `thr` of the plane (n, d), in f32 as the ground mask decides. With `to_beat`,
@@ -333,6 +370,65 @@ mod tests {
         assert_eq!(a.plane.offset.to_bits(), b.plane.offset.to_bits());
         assert_eq!((a.inliers, a.iterations), (b.inliers, b.iterations));
         assert!((a.plane.tilt_deg() - 7.0).abs() < 0.5, "{:?}", a.plane);
+    }
+
+    /// The refit as it was before the chunked pass: inliers pushed one by one, then summed,
+    /// then the covariance.
+    fn plain_refit(points: &[[f32; 3]], n: &Vector3<f64>, d: f64, thr: f64) -> Option<(Vector3<f64>, f64)> {
+        let point = |p: &[f32; 3]| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        let inl: Vec<Vector3<f64>> = points.iter().map(point).filter(|q| (n.dot(q) + d).abs() <= thr).collect();
+        if inl.len() < 3 {
+            return None;
+        }
+        let mut sum = Vector3::zeros();
+        inl.iter().for_each(|q| sum += q);
+        let mean = sum / inl.len() as f64;
+        let mut c = [0.0f64; 6];
+        for q in &inl {
+            let r = q - mean;
+            c[0] += r.x * r.x;
+            c[1] += r.x * r.y;
+            c[2] += r.x * r.z;
+            c[3] += r.y * r.y;
+            c[4] += r.y * r.z;
+            c[5] += r.z * r.z;
+        }
+        let eig = SymmetricEigen::new(Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]));
+        let mut m: Vector3<f64> = eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+        m /= m.norm();
+        if m.z < 0.0 {
+            m = -m;
+        }
+        Some((m, -m.dot(&mean)))
+    }
+
+    #[test]
+    fn chunked_refit_gives_the_plain_loops_bits() {
+        // A noisy tilted floor (negative coordinates included) with clutter, a point count
+        // that is no multiple of the chunk, and planes a little off so some points drop out.
+        let frac = |v: f64| v - v.floor();
+        let mut pts = grid_plane(7.0, -0.02);
+        for (i, p) in pts.iter_mut().enumerate() {
+            p[2] += (frac(i as f64 * 0.618_034) * 0.01 - 0.005) as f32;
+            p[0] -= 0.1;
+        }
+        pts.extend((0..413).map(|i| {
+            let f = f64::from(i);
+            [(frac(f * 0.414_214) * 0.4) as f32, (frac(f * 0.732_051) * 0.4 - 0.2) as f32, (0.05 + frac(f * 0.236_068) * 0.2) as f32]
+        }));
+        let tilt = 7f64.to_radians();
+        let thr = 0.015;
+        for (dn, dd) in [(0.0, 0.0), (0.02, 0.003), (-0.03, -0.004)] {
+            let n = Vector3::new(-(tilt + dn).sin(), 0.0, (tilt + dn).cos());
+            let d = 0.02 * tilt.cos() + dd;
+            for len in [pts.len(), 2, 3, 65, 130] {
+                let pts = &pts[..len];
+                let got = GroundFitter::new().refit(pts, &n, d, thr);
+                let want = plain_refit(pts, &n, d, thr);
+                let bits = |r: Option<(Vector3<f64>, f64)>| r.map(|(m, e)| (m.map(f64::to_bits), e.to_bits()));
+                assert_eq!(bits(got), bits(want), "len {len} dn {dn}");
+            }
+        }
     }
 
     #[test]
