@@ -3,6 +3,7 @@
 //! the inliers. Seeded per frame, so one frame always gives one plane.
 
 use crate::config::GroundConfig;
+use crate::simd::Level;
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -78,19 +79,32 @@ impl GroundFitter {
     /// Finds the dominant near-horizontal plane among `points`, or `None` when no plane within
     /// the tilt gathers `min_inliers`.
     pub fn fit(&mut self, points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
-            return unsafe { self.fit_avx2(points, cfg) };
-        }
-        self.fit_any(points, cfg)
+        self.fit_at(Level::detect(), points, cfg)
     }
 
-    /// The same code with AVX2 enabled for its loops: the same IEEE operations in the same
-    /// order, so the same plane bit for bit.
+    /// [`GroundFitter::fit`] compiled for `level` (see `crate::simd`), which the CPU must run:
+    /// the same plane bit for bit at every level.
+    fn fit_at(&mut self, level: Level, points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
+        match level {
+            // SAFETY: `Level::detect` found the CPU runs these (callers pass it or a lower level).
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx512 => unsafe { self.fit_avx512(points, cfg) },
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx2 => unsafe { self.fit_avx2(points, cfg) },
+            _ => self.fit_any(points, cfg),
+        }
+    }
+
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn fit_avx2(&mut self, points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
+        self.fit_any(points, cfg)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    // The features `Level::detect` checks for `Level::Avx512`.
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2")]
+    fn fit_avx512(&mut self, points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
         self.fit_any(points, cfg)
     }
 
@@ -350,10 +364,10 @@ mod tests {
     }
 
     #[test]
-    fn dispatched_and_baseline_fits_agree_bit_for_bit() {
+    fn every_vector_level_gives_the_baselines_plane() {
         // A noisy tilted floor with clutter above it, so RANSAC, both refits and the extent
-        // check all have work; the dispatched fit (AVX2 where the CPU has it) and the baseline
-        // code must give the same plane to the last bit.
+        // check all have work; every vector level the CPU runs must give the baseline code's
+        // plane to the last bit.
         let frac = |v: f64| v - v.floor();
         let mut pts = grid_plane(7.0, 0.02);
         for p in pts.iter_mut().enumerate() {
@@ -364,11 +378,14 @@ mod tests {
             [(frac(f * 0.414_214) * 0.4) as f32, (frac(f * 0.732_051) * 0.4 - 0.2) as f32, (0.05 + frac(f * 0.236_068) * 0.2) as f32]
         }));
         let cfg = GroundConfig::default();
-        let a = GroundFitter::new().fit(&pts, &cfg).expect("a plane");
-        let b = GroundFitter::new().fit_any(&pts, &cfg).expect("a plane");
-        assert_eq!(a.plane.normal.map(f64::to_bits), b.plane.normal.map(f64::to_bits));
-        assert_eq!(a.plane.offset.to_bits(), b.plane.offset.to_bits());
-        assert_eq!((a.inliers, a.iterations), (b.inliers, b.iterations));
+        let b = GroundFitter::new().fit_at(Level::Baseline, &pts, &cfg).expect("a plane");
+        for level in Level::available() {
+            let a = GroundFitter::new().fit_at(level, &pts, &cfg).expect("a plane");
+            assert_eq!(a.plane.normal.map(f64::to_bits), b.plane.normal.map(f64::to_bits), "{level:?}");
+            assert_eq!(a.plane.offset.to_bits(), b.plane.offset.to_bits(), "{level:?}");
+            assert_eq!((a.inliers, a.iterations), (b.inliers, b.iterations), "{level:?}");
+        }
+        let a = b;
         assert!((a.plane.tilt_deg() - 7.0).abs() < 0.5, "{:?}", a.plane);
     }
 

@@ -21,6 +21,7 @@ pub mod detector;
 pub mod formats;
 pub mod grid;
 pub mod ground;
+mod simd;
 pub mod voxel;
 
 pub use bbox::{Aabb, KeyPoint, OrientedBox};

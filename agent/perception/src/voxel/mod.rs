@@ -32,6 +32,7 @@ const PART_QUANTUM: i64 = 8;
 
 mod slots;
 
+use crate::simd::Level;
 use slots::{Bricked, Dense, Hashed, Part, SlotTable, BRICK_BITS, EMPTY, MAX_BRICKS, RING};
 
 /// Which slot table `begin` chose.
@@ -179,20 +180,32 @@ impl VoxelGrid {
     /// Cells are `trunc((v - lo * leaf) / leaf)`, the same leaf-aligned cells as `floor(v / leaf) - lo`
     /// except for rounding within a few ulps of a cell boundary.
     pub fn crop_accumulate(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
-            return unsafe { self.crop_accumulate_avx2(points, r, t, lim, max_abs) };
-        }
-        self.crop_accumulate_any(points, r, t, lim, max_abs)
+        self.crop_accumulate_at(Level::detect(), points, r, t, lim, max_abs)
     }
 
-    /// The same loop compiled with AVX2 enabled: twice SSE2's lanes. The arithmetic is the
-    /// same IEEE operations in the same order (Rust never fuses a multiply and an add), so the
-    /// result is bit for bit the baseline one.
+    /// [`VoxelGrid::crop_accumulate`] compiled for `level`, which the CPU must run: the same
+    /// result at every level, bit for bit.
+    fn crop_accumulate_at(&mut self, level: Level, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+        match level {
+            // SAFETY: `Level::detect` found the CPU runs these (callers pass it or a lower level).
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx512 => unsafe { self.crop_accumulate_avx512(points, r, t, lim, max_abs) },
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx2 => unsafe { self.crop_accumulate_avx2(points, r, t, lim, max_abs) },
+            _ => self.crop_accumulate_any(points, r, t, lim, max_abs),
+        }
+    }
+
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn crop_accumulate_avx2(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+        self.crop_accumulate_any(points, r, t, lim, max_abs)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    // The features `Level::detect` checks for `Level::Avx512`.
+    #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2")]
+    fn crop_accumulate_avx512(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
         self.crop_accumulate_any(points, r, t, lim, max_abs)
     }
 
@@ -706,7 +719,7 @@ mod tests {
     }
 
     #[test]
-    fn dispatched_and_baseline_first_pass_agree_bit_for_bit() {
+    fn every_vector_level_gives_the_baselines_bits() {
         // Valid, NaN, inf, (0, 0, 0) and far points, in a rotated frame, through every table;
         // 1,000 points is not a multiple of the chunk, so the padded tail is exercised too.
         let frac = |v: f64| (v - v.floor()) as f32;
@@ -745,20 +758,18 @@ mod tests {
         ];
         for (lim, pts, table) in cases {
             let bounds = Bounds { min: lim.map(|l| l[0]), max: lim.map(|l| l[1]) };
-            let run = |dispatch: bool| {
+            let run = |level: Level| {
                 let mut g = VoxelGrid::new();
                 assert!(g.begin(&bounds, 0.01));
-                let counts = if dispatch {
-                    g.crop_accumulate(&pts, r, t, lim, 1e3)
-                } else {
-                    g.crop_accumulate_any(&pts, r, t, lim, 1e3)
-                };
+                let counts = g.crop_accumulate_at(level, &pts, r, t, lim, 1e3);
                 let mut out = Vec::new();
                 g.finish(&mut out);
                 (counts, g.table, out.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u32>>())
             };
-            let (a, b) = (run(true), run(false));
-            assert_eq!(a, b);
+            let a = run(Level::Baseline);
+            for level in Level::available() {
+                assert_eq!(run(level), a, "{level:?} and the baseline differ");
+            }
             assert_eq!(a.1, table);
             assert_eq!(a.0 .1, 4 * 20, "NaN, inf, zero and far points are invalid");
             assert!(a.0 .0 > 100 && a.2.len() > 300, "{:?} kept, {} centroid values", a.0, a.2.len());
