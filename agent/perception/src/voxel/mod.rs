@@ -15,7 +15,7 @@ const MAX_DENSE_CELLS: usize = 1 << 19;
 /// replaces the dense one.
 const MAX_HASHED_CELLS: u64 = u32::MAX as u64 - 1;
 /// Largest dense table over the part of a wide box that a frame fills (16 MB of u32 slots);
-/// the grabber frame's part, with its margin and ring, is ~1.8 M cells.
+/// the grabber frame's part, with its margin and ring, is under 2 M cells.
 const MAX_PART_CELLS: u64 = 1 << 22;
 /// The sample that finds that part: runs of `SAMPLE_RUN` consecutive points, one every
 /// `SAMPLE_STRIDE` (~2,500 of a 640 x 480 frame). Runs, because single points this far apart
