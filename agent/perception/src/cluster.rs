@@ -131,31 +131,30 @@ impl Clusterer {
                     p,
                     tol2,
                 };
-                match grid.neighbours(i, &p, tolerance) {
-                    Some(_) => {
-                        let own = grid.cell_of(i) as usize;
-                        let (s, len) = (self.near_start[own] as usize, self.near_len[own] as usize);
-                        let cells = &mut self.near[s..s + len];
-                        let (mut n, mut m) = (0, 0);
-                        for k in 0..cells.len().min(todo.len()) {
-                            let c = cells[k];
-                            // In-place stable compaction: `n` never passes `k`.
-                            cells[n] = c;
-                            let live = flood.unseen[c as usize] != 0;
-                            n += usize::from(live);
-                            let [lo, hi] = self.bounds[c as usize];
-                            // The box's point nearest to p (`min`/`max`, not `clamp`, which
-                            // panics on the inverted box of a cell without finite points).
-                            let b = [0, 1, 2].map(|a| p[a].max(lo[a]).min(hi[a]));
-                            todo[m] = c;
-                            m += usize::from(live & (dist2(&b, &p) <= tol2));
-                        }
-                        self.near_len[own] = n as u32;
-                        for &c in &todo[..m] {
-                            flood.visit(c);
-                        }
+                if grid.cube_in_block(i, &p, tolerance) {
+                    let own = grid.cell_of(i) as usize;
+                    let (s, len) = (self.near_start[own] as usize, self.near_len[own] as usize);
+                    let cells = &mut self.near[s..s + len];
+                    let (mut n, mut m) = (0, 0);
+                    for k in 0..cells.len().min(todo.len()) {
+                        let c = cells[k];
+                        // In-place stable compaction: `n` never passes `k`.
+                        cells[n] = c;
+                        let live = flood.unseen[c as usize] != 0;
+                        n += usize::from(live);
+                        let [lo, hi] = self.bounds[c as usize];
+                        // The box's point nearest to p (`min`/`max`, not `clamp`, which
+                        // panics on the inverted box of a cell without finite points).
+                        let b = [0, 1, 2].map(|a| p[a].max(lo[a]).min(hi[a]));
+                        todo[m] = c;
+                        m += usize::from(live & (dist2(&b, &p) <= tol2));
                     }
-                    None => grid.for_each_cell_near(&p, tolerance, |c| flood.visit(c)),
+                    self.near_len[own] = n as u32;
+                    for &c in &todo[..m] {
+                        flood.visit(c);
+                    }
+                } else {
+                    grid.for_each_cell_near(&p, tolerance, |c| flood.visit(c));
                 }
                 tail = flood.tail;
             }

@@ -242,20 +242,19 @@ impl GridIndex {
         }
     }
 
-    /// The occupied cells of indexed point `i`'s 3 x 3 x 3 block (its own included), in the
-    /// order z, y, x, when the cube of half-size `r` around the point at `q` stays within that
-    /// block: then they are every cell [`GridIndex::for_each_cell_near`] visits, in the same
-    /// order, and the few the cube misses (at r = cell size it overlaps all 27, so telling
-    /// which would cost more than visiting them). `None` when the cube leaves the block (r
-    /// above the cell size, or by rounding at r = cell size); the caller then asks
-    /// `for_each_cell_near`.
+    /// Whether the cube of half-size `r` around indexed point `i` at `q` stays within the 3 x 3
+    /// x 3 block of `i`'s cell: then [`GridIndex::block`] of that cell holds every cell
+    /// [`GridIndex::for_each_cell_near`] visits, in the same order, and the few the cube misses
+    /// (at r = cell size it overlaps all 27, so telling which would cost more than visiting
+    /// them). False when the cube leaves the block (r above the cell size, or by rounding at
+    /// r = cell size); the caller then asks `for_each_cell_near`.
     #[inline]
-    pub fn neighbours(&self, i: u32, q: &[f32; 3], r: f32) -> Option<&[u32]> {
+    pub fn cube_in_block(&self, i: u32, q: &[f32; 3], r: f32) -> bool {
         if !(r >= 0.0) || !q.iter().all(|v| v.is_finite()) {
-            return None;
+            return false;
         }
-        let c = *self.point_cell.get(i as usize)? as usize;
-        let at = self.cell_xyz[c];
+        let Some(&c) = self.point_cell.get(i as usize) else { return false };
+        let at = self.cell_xyz[c as usize];
         for a in 0..3 {
             // The cube's cells are floor(l) ..= floor(h) as in `cube`; compared with the
             // point's cell in float (exact for these integers): floor(l) >= at - 1 iff
@@ -264,15 +263,14 @@ impl GridIndex {
             let h = (q[a] + r - self.origin[a]) / self.cell;
             let at = at[a] as f32;
             if l < at - 1.0 || h >= at + 2.0 {
-                return None;
+                return false;
             }
         }
-        let (s, e) = (self.neighbour_start[c] as usize, self.neighbour_start[c + 1] as usize);
-        Some(&self.neighbours[s..e])
+        true
     }
 
     /// The occupied cells of occupied cell `c`'s 3 x 3 x 3 block (its own included), in the
-    /// order z, y, x: what [`GridIndex::neighbours`] gives for the cell's points.
+    /// order z, y, x.
     #[inline]
     pub fn block(&self, c: u32) -> &[u32] {
         let c = c as usize;
@@ -401,12 +399,13 @@ mod tests {
             for (i, p) in pts.iter().enumerate() {
                 let mut want = Vec::new();
                 g.for_each_cell_near(p, r, |c| want.push(c));
-                let Some(block) = g.neighbours(i as u32, p, r) else {
+                if !g.cube_in_block(i as u32, p, r) {
                     // At r = cell size only by rounding (q + r lands on the next boundary).
                     assert!(r >= g.cell_size(), "point {i} r {r}: the cube of r < cell stays in the block");
                     outside += 1;
                     continue;
-                };
+                }
+                let block = g.block(g.cell_of(i as u32));
                 let mut rest = block.iter();
                 for c in &want {
                     assert!(rest.any(|b| b == c), "point {i} r {r}: cell {c} missing or out of order in {block:?}");
