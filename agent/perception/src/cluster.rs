@@ -2,6 +2,7 @@
 //! the "closer than tolerance" graph, found by flood fill over the grid index.
 
 use crate::grid::{dist2, GridIndex};
+use crate::voxel::Bounds;
 
 /// Label of a point that belongs to no kept cluster (its component was too small).
 pub const NOISE: i32 = -1;
@@ -27,8 +28,8 @@ pub struct Clusterer {
     near: Vec<u32>,
     near_start: Vec<u32>,
     near_len: Vec<u32>,
-    /// Per occupied cell, the bounding box of its points (min, max).
-    bounds: Vec<[[f32; 3]; 2]>,
+    /// Per occupied cell, the bounding box of its points.
+    bounds: Vec<Bounds>,
 }
 
 /// A point waiting to be labelled, with its coordinates, so the flood's distance tests read
@@ -142,7 +143,7 @@ impl Clusterer {
                         cells[n] = c;
                         let live = flood.unseen[c as usize] != 0;
                         n += usize::from(live);
-                        let [lo, hi] = self.bounds[c as usize];
+                        let Bounds { min: lo, max: hi } = self.bounds[c as usize];
                         // The box's point nearest to p (`min`/`max`, not `clamp`, which
                         // panics on the inverted box of a cell without finite points).
                         let b = [0, 1, 2].map(|a| p[a].max(lo[a]).min(hi[a]));
@@ -193,14 +194,8 @@ impl Clusterer {
             self.block.push(self.pending.len() as u32);
             self.unseen.push((e - s) as u32);
             self.pending.extend(order[s..e].iter().map(|&i| Pending { p: points[i as usize], index: i }));
-            let mut b = [[f32::INFINITY; 3], [f32::NEG_INFINITY; 3]];
-            for &i in &order[s..e] {
-                let p = points[i as usize];
-                for a in 0..3 {
-                    b[0][a] = b[0][a].min(p[a]);
-                    b[1][a] = b[1][a].max(p[a]);
-                }
-            }
+            let mut b = Bounds::EMPTY;
+            order[s..e].iter().for_each(|&i| b.grow(&points[i as usize]));
             self.bounds.push(b);
         }
     }
