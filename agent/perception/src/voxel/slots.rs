@@ -93,8 +93,8 @@ impl SlotTable for Dense {
 /// hash table `beyond`.
 #[derive(Debug, Default)]
 pub(super) struct Part {
-    slots: Vec<u32>,
-    /// The ring marked in `slots`: its highest cell per axis relative to its lowest (the
+    table: Dense,
+    /// The ring marked in `table`: its highest cell per axis relative to its lowest (the
     /// table's shape), if any.
     marked: Option<[u32; 3]>,
     beyond: Hashed,
@@ -109,13 +109,10 @@ impl Part {
             return;
         }
         if let Some(old) = self.marked.take() {
-            mark_ring(&mut self.slots, old, EMPTY);
+            mark_ring(&mut self.table.slots, old, EMPTY);
         }
-        let cells = max.iter().map(|&m| m as usize + 1).product();
-        if self.slots.len() < cells {
-            self.slots.resize(cells, EMPTY);
-        }
-        mark_ring(&mut self.slots, max, RING);
+        self.table.ensure(max.iter().map(|&m| m as usize + 1).product());
+        mark_ring(&mut self.table.slots, max, RING);
         self.marked = Some(max);
     }
 }
@@ -147,12 +144,12 @@ impl SlotTable for Part {
 
     #[inline(always)]
     fn lookup(&self, c: u32) -> u32 {
-        self.slots[c as usize]
+        self.table.lookup(c)
     }
 
     #[inline(always)]
     fn insert(&mut self, c: u32, slot: u32) {
-        self.slots[c as usize] = slot;
+        self.table.insert(c, slot);
     }
 
     fn lookup_beyond(&self, c: u32) -> u32 {
@@ -167,7 +164,7 @@ impl SlotTable for Part {
     fn reset(&mut self, cells: &[u32]) {
         for &c in cells {
             if c != EMPTY {
-                self.slots[c as usize] = EMPTY;
+                self.table.insert(c, EMPTY);
             }
         }
         self.beyond.reset(cells);
