@@ -385,8 +385,7 @@ mod tests {
             assert_eq!(a.plane.offset.to_bits(), b.plane.offset.to_bits(), "{level:?}");
             assert_eq!((a.inliers, a.iterations), (b.inliers, b.iterations), "{level:?}");
         }
-        let a = b;
-        assert!((a.plane.tilt_deg() - 7.0).abs() < 0.5, "{:?}", a.plane);
+        assert!((b.plane.tilt_deg() - 7.0).abs() < 0.5, "{:?}", b.plane);
     }
 
     /// The refit as it was before the chunked pass: inliers pushed one by one, then summed,

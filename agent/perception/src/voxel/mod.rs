@@ -5,8 +5,8 @@
 //! wide, dense over the part the points fill, or bricks or a hash table; see `slots`) maps each
 //! cell to its accumulator in one pass,
 //! fused with the transform and crop, so a frame costs one read of the points and no
-//! allocation once the buffers have grown. On x86-64 that pass runs as AVX2 code when the CPU
-//! has it.
+//! allocation once the buffers have grown. On x86-64 that pass runs as AVX-512 or AVX2 code
+//! when the CPU has it (`crate::simd`).
 
 /// Above this many cells the dense table would cost more memory than it saves time; the grid
 /// then sorts packed cell keys instead (same result, slower).
@@ -35,7 +35,8 @@ mod slots;
 use crate::simd::Level;
 use slots::{Bricked, Dense, Hashed, Part, SlotTable, BRICK_BITS, EMPTY, MAX_BRICKS, RING};
 
-/// Which slot table `begin` chose.
+/// Which slot table the frame uses: `begin` picks by the crop box's size, and the first pass
+/// turns a wide box's bricks or hash table into [`Table::Part`] when the sampled part fits.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 enum Table {
     #[default]
