@@ -73,7 +73,9 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
     assert!(aborted, "never caught r2 mid-push");
 
     // --- supervised: r1 waits; approval needs the lease.
-    wait_for("r1 awaiting approval", LONG, || (state_of(port, "r1").as_deref() == Some("awaiting_approval")).then_some(()));
+    wait_for("r1 awaiting approval", LONG, || {
+        (state_of(port, "r1").as_deref() == Some("awaiting_approval")).then_some(())
+    });
     let no_lease = cli(port, "alice", &["approve", "r1", "--yes"]);
     assert_eq!(no_lease.code, 1, "approve without the lease: {}", no_lease.stderr);
     assert!(no_lease.stderr.contains("lease take"), "the error says what to do: {}", no_lease.stderr);
@@ -106,17 +108,27 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
     // The abort reached r2 only.
     let lines = watch_lines.lock().unwrap().clone();
     let aborts = |robot: &str| {
-        events_of(&lines, robot).iter().filter(|e| e["kind"]["type"] == "command" && e["kind"]["command"]["type"] == "abort").count()
+        events_of(&lines, robot)
+            .iter()
+            .filter(|e| e["kind"]["type"] == "command" && e["kind"]["command"]["type"] == "abort")
+            .count()
     };
     assert_eq!((aborts("r1"), aborts("r3")), (0, 0), "an abort of r2 reached another robot");
     assert!(aborts("r2") >= 1);
     let r2_events = events_of(&lines, "r2");
-    assert!(r2_events.iter().any(|e| e["kind"]["type"] == "motion_ended" && e["kind"]["outcome"] == "stopped"), "r2: {r2_events:?}");
+    assert!(
+        r2_events.iter().any(|e| e["kind"]["type"] == "motion_ended" && e["kind"]["outcome"] == "stopped"),
+        "r2: {r2_events:?}"
+    );
 
     // --- bad commands: each a clear error and a meaningful exit code.
     let unknown = cli(port, "bob", &["mode", "r9", "auto"]);
     assert_eq!(unknown.code, 3, "{}", unknown.stderr);
-    assert!(unknown.stderr.contains("r9") && unknown.stderr.contains("r1"), "names the robot and who is alive: {}", unknown.stderr);
+    assert!(
+        unknown.stderr.contains("r9") && unknown.stderr.contains("r1"),
+        "names the robot and who is alive: {}",
+        unknown.stderr
+    );
     let stale = cli(port, "alice", &["--json", "approve", "r1", "r1-p999", "--yes"]);
     assert_ne!(stale.code, 0);
     let not_stopped = cli(port, "bob", &["--json", "estop", "--release", "r3"]);
@@ -131,7 +143,10 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
     };
     for (payload, code) in [
         (b"{not json".to_vec(), "malformed_request"),
-        (br#"{"schema_version":99,"robot_id":"r3","operator":"x","command":{"type":"abort"}}"#.to_vec(), "unsupported_schema_version"),
+        (
+            br#"{"schema_version":99,"robot_id":"r3","operator":"x","command":{"type":"abort"}}"#.to_vec(),
+            "unsupported_schema_version",
+        ),
         (br#"{"schema_version":1,"robot_id":"r1","operator":"x","command":{"type":"abort"}}"#.to_vec(), "wrong_robot"),
     ] {
         let reply = client.command_raw("r3", payload).unwrap();
@@ -187,7 +202,17 @@ fn peers_on_one_machine_meet_without_a_router() {
     };
     let mut b = {
         let mut c = std::process::Command::new(bin("agent"));
-        c.args(["run", "--robot-id", "pb", "--listen", &endpoint(free_port()), "--connect", &endpoint(p1), "--camera-decimation", "4"]);
+        c.args([
+            "run",
+            "--robot-id",
+            "pb",
+            "--listen",
+            &endpoint(free_port()),
+            "--connect",
+            &endpoint(p1),
+            "--camera-decimation",
+            "4",
+        ]);
         c.args(["--mode", "autonomous"]);
         Proc::spawn("agent pb", c)
     };

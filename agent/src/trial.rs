@@ -52,8 +52,10 @@ fn separated(a: &[[f64; 2]], b: &[[f64; 2]]) -> bool {
         let q = a[(i + 1) % n];
         let axis = [-(q[1] - p[1]), q[0] - p[0]];
         let proj = |v: &[f64; 2]| v[0] * axis[0] + v[1] * axis[1];
-        let (amin, amax) = a.iter().map(proj).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
-        let (bmin, bmax) = b.iter().map(proj).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let (amin, amax) =
+            a.iter().map(proj).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let (bmin, bmax) =
+            b.iter().map(proj).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
         amax < bmin || bmax < amin
     })
 }
@@ -73,7 +75,14 @@ pub struct TrialOptions {
 
 impl Default for TrialOptions {
     fn default() -> Self {
-        Self { seed: 1, supervised: false, corridor_margin_m: 0.10, settle_s: 0.5, behaviour: crate::cmd::sim::DEFAULT_BEHAVIOUR.into(), realtime: false }
+        Self {
+            seed: 1,
+            supervised: false,
+            corridor_margin_m: 0.10,
+            settle_s: 0.5,
+            behaviour: crate::cmd::sim::DEFAULT_BEHAVIOUR.into(),
+            realtime: false,
+        }
     }
 }
 
@@ -135,7 +144,14 @@ impl MissionHooks<SimRobot> for Hooks<'_> {
             return;
         }
         self.frame_seq += 1;
-        self.viz.send(VizMsg::Frame(frame_viz(depth, detector, frame, self.frame_seq, &self.viz.frames, self.viz.frame_buffer())));
+        self.viz.send(VizMsg::Frame(frame_viz(
+            depth,
+            detector,
+            frame,
+            self.frame_seq,
+            &self.viz.frames,
+            self.viz.frame_buffer(),
+        )));
     }
 
     fn plan(&mut self, robot: &SimRobot, plan: &Plan, plan_id: &str) {
@@ -181,8 +197,11 @@ pub(crate) fn tick_viz(robot: &SimRobot, tick: &TickRecord) -> TickViz {
         v.joints[i] = tick.state.leg_positions(leg);
         let tr = robot.tip_report(leg);
         if tr.manipulating {
-            v.manipulating[i] =
-                Some(LegTickViz { tip_commanded: tr.desired, tip_actual: tr.actual, efforts: tick.state.leg_efforts(leg) });
+            v.manipulating[i] = Some(LegTickViz {
+                tip_commanded: tr.desired,
+                tip_actual: tr.actual,
+                efforts: tick.state.leg_efforts(leg),
+            });
         }
     }
     v
@@ -217,11 +236,14 @@ pub(crate) fn frame_viz(
     f.seq = seq;
     f.camera_pose = depth.camera_pose;
     f.raw.clear();
-    f.raw.extend(depth.cloud.points.iter().step_by(opts.raw_every.max(1)).filter(|p| legi_core::PointCloud::is_valid_point(p)));
+    f.raw.extend(
+        depth.cloud.points.iter().step_by(opts.raw_every.max(1)).filter(|p| legi_core::PointCloud::is_valid_point(p)),
+    );
     f.voxels.clear();
     f.voxels.extend_from_slice(detector.voxel_centroids());
     f.ground.clear();
-    f.ground.extend(detector.voxel_centroids().iter().zip(detector.ground_mask()).filter(|(_, g)| **g).map(|(p, _)| *p));
+    f.ground
+        .extend(detector.voxel_centroids().iter().zip(detector.ground_mask()).filter(|(_, g)| **g).map(|(p, _)| *p));
     f.clusters.clear();
     f.clusters.extend(
         detector
@@ -385,7 +407,9 @@ pub fn run_trial(
         Some("overload detected but the leg did not get back to stance".to_string())
     } else if !path_clear {
         Some(match &report.outcome {
-            MissionOutcome::NothingToManipulate { reason } => format!("nothing detected ({reason}) and the path is blocked"),
+            MissionOutcome::NothingToManipulate { reason } => {
+                format!("nothing detected ({reason}) and the path is blocked")
+            }
             MissionOutcome::PlanRejected { failed } => format!("plan rejected: {}", failed.join("; ")),
             MissionOutcome::NotApproved => "plan not approved".to_string(),
             MissionOutcome::Stopped { reason } => format!("stopped ({reason}) with the path still blocked"),
@@ -399,7 +423,11 @@ pub fn run_trial(
         None => format!("success: path {}", if path_clear { "clear" } else { "blocked, overload handled" }),
         Some(f) => format!("failure: {f}"),
     };
-    viz.send(VizMsg::Event { time: robot.time(), level: if failure.is_none() { "INFO" } else { "WARN" }, text: verdict });
+    viz.send(VizMsg::Event {
+        time: robot.time(),
+        level: if failure.is_none() { "INFO" } else { "WARN" },
+        text: verdict,
+    });
     Ok(TrialResult {
         scenario: name,
         surface,

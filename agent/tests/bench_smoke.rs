@@ -6,7 +6,8 @@ use std::process::Command;
 fn agent_json(args: &[&str]) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_agent")).args(args).output().expect("run agent");
     assert!(out.status.success(), "agent {args:?}: {}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("agent {args:?} printed no JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("agent {args:?} printed no JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
 }
 
 #[test]
@@ -19,7 +20,10 @@ fn bench_plan_reports_every_case_and_the_monitor_tick() {
         assert!(median > 0.0 && median.is_finite(), "{c}");
         assert!(c["samples"].as_u64().unwrap_or(0) > 0 && c["ik_solves"].as_u64().unwrap_or(0) > 0, "{c}");
     }
-    let paper = cases.iter().find(|c| c["behaviour"] == "push_aside" && c["object"].as_str().is_some_and(|o| o.contains("box"))).expect("the paper's case");
+    let paper = cases
+        .iter()
+        .find(|c| c["behaviour"] == "push_aside" && c["object"].as_str().is_some_and(|o| o.contains("box")))
+        .expect("the paper's case");
     assert_eq!(paper["accepted"], true, "{paper}");
     assert_eq!(paper["samples"], 901);
 }
@@ -37,7 +41,14 @@ fn bench_viz_reports_each_sink_against_logging_off() {
         // Every frame and every tick was handed over, none dropped.
         assert!(m["messages_sent"].as_u64().unwrap_or(0) >= ticks + 2, "{m}");
         assert_eq!(m["messages_dropped"], 0, "{m}");
-        for k in ["tick_ms_median", "tick_cpu_ms_median", "tick_handoff_ms_median", "frame_ms_median", "tick_cost_pct", "perception_cost_pct"] {
+        for k in [
+            "tick_ms_median",
+            "tick_cpu_ms_median",
+            "tick_handoff_ms_median",
+            "frame_ms_median",
+            "tick_cost_pct",
+            "perception_cost_pct",
+        ] {
             assert!(m[k].as_f64().is_some_and(f64::is_finite), "{k} in {m}");
         }
         assert!(m["logging_cpu_ms_per_repeat"].as_f64().is_some_and(|c| c > 0.0), "the logging threads did work: {m}");

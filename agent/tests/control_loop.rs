@@ -65,7 +65,12 @@ impl Rig {
     fn run_until(&mut self, max_s: f64, mut done: impl FnMut(&Rig) -> bool) {
         let t0 = self.lp.robot.time();
         while !done(self) {
-            assert!(self.lp.robot.time() - t0 < max_s, "not reached within {max_s} s; state {:?}; events:\n{}", self.state(), self.event_texts().join("\n"));
+            assert!(
+                self.lp.robot.time() - t0 < max_s,
+                "not reached within {max_s} s; state {:?}; events:\n{}",
+                self.state(),
+                self.event_texts().join("\n")
+            );
             self.lp.step().unwrap();
             self.collect();
         }
@@ -134,9 +139,18 @@ fn supervised_plan_waits_for_the_lease_holder_and_runs_when_approved() {
     let ev = r.events();
     let ended: Vec<_> = ev
         .iter()
-        .filter_map(|e| if let EventKind::MotionEnded { phase, outcome, .. } = &e.kind { Some((*phase, outcome.clone())) } else { None })
+        .filter_map(|e| {
+            if let EventKind::MotionEnded { phase, outcome, .. } = &e.kind {
+                Some((*phase, outcome.clone()))
+            } else {
+                None
+            }
+        })
         .collect();
-    assert_eq!(ended, vec![(MotionPhase::Push, "completed".to_string()), (MotionPhase::Recovery, "completed".to_string())]);
+    assert_eq!(
+        ended,
+        vec![(MotionPhase::Push, "completed".to_string()), (MotionPhase::Recovery, "completed".to_string())]
+    );
     // Telemetry: every push tick is in an effort batch, in order.
     let ticks: Vec<u64> = r
         .seen
@@ -182,7 +196,9 @@ fn an_expired_or_superseded_plan_cannot_be_approved() {
     assert_ne!(r.pending(), first);
     let reply = r.cmd("ann", Command::Approve { plan_id: first });
     match reply {
-        ReplyResult::Error { error: RequestError::StalePlan { reason, .. }, .. } => assert!(reason.contains("timed out"), "{reason}"),
+        ReplyResult::Error { error: RequestError::StalePlan { reason, .. }, .. } => {
+            assert!(reason.contains("timed out"), "{reason}")
+        }
         other => panic!("expected stale_plan, got {other:?}"),
     }
     assert_eq!(r.state(), State::AwaitingApproval);
@@ -200,7 +216,13 @@ fn autonomous_mode_pushes_at_once_and_abort_returns_to_stance() {
     let kinds: Vec<String> = r
         .events()
         .iter()
-        .filter_map(|e| if let EventKind::MotionEnded { phase, outcome, .. } = &e.kind { Some(format!("{phase:?} {outcome}")) } else { None })
+        .filter_map(|e| {
+            if let EventKind::MotionEnded { phase, outcome, .. } = &e.kind {
+                Some(format!("{phase:?} {outcome}"))
+            } else {
+                None
+            }
+        })
         .collect();
     assert_eq!(kinds, vec!["Push stopped", "Recovery completed"]);
     let m = model();
@@ -253,7 +275,11 @@ fn refused_requests_are_logged_and_change_nothing() {
     let mut r = rig("object2_carpet", Mode::Supervised, |_| {});
     r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
     let tx = r._inbox.clone();
-    tx.send(Inbound::Refused { request_id: Some("q1".into()), error: RequestError::MalformedRequest { detail: "x".into() } }).unwrap();
+    tx.send(Inbound::Refused {
+        request_id: Some("q1".into()),
+        error: RequestError::MalformedRequest { detail: "x".into() },
+    })
+    .unwrap();
     r.steps(1);
     assert_eq!(r.state(), State::AwaitingApproval);
     assert!(r.events().iter().any(|e| matches!(&e.kind, EventKind::Refused { request_id: Some(q), .. } if q == "q1")));
@@ -283,7 +309,9 @@ fn a_plan_is_superseded_when_the_obstacle_moves_and_withdrawn_when_it_goes() {
     assert!(r.lp.robot.displace_object(0, [0.0, -0.04, 0.0]));
     r.run_until(2.0, |r| r.state() == State::AwaitingApproval && r.pending() != first);
     match r.cmd("ann", Command::Approve { plan_id: first.clone() }) {
-        ReplyResult::Error { error: RequestError::StalePlan { reason, .. }, .. } => assert!(reason.contains("superseded"), "{reason}"),
+        ReplyResult::Error { error: RequestError::StalePlan { reason, .. }, .. } => {
+            assert!(reason.contains("superseded"), "{reason}")
+        }
         other => panic!("expected stale_plan, got {other:?}"),
     }
     // Then it is carried out of view: the plan is withdrawn and the robot is idle.

@@ -48,8 +48,9 @@ fn sim_recording_has_every_documented_entity() {
         .output()
         .expect("run agent sim");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let result: serde_json::Value = serde_json::from_str(&stdout)
-        .unwrap_or_else(|e| panic!("agent sim --json printed no JSON ({e}): {stdout}\n{}", String::from_utf8_lossy(&out.stderr)));
+    let result: serde_json::Value = serde_json::from_str(&stdout).unwrap_or_else(|e| {
+        panic!("agent sim --json printed no JSON ({e}): {stdout}\n{}", String::from_utf8_lossy(&out.stderr))
+    });
     assert!(result["detected"].as_bool().unwrap_or(false), "the simulated camera's frame has the box: {result}");
     let ticks = result["mission_ticks"].as_u64().expect("mission_ticks") as i64;
     let sim_time = result["sim_time_s"].as_f64().expect("sim_time_s");
@@ -60,17 +61,32 @@ fn sim_recording_has_every_documented_entity() {
         .arg(&rrd)
         .output()
         .expect("run python");
-    assert!(summary.status.success(), "rerun-sdk could not read the file: {}", String::from_utf8_lossy(&summary.stderr));
+    assert!(
+        summary.status.success(),
+        "rerun-sdk could not read the file: {}",
+        String::from_utf8_lossy(&summary.stderr)
+    );
     let s: serde_json::Value = serde_json::from_slice(&summary.stdout).expect("summary JSON");
     assert_eq!(s["recordings"], 1);
     assert_eq!(s["blueprints"], 1, "the layout is sent with the recording");
     let entities = &s["entities"];
     let rows = |path: &str| -> i64 {
-        entities.get(path).and_then(|e| e["rows"].as_i64()).unwrap_or_else(|| panic!("entity {path} missing; have {entities}"))
+        entities
+            .get(path)
+            .and_then(|e| e["rows"].as_i64())
+            .unwrap_or_else(|| panic!("entity {path} missing; have {entities}"))
     };
     // Once per camera frame (one frame per mission).
-    for e in ["camera", "perception/raw", "perception/voxels", "perception/ground", "perception/clusters",
-              "perception/obstacle/aabb", "perception/obstacle/obb", "perception/key_points"] {
+    for e in [
+        "camera",
+        "perception/raw",
+        "perception/voxels",
+        "perception/ground",
+        "perception/clusters",
+        "perception/obstacle/aabb",
+        "perception/obstacle/obb",
+        "perception/key_points",
+    ] {
         assert!(rows(&format!("/robot1/{e}")) >= 1, "{e}");
     }
     // Once per plan: the push-aside's two segments and their points.
@@ -78,7 +94,9 @@ fn sim_recording_has_every_documented_entity() {
         assert_eq!(rows(&format!("/robot1/{e}")), 1, "{e}");
     }
     // Once per control tick.
-    for e in ["robot/legs", "robot/tip_commanded", "robot/tip_actual", "effort/limits/threshold", "effort/limits/-shutdown"] {
+    for e in
+        ["robot/legs", "robot/tip_commanded", "robot/tip_actual", "effort/limits/threshold", "effort/limits/-shutdown"]
+    {
         assert_eq!(rows(&format!("/robot1/{e}")), ticks, "{e}");
     }
     // The body is rigid in base_footprint: logged once, static (on no timeline).
@@ -100,7 +118,10 @@ fn sim_recording_has_every_documented_entity() {
         (v("xyz_min"), v("xyz_max"))
     };
     let (lo, hi) = range("/robot1/perception/raw");
-    assert!(lo[0] > 0.1 && lo[2] > -0.05 && hi[2] < 0.5, "raw cloud ahead of the robot, floor to box top: {lo:?}..{hi:?}");
+    assert!(
+        lo[0] > 0.1 && lo[2] > -0.05 && hi[2] < 0.5,
+        "raw cloud ahead of the robot, floor to box top: {lo:?}..{hi:?}"
+    );
     let (lo, hi) = range("/robot1/robot/legs");
     assert!(lo[2].abs() < 0.01 && hi[2] < 0.5, "legs from the floor (standing tips) up: {lo:?}..{hi:?}");
     let (lo, hi) = range("/robot1/robot/body");
@@ -147,7 +168,11 @@ fn sigterm_mid_push_returns_to_stance_and_leaves_a_complete_recording() {
         .expect("run python");
     assert!(summary.status.success(), "unreadable after SIGTERM: {}", String::from_utf8_lossy(&summary.stderr));
     let s: serde_json::Value = serde_json::from_slice(&summary.stdout).expect("summary JSON");
-    assert_eq!(s["entities"]["/robot1/robot/legs"]["rows"].as_i64(), Some(ticks), "every tick up to the end is in the file");
+    assert_eq!(
+        s["entities"]["/robot1/robot/legs"]["rows"].as_i64(),
+        Some(ticks),
+        "every tick up to the end is in the file"
+    );
     assert!(s["entities"]["/robot1/events"]["rows"].as_i64().unwrap_or(0) >= 3, "stop and verdict logged");
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -187,7 +212,11 @@ fn summary_when(rrd: &std::path::Path, path: &str, want: i64, secs: u64) -> serd
     let start = std::time::Instant::now();
     loop {
         let out = Command::new(python()).arg(workspace_root().join("tests/python/rrd_summary.py")).arg(rrd).output();
-        if let Some(s) = out.ok().filter(|o| o.status.success()).and_then(|o| serde_json::from_slice::<serde_json::Value>(&o.stdout).ok()) {
+        if let Some(s) = out
+            .ok()
+            .filter(|o| o.status.success())
+            .and_then(|o| serde_json::from_slice::<serde_json::Value>(&o.stdout).ok())
+        {
             if rows(&s, path) >= want || start.elapsed().as_secs() >= secs {
                 return s;
             }
@@ -204,7 +233,12 @@ fn summary_of(rrd: &std::path::Path) -> serde_json::Value {
         .arg(rrd)
         .output()
         .expect("run python");
-    assert!(summary.status.success(), "rerun-sdk could not read {}: {}", rrd.display(), String::from_utf8_lossy(&summary.stderr));
+    assert!(
+        summary.status.success(),
+        "rerun-sdk could not read {}: {}",
+        rrd.display(),
+        String::from_utf8_lossy(&summary.stderr)
+    );
     serde_json::from_slice(&summary.stdout).expect("summary JSON")
 }
 
@@ -230,7 +264,14 @@ fn connect_sink_streams_the_run_to_a_viewer_with_the_depth_image() {
     let rrd = dir.join("received.rrd");
     let port = free_port();
     // A Rerun server on loopback standing in for a remote viewer, saving what it receives.
-    let mut server = rerun_cli(&["--bind".into(), "127.0.0.1".into(), "--port".into(), port.to_string(), "--save".into(), rrd.display().to_string()]);
+    let mut server = rerun_cli(&[
+        "--bind".into(),
+        "127.0.0.1".into(),
+        "--port".into(),
+        port.to_string(),
+        "--save".into(),
+        rrd.display().to_string(),
+    ]);
     wait_listening(port);
     let out = Command::new(env!("CARGO_BIN_EXE_agent"))
         .args(["sim", "--json", "--rerun-depth", "--rerun"])
@@ -315,7 +356,10 @@ fn agent_run_records_under_its_robot_id() {
 }
 
 fn texts(s: &serde_json::Value, path: &str) -> Vec<String> {
-    s["entities"][path]["texts"].as_array().map(|a| a.iter().filter_map(|t| t.as_str().map(str::to_string)).collect()).unwrap_or_default()
+    s["entities"][path]["texts"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|t| t.as_str().map(str::to_string)).collect())
+        .unwrap_or_default()
 }
 
 #[test]
@@ -344,7 +388,10 @@ fn a_rejected_plan_and_an_overload_are_shown_where_and_when_they_happened() {
     assert!((0.2..0.6).contains(&x), "the failure is marked on the leg's path ahead of the body: {at}");
     assert!(texts(&s, "/robot1/events").iter().any(|t| t.contains("rejected: collision_body")), "{s}");
     let t_fail = s["entities"]["/robot1/plan/failed_checks"]["t_min"].as_f64();
-    assert!(t_fail.is_some() && t_fail == s["entities"]["/robot1/events"]["t_min"].as_f64(), "marked when the plan was refused: {s}");
+    assert!(
+        t_fail.is_some() && t_fail == s["entities"]["/robot1/events"]["t_min"].as_f64(),
+        "marked when the plan was refused: {s}"
+    );
     assert_eq!(rows(&s, "/robot1/robot/legs"), 0, "a rejected plan never moves a leg");
 
     // The immovable box: the push overloads AL, the monitor abandons it, and the effort series

@@ -241,10 +241,8 @@ fn robots(client: &FleetClient, json: bool) -> ExitCode {
         Err(e) => return fail(json, &e),
     };
     if json {
-        let v: Vec<serde_json::Value> = list
-            .iter()
-            .map(|r| serde_json::json!({"robot": r.robot_id, "status": r.status}))
-            .collect();
+        let v: Vec<serde_json::Value> =
+            list.iter().map(|r| serde_json::json!({"robot": r.robot_id, "status": r.status})).collect();
         println!("{}", serde_json::Value::Array(v));
         return ExitCode::SUCCESS;
     }

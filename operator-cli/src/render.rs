@@ -34,10 +34,12 @@ pub fn plan_block(p: &PlanMsg) -> String {
         let q = k.position_base_footprint;
         out += &format!("  key point {} ({}) at ({:.3}, {:.3}, {:.3}) m\n", k.number, k.name, q[0], q[1], q[2]);
     }
-    out += &format!("  predicted peak effort (threshold {:.0} mA, motors shut down at 3500):\n", s.overload_threshold_ma);
+    out +=
+        &format!("  predicted peak effort (threshold {:.0} mA, motors shut down at 3500):\n", s.overload_threshold_ma);
     for l in &s.predicted_peak_effort_ma {
         let j = l.joints_ma.map(|v| format!("{v:6.0}"));
-        out += &format!("    {}  coxa {} coxat {} femur {} tibia {} tarsus {} mA\n", l.leg, j[0], j[1], j[2], j[3], j[4]);
+        out +=
+            &format!("    {}  coxa {} coxat {} femur {} tibia {} tarsus {} mA\n", l.leg, j[0], j[1], j[2], j[3], j[4]);
     }
     for f in &s.failed_checks {
         out += &format!("  failed check: {f}\n");
@@ -102,5 +104,8 @@ pub fn line(topic: Topic, robot: &str, bytes: &[u8]) -> String {
         Topic::Events => serde_json::from_slice::<Event>(bytes).map(|e| format!("event   {:?}: {}", e.level, e.text)).ok(),
         _ => None,
     };
-    format!("[{robot}] {}", text.unwrap_or_else(|| format!("{} (unreadable: {})", topic.segment(), String::from_utf8_lossy(bytes))))
+    format!(
+        "[{robot}] {}",
+        text.unwrap_or_else(|| format!("{} (unreadable: {})", topic.segment(), String::from_utf8_lossy(bytes)))
+    )
 }

@@ -127,7 +127,8 @@ pub struct CliResult {
 
 impl CliResult {
     pub fn json(&self) -> serde_json::Value {
-        serde_json::from_str(self.stdout.trim()).unwrap_or_else(|e| panic!("CLI stdout is not JSON ({e}): {:?}", self.stdout))
+        serde_json::from_str(self.stdout.trim())
+            .unwrap_or_else(|e| panic!("CLI stdout is not JSON ({e}): {:?}", self.stdout))
     }
 }
 
@@ -160,14 +161,13 @@ pub fn robots(router_port: u16) -> Vec<(String, serde_json::Value)> {
     }
     r.json()
         .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|x| Some((x["robot"].as_str()?.to_string(), x["status"].clone())))
-                .collect()
-        })
+        .map(|a| a.iter().filter_map(|x| Some((x["robot"].as_str()?.to_string(), x["status"].clone()))).collect())
         .unwrap_or_default()
 }
 
 pub fn state_of(router_port: u16, robot: &str) -> Option<String> {
-    robots(router_port).into_iter().find(|(id, _)| id == robot).and_then(|(_, s)| s["state"].as_str().map(str::to_owned))
+    robots(router_port)
+        .into_iter()
+        .find(|(id, _)| id == robot)
+        .and_then(|(_, s)| s["state"].as_str().map(str::to_owned))
 }

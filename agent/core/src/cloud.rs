@@ -74,9 +74,6 @@ mod tests {
     #[test]
     fn organised_layout_is_checked() {
         assert!(PointCloud::organised(2, 2, vec![[0.0; 3]; 4]).is_ok());
-        assert!(matches!(
-            PointCloud::organised(2, 2, vec![[0.0; 3]; 3]),
-            Err(CloudError::LayoutMismatch { .. })
-        ));
+        assert!(matches!(PointCloud::organised(2, 2, vec![[0.0; 3]; 3]), Err(CloudError::LayoutMismatch { .. })));
     }
 }

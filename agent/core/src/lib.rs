@@ -15,7 +15,4 @@ pub use clock::{Clock, ManualClock};
 pub use cloud::{CloudError, PointCloud};
 pub use legs::{JointId, LegId, JOINTS_PER_LEG, LEG_COUNT};
 pub use pose::Pose;
-pub use robot::{
-    DepthFrame, JointState, LegJointCommand, LegTipCommand, MotorStatus, RobotError, RobotIo,
-    RobotState,
-};
+pub use robot::{DepthFrame, JointState, LegJointCommand, LegTipCommand, MotorStatus, RobotError, RobotIo, RobotState};

@@ -41,11 +41,7 @@ impl Pose {
     pub fn to_isometry(&self) -> Isometry3<f64> {
         let [w, x, y, z] = self.rotation;
         let q = Quaternion::new(w, x, y, z);
-        let rot = if self.is_valid() {
-            UnitQuaternion::from_quaternion(q)
-        } else {
-            UnitQuaternion::identity()
-        };
+        let rot = if self.is_valid() { UnitQuaternion::from_quaternion(q) } else { UnitQuaternion::identity() };
         let [tx, ty, tz] = self.translation;
         Isometry3::from_parts(Translation3::new(tx, ty, tz), rot)
     }

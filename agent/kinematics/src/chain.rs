@@ -51,7 +51,12 @@ impl Chain {
     /// A placeholder to be overwritten by [`LegModel::chain_into`].
     pub(crate) fn empty(leg: LegId) -> Self {
         let z = Vector3::zeros();
-        Chain { leg, q: [0.0; N], frames: JointFrames { axis: [z; N], origin: [z; N + 1] }, tip_rotation: Matrix3::zeros() }
+        Chain {
+            leg,
+            q: [0.0; N],
+            frames: JointFrames { axis: [z; N], origin: [z; N + 1] },
+            tip_rotation: Matrix3::zeros(),
+        }
     }
 
     pub fn frames(&self) -> &JointFrames {

@@ -53,7 +53,12 @@ impl DhConstants {
     pub(crate) fn transform(&self, q: f64) -> Isometry3<f64> {
         let (sh, ch) = (0.5 * (self.theta + q)).sin_cos();
         // Rz(th) * Rx(alpha) as a quaternion, from the half angles.
-        let rot = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(ch * self.ca, ch * self.sa, sh * self.sa, sh * self.ca));
+        let rot = UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+            ch * self.ca,
+            ch * self.sa,
+            sh * self.sa,
+            sh * self.ca,
+        ));
         let (s, c) = (2.0 * sh * ch, ch * ch - sh * sh);
         Isometry3::from_parts(Translation3::new(self.r * c, self.r * s, self.d), rot)
     }

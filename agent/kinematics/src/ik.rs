@@ -147,7 +147,8 @@ pub struct IkSolution {
 impl IkSolution {
     /// The solution without its chain and tip, as [`LegModel::ik_warm`] reports one.
     pub fn outcome(&self) -> IkOutcome {
-        let IkSolution { q, reachable, position_residual, orientation_residual, clamped, at_limit, iterations, .. } = *self;
+        let IkSolution { q, reachable, position_residual, orientation_residual, clamped, at_limit, iterations, .. } =
+            *self;
         IkOutcome { q, reachable, position_residual, orientation_residual, clamped, at_limit, iterations }
     }
 
@@ -157,11 +158,7 @@ impl IkSolution {
             Ok(self)
         } else {
             let p = target.position;
-            Err(KinematicsError::Unreachable {
-                leg: leg.id,
-                target: [p.x, p.y, p.z],
-                residual: self.position_residual,
-            })
+            Err(KinematicsError::Unreachable { leg: leg.id, target: [p.x, p.y, p.z], residual: self.position_residual })
         }
     }
 }
@@ -191,7 +188,17 @@ impl IkOutcome {
     /// The full solution: this outcome with the chain it ended at and that chain's tip.
     pub fn with_chain(self, chain: &Chain) -> IkSolution {
         let IkOutcome { q, reachable, position_residual, orientation_residual, clamped, at_limit, iterations } = self;
-        IkSolution { q, reachable, position_residual, orientation_residual, clamped, at_limit, iterations, tip: chain.tip_pose(), chain: *chain }
+        IkSolution {
+            q,
+            reachable,
+            position_residual,
+            orientation_residual,
+            clamped,
+            at_limit,
+            iterations,
+            tip: chain.tip_pose(),
+            chain: *chain,
+        }
     }
 }
 
@@ -259,7 +266,8 @@ impl TaskState {
     /// from this state: most states are a rejected trial or the last one.
     fn jacobian(&self, target: &TipTarget, w: f64) -> Matrix6x5<f64> {
         let mut jac: Matrix6x5<f64> = self.chain.jacobian();
-        let ang = orientation_projection(&self.chain.tip_rotation, &target.orientation) * jac.fixed_view::<3, 5>(3, 0) * w;
+        let ang =
+            orientation_projection(&self.chain.tip_rotation, &target.orientation) * jac.fixed_view::<3, 5>(3, 0) * w;
         jac.fixed_view_mut::<3, 5>(3, 0).copy_from(&ang);
         jac
     }
@@ -279,19 +287,19 @@ impl LegModel {
     /// Solve for joint angles that put the tip at `target`, starting from `seed`.
     /// Errors only on unusable input (non-finite target or seed, bad options); an
     /// unreachable target is an `Ok` with `reachable == false` and `clamped == true`.
-    pub fn ik(
-        &self,
-        target: &TipTarget,
-        seed: &[f64; N],
-        opts: &IkOptions,
-    ) -> Result<IkSolution, KinematicsError> {
+    pub fn ik(&self, target: &TipTarget, seed: &[f64; N], opts: &IkOptions) -> Result<IkSolution, KinematicsError> {
         self.ik_seeded(target, seed, None, opts)
     }
 
     /// As [`LegModel::ik`] from the joints of `seed`, a chain already at hand (e.g. the
     /// previous solution's): the solver starts without running the forward kinematics at
     /// the seed. The same result as `ik(target, &seed.joints(), opts)`.
-    pub fn ik_from_chain(&self, target: &TipTarget, seed: &Chain, opts: &IkOptions) -> Result<IkSolution, KinematicsError> {
+    pub fn ik_from_chain(
+        &self,
+        target: &TipTarget,
+        seed: &Chain,
+        opts: &IkOptions,
+    ) -> Result<IkSolution, KinematicsError> {
         self.ik_seeded(target, &seed.q, Some(seed), opts)
     }
 
@@ -323,12 +331,22 @@ impl LegModel {
     /// from `seed`), keeping the solver's states in `warm`: the chain at the solution stays
     /// there ([`IkWarm::chain`]) as the next start, nothing is copied out. The same result
     /// as `ik(target, seed or warm.chain().joints(), opts)`.
-    pub fn ik_warm(&self, target: &TipTarget, seed: Option<&[f64; N]>, warm: &mut IkWarm, opts: &IkOptions) -> Result<IkOutcome, KinematicsError> {
+    pub fn ik_warm(
+        &self,
+        target: &TipTarget,
+        seed: Option<&[f64; N]>,
+        warm: &mut IkWarm,
+        opts: &IkOptions,
+    ) -> Result<IkOutcome, KinematicsError> {
         let from_last = warm.slots[warm.cur].chain.q;
         let seed = seed.unwrap_or(&from_last);
         let target = self.checked(target, seed, opts)?;
         let c = &warm.slots[warm.cur].chain;
-        let start = if c.leg == self.id && c.q == self.clamp_to_limits(seed) { Start::InSlot(warm.cur) } else { Start::Compute };
+        let start = if c.leg == self.id && c.q == self.clamp_to_limits(seed) {
+            Start::InSlot(warm.cur)
+        } else {
+            Start::Compute
+        };
         let (out, slot) = self.solve(&target, seed, start, opts, &mut warm.slots);
         warm.cur = slot;
         Ok(out)
@@ -350,12 +368,17 @@ impl LegModel {
 
     /// The seed, then (if it misses and restarts are on) the restarts; the slot holding the
     /// best start's chain.
-    fn solve(&self, target: &TipTarget, seed: &[f64; N], start: Start, opts: &IkOptions, slots: &mut [TaskState; 2]) -> (IkOutcome, usize) {
+    fn solve(
+        &self,
+        target: &TipTarget,
+        seed: &[f64; N],
+        start: Start,
+        opts: &IkOptions,
+        slots: &mut [TaskState; 2],
+    ) -> (IkOutcome, usize) {
         let mut best = self.solve_from(target, seed, start, opts, slots);
         let mut iterations = best.iterations;
-        let reached = |a: &Attempt| {
-            a.pos_err <= opts.position_tolerance && a.ori_err <= opts.orientation_tolerance
-        };
+        let reached = |a: &Attempt| a.pos_err <= opts.position_tolerance && a.ori_err <= opts.orientation_tolerance;
         if !reached(&best) && opts.restarts {
             // A second pair for the restarts; the best chain is copied back.
             let mut other = [TaskState::empty(self.id), TaskState::empty(self.id)];
@@ -412,7 +435,14 @@ impl LegModel {
     /// Levenberg-Marquardt flavoured DLS: the damping starts at `opts.damping`, shrinks
     /// after a step that lowers the error (fast convergence near a solution) and grows after
     /// one that does not (robust near singularities and the workspace edge).
-    fn solve_from(&self, target: &TipTarget, seed: &[f64; N], start: Start, opts: &IkOptions, slots: &mut [TaskState; 2]) -> Attempt {
+    fn solve_from(
+        &self,
+        target: &TipTarget,
+        seed: &[f64; N],
+        start: Start,
+        opts: &IkOptions,
+        slots: &mut [TaskState; 2],
+    ) -> Attempt {
         let w = opts.orientation_weight;
         let mut q = self.clamp_to_limits(seed);
         let mut lambda = opts.damping;
@@ -434,7 +464,8 @@ impl LegModel {
             // Converged well inside the tolerances (by `finish_fraction`), or out of budget.
             let cost = state.err.norm_squared();
             let f = opts.finish_fraction;
-            let converged = state.pos_err <= f * opts.position_tolerance && state.ori_err <= f * opts.orientation_tolerance;
+            let converged =
+                state.pos_err <= f * opts.position_tolerance && state.ori_err <= f * opts.orientation_tolerance;
             if converged || cost < 1e-26 || iterations >= opts.max_iterations || lambda > 1e4 {
                 return state.attempt(q, iterations, cur);
             }
@@ -733,7 +764,9 @@ mod tests {
             // some near singular; and plain random symmetric matrices (often indefinite).
             let j = Matrix6x5::from_fn(|_, _| next() * 10f64.powi(k % 7 - 3));
             let lambda2 = 10f64.powf(next() * 8.0 - 6.0);
-            let mut a: [[f64; N]; N] = std::array::from_fn(|r| std::array::from_fn(|c| j.column(r).dot(&j.column(c)) + if r == c { lambda2 } else { 0.0 }));
+            let mut a: [[f64; N]; N] = std::array::from_fn(|r| {
+                std::array::from_fn(|c| j.column(r).dot(&j.column(c)) + if r == c { lambda2 } else { 0.0 })
+            });
             if k % 5 == 4 {
                 for r in 0..N {
                     for c in 0..=r {
@@ -754,7 +787,9 @@ mod tests {
     fn damped_step_matches_zeroed_columns_and_nalgebra() {
         // A Jacobian-like matrix with a near-singular pair of columns, as a leg has when the
         // coxa and femur axes line up.
-        let jac = Matrix6x5::from_fn(|r, c| ((r * 5 + c) as f64 * 0.37).sin() + if c == 4 { 0.999 * (((r * 5 + 3) as f64) * 0.37).sin() } else { 0.0 });
+        let jac = Matrix6x5::from_fn(|r, c| {
+            ((r * 5 + c) as f64 * 0.37).sin() + if c == 4 { 0.999 * (((r * 5 + 3) as f64) * 0.37).sin() } else { 0.0 }
+        });
         let err = Vector6::from_fn(|r, _| (r as f64 * 0.9).cos());
         let normal = NormalEquations::new(&jac, &err);
         for mask in 0..32u32 {
@@ -769,7 +804,10 @@ mod tests {
                 let a: Matrix5<f64> = j.transpose() * j + Matrix5::identity() * lambda2;
                 let want = a.cholesky().map(|c| c.solve(&(j.transpose() * err))).unwrap_or_else(Vector5::zeros);
                 let got = normal.solve_damped(&locked, lambda2);
-                assert!((got - want).amax() < 1e-9 * (1.0 + want.amax()), "mask {mask:05b} lambda2 {lambda2}: {got} vs {want}");
+                assert!(
+                    (got - want).amax() < 1e-9 * (1.0 + want.amax()),
+                    "mask {mask:05b} lambda2 {lambda2}: {got} vs {want}"
+                );
             }
         }
     }
@@ -785,7 +823,11 @@ mod tests {
             for i in 0..N {
                 assert_eq!(n.jte[i].to_bits(), jac.column(i).dot(&err).to_bits());
                 for c in 0..N {
-                    assert_eq!(n.jtj[i][c].to_bits(), jac.column(i).dot(&jac.column(c)).to_bits(), "case {k} ({i}, {c})");
+                    assert_eq!(
+                        n.jtj[i][c].to_bits(),
+                        jac.column(i).dot(&jac.column(c)).to_bits(),
+                        "case {k} ({i}, {c})"
+                    );
                 }
             }
         }

@@ -94,12 +94,7 @@ impl LegModel {
     /// applies to the tip. Sign: positive about each joint's positive axis (the DH z axis),
     /// the same sense as a positive joint angle. Equivalently tau = dV/dq with
     /// V = -sum(m_k g . c_k) - F . p_tip, so tau = -J_v^T F - sum(J_ck^T m_k g).
-    pub fn static_torques(
-        &self,
-        q: &[f64; N],
-        tip_force: Vector3<f64>,
-        gravity: Vector3<f64>,
-    ) -> [f64; N] {
+    pub fn static_torques(&self, q: &[f64; N], tip_force: Vector3<f64>, gravity: Vector3<f64>) -> [f64; N] {
         self.static_torques_at(self.chain(q).frames(), tip_force, gravity)
     }
 

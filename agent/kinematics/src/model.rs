@@ -267,13 +267,7 @@ impl RobotModel {
     }
 }
 
-fn build_leg(
-    id: LegId,
-    f: LegFile,
-    masses: [f64; 5],
-    radii: [f64; 5],
-    clearance: f64,
-) -> Result<LegModel, ModelError> {
+fn build_leg(id: LegId, f: LegFile, masses: [f64; 5], radii: [f64; 5], clearance: f64) -> Result<LegModel, ModelError> {
     let rows = [f.dh.coxa, f.dh.coxat, f.dh.femur, f.dh.tibia, f.dh.tarsus];
     for (name, row) in ["base"].iter().chain(JOINT_NAMES.iter()).zip([f.dh.base].iter().chain(rows.iter())) {
         if !row.is_finite() {
@@ -318,7 +312,16 @@ fn build_leg(
     let target = TipTarget::pointing_down(stance_tip);
     let seed = leg.unpacked_joints();
     let sol = leg
-        .ik(&target, &seed, &IkOptions { max_iterations: 300, position_tolerance: 1e-9, orientation_tolerance: 1e-9, ..IkOptions::default() })
+        .ik(
+            &target,
+            &seed,
+            &IkOptions {
+                max_iterations: 300,
+                position_tolerance: 1e-9,
+                orientation_tolerance: 1e-9,
+                ..IkOptions::default()
+            },
+        )
         .map_err(|e| ModelError::Parse(e.to_string()))?;
     if !sol.reachable {
         return Err(ModelError::StanceUnreachable {

@@ -41,10 +41,54 @@ fn built_in_model_has_six_legs_with_reachable_stance_within_limits() {
 fn zero_pose_matches_the_derived_geometry_of_the_source() {
     let m = RobotModel::bullet();
     let cases = [
-        (LegId::AR, [[0.250, 0.000, 0.051], [0.203, -0.195, 0.051], [0.203, -0.230, -0.009], [0.203, -0.344, -0.009], [0.203, -0.458, -0.009]], [0.203, -0.631, -0.009], -1.0),
-        (LegId::CR, [[-0.250, 0.000, 0.051], [-0.297, -0.195, 0.051], [-0.297, -0.230, -0.009], [-0.297, -0.344, -0.009], [-0.297, -0.458, -0.009]], [-0.297, -0.631, -0.009], -1.0),
-        (LegId::AL, [[0.250, 0.000, 0.051], [0.203, 0.195, 0.051], [0.203, 0.230, -0.009], [0.203, 0.344, -0.009], [0.203, 0.458, -0.009]], [0.203, 0.631, -0.009], 1.0),
-        (LegId::BL, [[0.000, 0.000, 0.051], [-0.047, 0.195, 0.051], [-0.047, 0.230, -0.009], [-0.047, 0.344, -0.009], [-0.047, 0.458, -0.009]], [-0.047, 0.631, -0.009], 1.0),
+        (
+            LegId::AR,
+            [
+                [0.250, 0.000, 0.051],
+                [0.203, -0.195, 0.051],
+                [0.203, -0.230, -0.009],
+                [0.203, -0.344, -0.009],
+                [0.203, -0.458, -0.009],
+            ],
+            [0.203, -0.631, -0.009],
+            -1.0,
+        ),
+        (
+            LegId::CR,
+            [
+                [-0.250, 0.000, 0.051],
+                [-0.297, -0.195, 0.051],
+                [-0.297, -0.230, -0.009],
+                [-0.297, -0.344, -0.009],
+                [-0.297, -0.458, -0.009],
+            ],
+            [-0.297, -0.631, -0.009],
+            -1.0,
+        ),
+        (
+            LegId::AL,
+            [
+                [0.250, 0.000, 0.051],
+                [0.203, 0.195, 0.051],
+                [0.203, 0.230, -0.009],
+                [0.203, 0.344, -0.009],
+                [0.203, 0.458, -0.009],
+            ],
+            [0.203, 0.631, -0.009],
+            1.0,
+        ),
+        (
+            LegId::BL,
+            [
+                [0.000, 0.000, 0.051],
+                [-0.047, 0.195, 0.051],
+                [-0.047, 0.230, -0.009],
+                [-0.047, 0.344, -0.009],
+                [-0.047, 0.458, -0.009],
+            ],
+            [-0.047, 0.631, -0.009],
+            1.0,
+        ),
     ];
     for (id, origins, tip, side) in cases {
         let f = m.leg(id).link_frames(&[0.0; 5]);
@@ -107,7 +151,12 @@ fn fk_ik_round_trip_with_tip_axis_within_a_micrometre() {
             }
         }
     }
-    assert!(failures.is_empty(), "{} of {total} reachable poses not found: {:?}", failures.len(), &failures[..failures.len().min(5)]);
+    assert!(
+        failures.is_empty(),
+        "{} of {total} reachable poses not found: {:?}",
+        failures.len(),
+        &failures[..failures.len().min(5)]
+    );
 }
 
 #[test]
@@ -163,7 +212,11 @@ fn static_torques_are_the_gradient_of_the_potential() {
     for leg in m.legs() {
         for _ in 0..30 {
             let q = random_q(leg, &mut rng);
-            let force = Vector3::new(rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0));
+            let force = Vector3::new(
+                rng.random_range(-20.0..20.0),
+                rng.random_range(-20.0..20.0),
+                rng.random_range(-20.0..20.0),
+            );
             let potential = |q: &[f64; 5]| {
                 let c = leg.link_centres(q);
                 let mut v = -force.dot(&leg.fk(q).translation.vector);
@@ -226,7 +279,12 @@ fn nan_targets_seeds_and_options_are_typed_errors() {
     assert!(matches!(leg.ik(&zero_axis, &seed, &opts), Err(KinematicsError::BadOrientationTarget)));
     let bad_q = TipTarget {
         position: leg.stance_tip,
-        orientation: OrientationTarget::Full(UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(f64::NAN, 0.0, 0.0, 0.0))),
+        orientation: OrientationTarget::Full(UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+            f64::NAN,
+            0.0,
+            0.0,
+            0.0,
+        ))),
     };
     assert!(matches!(leg.ik(&bad_q, &seed, &opts), Err(KinematicsError::BadOrientationTarget)));
     let bad_opts = IkOptions { damping: -1.0, ..opts };
@@ -241,12 +299,20 @@ fn nan_targets_seeds_and_options_are_typed_errors() {
 fn a_coarser_finish_still_reaches_within_the_tolerance() {
     let m = RobotModel::bullet();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let opts = IkOptions { finish_fraction: 1.0, position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..IkOptions::default() };
+    let opts = IkOptions {
+        finish_fraction: 1.0,
+        position_tolerance: 1e-4,
+        orientation_tolerance: 1e-3,
+        ..IkOptions::default()
+    };
     for leg in m.legs() {
         for _ in 0..100 {
             let q = random_q(leg, &mut rng);
             let tip = leg.fk(&q);
-            let target = TipTarget { position: tip.translation.vector, orientation: OrientationTarget::TipAxis(tip.rotation * Vector3::x()) };
+            let target = TipTarget {
+                position: tip.translation.vector,
+                orientation: OrientationTarget::TipAxis(tip.rotation * Vector3::x()),
+            };
             let sol = leg.ik(&target, &leg.stance_joints(), &opts).unwrap();
             if sol.reachable {
                 let got = leg.fk(&sol.q);
@@ -292,7 +358,16 @@ fn ik_from_a_chain_is_ik_from_its_joints() {
     let m = RobotModel::bullet();
     let mut rng = ChaCha8Rng::seed_from_u64(31);
     // As a planner sets it up (warm starts, stall exit), and with restarts.
-    let planner = IkOptions { max_iterations: 40, restarts: false, min_damping: 0.01, stall_fraction: 1e-3, finish_fraction: 0.1, position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..IkOptions::default() };
+    let planner = IkOptions {
+        max_iterations: 40,
+        restarts: false,
+        min_damping: 0.01,
+        stall_fraction: 1e-3,
+        finish_fraction: 0.1,
+        position_tolerance: 1e-4,
+        orientation_tolerance: 1e-3,
+        ..IkOptions::default()
+    };
     // Restarts on a clamped target run every start: fewer of those.
     for (opts, n) in [(planner, 40), (IkOptions { max_iterations: 60, ..IkOptions::default() }, 4)] {
         for leg in m.legs() {
@@ -309,7 +384,10 @@ fn ik_from_a_chain_is_ik_from_its_joints() {
                 let from_other = leg.ik_from_chain(&target, &other.chain(&seed), &opts).unwrap();
                 assert_eq!(from_other, leg.ik(&target, &other.chain(&seed).joints(), &opts).unwrap());
                 let off: [f64; 5] = std::array::from_fn(|i| seed[i] + 10.0);
-                assert_eq!(leg.ik_from_chain(&target, &leg.chain(&off), &opts).unwrap(), leg.ik(&target, &off, &opts).unwrap());
+                assert_eq!(
+                    leg.ik_from_chain(&target, &leg.chain(&off), &opts).unwrap(),
+                    leg.ik(&target, &off, &opts).unwrap()
+                );
             }
         }
     }
@@ -319,7 +397,16 @@ fn ik_from_a_chain_is_ik_from_its_joints() {
 fn warm_started_runs_match_ik_from_the_last_solution() {
     let m = RobotModel::bullet();
     let mut rng = ChaCha8Rng::seed_from_u64(47);
-    let opts = IkOptions { max_iterations: 40, restarts: false, min_damping: 0.01, stall_fraction: 1e-3, finish_fraction: 0.1, position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..IkOptions::default() };
+    let opts = IkOptions {
+        max_iterations: 40,
+        restarts: false,
+        min_damping: 0.01,
+        stall_fraction: 1e-3,
+        finish_fraction: 0.1,
+        position_tolerance: 1e-4,
+        orientation_tolerance: 1e-3,
+        ..IkOptions::default()
+    };
     for leg in m.legs() {
         let mut warm = IkWarm::new(leg, &leg.stance_joints());
         let mut q = leg.stance_joints();
@@ -328,11 +415,20 @@ fn warm_started_runs_match_ik_from_the_last_solution() {
         for k in 0..120 {
             let f = (k as f64 / 60.0).min(2.0 - k as f64 / 60.0);
             let target = TipTarget::pointing_down(from + Vector3::new(0.5 * f, 0.1 * f, 0.05 * f));
-            let seed: Option<[f64; 5]> = (k % 2 == 1).then(|| std::array::from_fn(|i| q[i] + 0.01 * (rng.random::<f64>() - 0.5)));
+            let seed: Option<[f64; 5]> =
+                (k % 2 == 1).then(|| std::array::from_fn(|i| q[i] + 0.01 * (rng.random::<f64>() - 0.5)));
             let want = leg.ik(&target, seed.as_ref().unwrap_or(&q), &opts).unwrap();
             let got = leg.ik_warm(&target, seed.as_ref(), &mut warm, &opts).unwrap();
-            assert_eq!((got.q, got.clamped, got.iterations), (want.q, want.clamped, want.iterations), "{} step {k}", leg.id);
-            assert_eq!((got.position_residual, got.orientation_residual), (want.position_residual, want.orientation_residual));
+            assert_eq!(
+                (got.q, got.clamped, got.iterations),
+                (want.q, want.clamped, want.iterations),
+                "{} step {k}",
+                leg.id
+            );
+            assert_eq!(
+                (got.position_residual, got.orientation_residual),
+                (want.position_residual, want.orientation_residual)
+            );
             assert_eq!(*warm.chain(), want.chain, "the chain in `warm` is the solution's");
             q = got.q;
             if k % 7 == 3 {

@@ -36,13 +36,22 @@ fn missing_and_unknown_legs_are_named() {
 #[test]
 fn bad_numbers_are_rejected_with_their_field() {
     let text = edited("time_delta = 0.01", "time_delta = -0.01");
-    assert!(matches!(RobotModel::from_toml_str(&text), Err(ModelError::BadValue { field, .. }) if field == "time_delta"));
+    assert!(
+        matches!(RobotModel::from_toml_str(&text), Err(ModelError::BadValue { field, .. }) if field == "time_delta")
+    );
     let text = edited("mass = 6.0", "mass = nan");
-    assert!(matches!(RobotModel::from_toml_str(&text), Err(ModelError::BadValue { field, .. }) if field == "body.mass"));
+    assert!(
+        matches!(RobotModel::from_toml_str(&text), Err(ModelError::BadValue { field, .. }) if field == "body.mass")
+    );
     let text = edited("shutdown_ma = 3500.0", "shutdown_ma = 3000.0");
-    assert!(matches!(RobotModel::from_toml_str(&text), Err(ModelError::BadValue { field, .. }) if field == "motor.shutdown_ma"));
+    assert!(
+        matches!(RobotModel::from_toml_str(&text), Err(ModelError::BadValue { field, .. }) if field == "motor.shutdown_ma")
+    );
     let text = edited("coxa   = { min = -1.571, max = 1.571", "coxa   = { min = 1.571, max = -1.571");
-    assert!(matches!(RobotModel::from_toml_str(&text), Err(ModelError::BadJointLimits { leg: LegId::AR, joint: "coxa", .. })));
+    assert!(matches!(
+        RobotModel::from_toml_str(&text),
+        Err(ModelError::BadJointLimits { leg: LegId::AR, joint: "coxa", .. })
+    ));
     let text = edited("base   = { d = 0.051, theta = 0.0, r = 0.25,", "base   = { d = inf, theta = 0.0, r = 0.25,");
     assert!(matches!(RobotModel::from_toml_str(&text), Err(ModelError::BadValue { .. })));
 }

@@ -29,7 +29,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = RobotModel::bullet();
     let planner = Planner::new(&model, PlanConfig::default())?;
     let clock = WallClock(Instant::now());
-    println!("plan_bench ({runs} runs each, {}); times in ms", if cfg!(debug_assertions) { "debug" } else { "release" });
+    println!(
+        "plan_bench ({runs} runs each, {}); times in ms",
+        if cfg!(debug_assertions) { "debug" } else { "release" }
+    );
     println!(
         "  {:<16} {:<26} {:>7} {:>7} {:>7}  {:>8} {:>7} {:>7}  {:>7} {:>8}  result",
         "behaviour", "object", "median", "p10", "p90", "sampling", "checks", "effort", "samples", "IK it/s"

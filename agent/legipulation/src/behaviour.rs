@@ -238,7 +238,10 @@ impl Behaviour {
     /// True if any point is relative to the obstacle.
     pub fn needs_target(&self) -> bool {
         self.legs.iter().any(|l| {
-            l.safe.iter().chain(l.segments.iter().flat_map(|s| s.points.iter())).any(|p| matches!(p.frame, Frame::KeyPoint(_)))
+            l.safe
+                .iter()
+                .chain(l.segments.iter().flat_map(|s| s.points.iter()))
+                .any(|p| matches!(p.frame, Frame::KeyPoint(_)))
         })
     }
 
@@ -279,7 +282,10 @@ fn check_offset(segment: &str, offset: &[f64; 3]) -> Result<(), BehaviourError> 
     if offset.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
-        Err(BehaviourError::BadSegment { segment: segment.to_string(), detail: format!("offset {offset:?} is not finite") })
+        Err(BehaviourError::BadSegment {
+            segment: segment.to_string(),
+            detail: format!("offset {offset:?} is not finite"),
+        })
     }
 }
 

@@ -156,7 +156,9 @@ mod tests {
         // Per plan the clock is read at the start of the span, by the stopwatch's start and
         // four laps, then at the end: six 1 µs steps, one for each stage.
         assert!((t.total_us.median - 6.0).abs() < 1e-6, "{t:?}");
-        assert!((t.sampling_us - 1.0).abs() < 1e-6 && (t.checks_us - 1.0).abs() < 1e-6 && (t.effort_us - 1.0).abs() < 1e-6);
+        assert!(
+            (t.sampling_us - 1.0).abs() < 1e-6 && (t.checks_us - 1.0).abs() < 1e-6 && (t.effort_us - 1.0).abs() < 1e-6
+        );
         assert_eq!((t.samples, t.accepted), (401, true));
         assert!(t.ik_solves >= t.samples - 1 && t.clamped > 0);
     }

@@ -152,7 +152,9 @@ impl Bezier {
         end: Vector3<f64>,
     ) -> Result<Bezier, CurveError> {
         let order = desired.len() + 1;
-        for (i, p) in std::iter::once(&start).chain(desired.iter().map(|(p, _)| p)).chain(std::iter::once(&end)).enumerate() {
+        for (i, p) in
+            std::iter::once(&start).chain(desired.iter().map(|(p, _)| p)).chain(std::iter::once(&end)).enumerate()
+        {
             if !p.iter().all(|v| v.is_finite()) {
                 return Err(CurveError::NonFinite(i));
             }
@@ -207,7 +209,8 @@ impl Bezier {
                 [] => {}
                 [(b2, t)] => {
                     let (t, s) = (*t, 1.0 - t);
-                    points.push((b2 - start * s.powi(3) - p1 * (3.0 * t * s * s) - end * t.powi(3)) / (3.0 * s * t * t));
+                    points
+                        .push((b2 - start * s.powi(3) - p1 * (3.0 * t * s * s) - end * t.powi(3)) / (3.0 * s * t * t));
                 }
                 _ => return Err(CurveError::PaperOrder(n)),
             },
@@ -292,7 +295,11 @@ fn exact_points_fixed(
     // An ill-conditioned system (parameters nearly equal) can "solve" without meeting the
     // points; say so rather than return a curve that misses them.
     let curve = Bezier {
-        points: std::iter::once(p0).chain(fixed.iter().copied()).chain(out.iter().copied()).chain(std::iter::once(pn)).collect(),
+        points: std::iter::once(p0)
+            .chain(fixed.iter().copied())
+            .chain(out.iter().copied())
+            .chain(std::iter::once(pn))
+            .collect(),
     };
     let scale = 1.0 + desired.iter().map(|(d, _)| d.norm()).fold(p0.norm().max(pn.norm()), f64::max);
     if curve.residuals(desired).iter().any(|r| r.is_nan() || *r > 1e-9 * scale) {

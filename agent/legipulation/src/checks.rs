@@ -102,7 +102,12 @@ pub(crate) fn run(
                 limits.fail(s.time);
             }
         }
-        out.push(limits.check("joint_limits", leg_id, CheckStatus::Fail, "every sample's joint angles within the model's limits".into()));
+        out.push(limits.check(
+            "joint_limits",
+            leg_id,
+            CheckStatus::Fail,
+            "every sample's joint angles within the model's limits".into(),
+        ));
 
         let vmax = leg.max_velocity();
         let dt = model.time_delta;
@@ -275,7 +280,10 @@ pub(crate) fn run(
                 floor.fail(s.time);
             }
         }
-        let detail = format!("reached tip never more than {:.3} m below the floor (lowest {lowest:.4} m)", config.floor_tolerance);
+        let detail = format!(
+            "reached tip never more than {:.3} m below the floor (lowest {lowest:.4} m)",
+            config.floor_tolerance
+        );
         out.push(floor.check("floor", leg_id, CheckStatus::Fail, detail));
     }
     out

@@ -63,12 +63,7 @@ impl LinkShape {
     }
 
     fn new(a: Point3<f64>, b: Point3<f64>, r: f64) -> Self {
-        LinkShape {
-            bound: Bound::of_capsule(&a, &b, r),
-            a: a.coords,
-            b: b.coords,
-            radius: r,
-        }
+        LinkShape { bound: Bound::of_capsule(&a, &b, r), a: a.coords, b: b.coords, radius: r }
     }
 }
 
@@ -205,7 +200,11 @@ fn segment_box_distance(a: &Vector3<f64>, b: &Vector3<f64>, h: &Vector3<f64>) ->
         let f: f64 = (0..3).filter(|&i| outside[i]).map(|i| (c[i] + t * d[i]).powi(2)).sum();
         best = best.min(f);
     }
-    if best.is_finite() { best.sqrt() } else { 0.0 }
+    if best.is_finite() {
+        best.sqrt()
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]
@@ -237,7 +236,8 @@ mod tests {
         let (mut near, mut gjk_long, mut gjk_worst_long, mut gjk_worst_short) = (0, 0, 0.0f64, 0.0f64);
         for k in 0..20_000 {
             let centre = point(&mut rng, 0.3).coords;
-            let half = Vector3::new(rng.random_range(0.01..0.2), rng.random_range(0.01..0.2), rng.random_range(0.01..0.2));
+            let half =
+                Vector3::new(rng.random_range(0.01..0.2), rng.random_range(0.01..0.2), rng.random_range(0.01..0.2));
             let yaw = rng.random_range(-3.2..3.2);
             let b = BoxShape::new(centre, half, yaw);
             // Some segments are points; some cross the box; most pass near it.
@@ -251,7 +251,9 @@ mod tests {
                 assert!(exact <= brute + 1e-12 && brute - exact < 1e-4, "case {k}: {exact} vs sampled {brute}");
             }
             let pose = Pose::new(v(&centre), Vector::new(0.0, 0.0, yaw as f32));
-            let gjk = query::distance(&pose, &Cuboid::new(v(&half)), &Pose::IDENTITY, &link.capsule()).map(|d| d.distance as f64).unwrap_or(0.0);
+            let gjk = query::distance(&pose, &Cuboid::new(v(&half)), &Pose::IDENTITY, &link.capsule())
+                .map(|d| d.distance as f64)
+                .unwrap_or(0.0);
             gjk_worst_short = gjk_worst_short.max(exact - gjk);
             if exact < 0.05 {
                 near += 1;

@@ -30,7 +30,12 @@ pub(crate) fn predict(model: &RobotModel, config: &PlanConfig, runs: &[LegRun]) 
                     }
                 }
             }
-            LegEffort { leg: r.plan.leg, peak_effort_ma: peak, peak_time: when, over_threshold: peak.iter().any(|e| *e > threshold) }
+            LegEffort {
+                leg: r.plan.leg,
+                peak_effort_ma: peak,
+                peak_time: when,
+                over_threshold: peak.iter().any(|e| *e > threshold),
+            }
         })
         .collect();
     EffortPrediction {
@@ -57,9 +62,16 @@ pub(crate) fn check(e: &EffortPrediction) -> Check {
         failures: over.len(),
         first_failure_time: None,
         detail: if over.is_empty() {
-            format!("predicted peak {peak:.0} mA below the {:.0} mA threshold (push {:.2} N)", e.threshold_ma, e.push_force_n)
+            format!(
+                "predicted peak {peak:.0} mA below the {:.0} mA threshold (push {:.2} N)",
+                e.threshold_ma, e.push_force_n
+            )
         } else {
-            format!("over the {:.0} mA threshold: {} (the overload monitor will stop the motion)", e.threshold_ma, over.join(", "))
+            format!(
+                "over the {:.0} mA threshold: {} (the overload monitor will stop the motion)",
+                e.threshold_ma,
+                over.join(", ")
+            )
         },
     }
 }

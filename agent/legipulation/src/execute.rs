@@ -4,11 +4,11 @@
 
 use crate::behaviour::Behaviour;
 use crate::error::PlanError;
+use crate::motion::{run_trajectory, ExecOutcome, JointTrajectory, StopReason};
 use crate::overload::{Overload, OverloadMonitor};
 use crate::plan::Plan;
 use crate::planner::{Planner, StartJoints};
 use crate::target::ObstacleTarget;
-use crate::motion::{run_trajectory, ExecOutcome, JointTrajectory, StopReason};
 use legi_core::{LegId, RobotError, RobotIo, RobotState};
 use thiserror::Error;
 
@@ -67,7 +67,14 @@ pub fn execute(
     }
     let reached: Vec<(LegId, [f64; 5])> = legs.iter().copied().zip(report.reached.iter().copied()).collect();
     let Some(o) = overload else {
-        return Ok(ExecutionReport { completed: true, ticks: report.ticks, overload: None, recovery: None, recovery_ticks: 0, final_joints: reached });
+        return Ok(ExecutionReport {
+            completed: true,
+            ticks: report.ticks,
+            overload: None,
+            recovery: None,
+            recovery_ticks: 0,
+            final_joints: reached,
+        });
     };
 
     let state = robot.joint_states()?;

@@ -32,14 +32,18 @@ mod profile;
 mod sampling;
 pub mod target;
 
+pub use behaviour::{
+    Behaviour, CurveKind, Frame, Join, LegBehaviour, LegSelector, OrientationSpec, PointSpec, SegmentSpec,
+};
 pub use bench::{paper_cases, time_plans, BenchCase, CaseTiming, Quantiles};
-pub use behaviour::{Behaviour, CurveKind, Frame, Join, LegBehaviour, LegSelector, OrientationSpec, PointSpec, SegmentSpec};
 pub use bezier::{bernstein, Bezier, CurveError, ThroughMethod};
 pub use config::PlanConfig;
 pub use error::{BehaviourError, PlanError};
 pub use execute::{execute, ExecuteError, ExecutionReport};
 pub use overload::{Overload, OverloadMonitor, DEFAULT_THRESHOLD_MA};
-pub use plan::{Check, CheckStatus, DesiredPoint, EffortPrediction, KeyPointUsed, LegEffort, LegPlan, Plan, Sample, SegmentPlan};
+pub use plan::{
+    Check, CheckStatus, DesiredPoint, EffortPrediction, KeyPointUsed, LegEffort, LegPlan, Plan, Sample, SegmentPlan,
+};
 pub use planner::{Planner, StartJoints};
 pub use profile::PlanProfile;
 pub use target::{KeyPoint, ObstacleTarget, STANDARD_KEY_POINTS};

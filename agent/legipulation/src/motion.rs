@@ -95,10 +95,7 @@ impl Motion {
     pub fn start<R: RobotIo + ?Sized>(robot: &mut R, trajectory: JointTrajectory) -> Result<Self, RobotError> {
         let n = trajectory.legs.len();
         if let Some((k, row)) = trajectory.rows.iter().enumerate().find(|(_, r)| r.len() != n) {
-            return Err(RobotError::InvalidCommand(format!(
-                "trajectory row {k} has {} legs, expected {n}",
-                row.len()
-            )));
+            return Err(RobotError::InvalidCommand(format!("trajectory row {k} has {} legs, expected {n}", row.len())));
         }
         let s = robot.joint_states()?;
         let reached = trajectory.legs.iter().map(|l| s.leg_positions(*l)).collect();
@@ -283,6 +280,9 @@ mod tests {
         let mut r = Ideal { t: 0.0, state: RobotState::default(), ma_per_rad: 1.0 };
         let mut t = ramp(3);
         t.rows[1].push([0.0; 5]);
-        assert!(matches!(run_trajectory(&mut r, &t, &mut |_| None, &mut |_, _| {}), Err(RobotError::InvalidCommand(_))));
+        assert!(matches!(
+            run_trajectory(&mut r, &t, &mut |_| None, &mut |_, _| {}),
+            Err(RobotError::InvalidCommand(_))
+        ));
     }
 }

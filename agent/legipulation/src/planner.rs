@@ -5,6 +5,7 @@
 
 use crate::behaviour::{Behaviour, LegBehaviour, LegSelector};
 use crate::checks;
+use crate::collision::LinkShape;
 use crate::config::PlanConfig;
 use crate::effort;
 use crate::error::PlanError;
@@ -13,10 +14,9 @@ use crate::profile::{PlanProfile, Still, Stopwatch};
 use crate::sampling::{next_stretch, Ctx, LegRun, LegSampler};
 use crate::target::ObstacleTarget;
 use legi_core::{Clock, LegId, LEG_COUNT};
-use crate::collision::LinkShape;
 use legi_kinematics::{IkOptions, JointFrames, RobotModel};
-use std::sync::Mutex;
 use nalgebra::Rotation3;
+use std::sync::Mutex;
 
 /// Joint angles of all six legs when a plan starts.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -211,7 +211,15 @@ impl<'m> Planner<'m> {
             effort,
         };
         watch.lap();
-        let profile = PlanProfile { sampling_us, checks_us, effort_us, total_us: watch.total(), ik_solves, ik_retries, ik_iterations };
+        let profile = PlanProfile {
+            sampling_us,
+            checks_us,
+            effort_us,
+            total_us: watch.total(),
+            ik_solves,
+            ik_retries,
+            ik_iterations,
+        };
         Ok((plan, profile))
     }
 
@@ -235,7 +243,14 @@ impl<'m> Planner<'m> {
         }
     }
 
-    fn plan_leg(&self, lb: &LegBehaviour, leg: LegId, q0: [f64; 5], ctx: &Ctx, frames: Vec<JointFrames>) -> Result<LegRun, PlanError> {
+    fn plan_leg(
+        &self,
+        lb: &LegBehaviour,
+        leg: LegId,
+        q0: [f64; 5],
+        ctx: &Ctx,
+        frames: Vec<JointFrames>,
+    ) -> Result<LegRun, PlanError> {
         let mut sampler = LegSampler::new(self.model.leg(leg), lb, ctx, &self.ik, self.model.time_delta, q0, frames)?;
         let mut stretch = vec![1.0; lb.segments.len()];
         let passes = self.config.max_retime_passes;

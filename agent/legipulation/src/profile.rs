@@ -47,13 +47,21 @@ impl<'a> Stopwatch<'a> {
         let t = self.clock.now();
         let d = (t - self.last) * 1e6;
         self.last = t;
-        if d.is_finite() { d.max(0.0) } else { 0.0 }
+        if d.is_finite() {
+            d.max(0.0)
+        } else {
+            0.0
+        }
     }
 
     /// µs since the start, up to the last lap.
     pub fn total(&self) -> f64 {
         let d = (self.last - self.start) * 1e6;
-        if d.is_finite() { d.max(0.0) } else { 0.0 }
+        if d.is_finite() {
+            d.max(0.0)
+        } else {
+            0.0
+        }
     }
 }
 

@@ -45,7 +45,13 @@ impl Ctx<'_> {
         Ok(Vector3::new(k.position[0], k.position[1], k.position[2] - self.clearance))
     }
 
-    fn resolve(&self, p: &PointSpec, leg: &LegModel, current: Vector3<f64>, safe: Option<Vector3<f64>>) -> Result<Vector3<f64>, PlanError> {
+    fn resolve(
+        &self,
+        p: &PointSpec,
+        leg: &LegModel,
+        current: Vector3<f64>,
+        safe: Option<Vector3<f64>>,
+    ) -> Result<Vector3<f64>, PlanError> {
         let off = Vector3::from(p.offset);
         Ok(match p.frame {
             Frame::Current => current + off,
@@ -125,7 +131,15 @@ pub(crate) struct LegSampler<'a> {
 
 impl<'a> LegSampler<'a> {
     /// `frames`: a buffer to keep the joint frames in (emptied first).
-    pub fn new(leg: &'a LegModel, lb: &'a LegBehaviour, ctx: &'a Ctx<'a>, ik: &'a IkOptions, dt: f64, q0: [f64; 5], mut frames: Vec<JointFrames>) -> Result<Self, PlanError> {
+    pub fn new(
+        leg: &'a LegModel,
+        lb: &'a LegBehaviour,
+        ctx: &'a Ctx<'a>,
+        ik: &'a IkOptions,
+        dt: f64,
+        q0: [f64; 5],
+        mut frames: Vec<JointFrames>,
+    ) -> Result<Self, PlanError> {
         let warm = IkWarm::new(leg, &q0);
         let chain0 = warm.chain();
         let tip0 = chain0.tip_pose();
@@ -241,7 +255,9 @@ impl<'a> LegSampler<'a> {
     /// The last sample of segment `k` misses its target, and the target can be reached from
     /// the stance pose.
     fn ends_short_of_a_reachable_end(&mut self, k: usize) -> Result<bool, PlanError> {
-        let Some(tip) = self.samples.last().filter(|s| s.segment == k && s.clamped).map(|s| s.tip) else { return Ok(false) };
+        let Some(tip) = self.samples.last().filter(|s| s.segment == k && s.clamped).map(|s| s.tip) else {
+            return Ok(false);
+        };
         self.reachable_from_stance(k, &tip)
     }
 
@@ -254,13 +270,16 @@ impl<'a> LegSampler<'a> {
             OrientationSpec::Free => TipTarget::position(p),
             _ => TipTarget { position: p, orientation: OrientationTarget::TipAxis(iso.rotation * Vector3::x()) },
         };
-        let sol = self
-            .leg
-            .ik(&target, &self.leg.stance_joints(), self.ik)
-            .map_err(|source| PlanError::Kinematics { leg: self.leg.id, segment: seg.name.clone(), source })?;
+        let sol = self.leg.ik(&target, &self.leg.stance_joints(), self.ik).map_err(|source| PlanError::Kinematics {
+            leg: self.leg.id,
+            segment: seg.name.clone(),
+            source,
+        })?;
         self.ik_solves += 1;
         self.ik_retries += 1;
-        Ok(!sol.clamped && sol.position_residual <= self.ik.position_tolerance && sol.orientation_residual <= self.ik.orientation_tolerance)
+        Ok(!sol.clamped
+            && sol.position_residual <= self.ik.position_tolerance
+            && sol.orientation_residual <= self.ik.orientation_tolerance)
     }
 
     pub fn finish(self) -> LegRun {
@@ -280,16 +299,20 @@ impl<'a> LegSampler<'a> {
     /// Samples segment `k` from `c`. With `may_stop`, stops once enough ticks ask for joint
     /// speeds that make retiming stretch the segment to [`MAX_STRETCH`] (its recorded
     /// 90th percentile is then a lower bound that still does); the flag says it stopped.
-    fn sample_segment(&mut self, k: usize, c: Cursor, stretch: f64, retry_from_stance: bool, may_stop: bool) -> Result<(Cursor, bool), PlanError> {
+    fn sample_segment(
+        &mut self,
+        k: usize,
+        c: Cursor,
+        stretch: f64,
+        retry_from_stance: bool,
+        may_stop: bool,
+    ) -> Result<(Cursor, bool), PlanError> {
         let seg: &SegmentSpec = &self.lb.segments[k];
         let (leg, dt) = (self.leg, self.dt);
         let vmax = leg.max_velocity();
         let seg_err = |source| PlanError::Curve { segment: seg.name.clone(), source };
-        let pts = seg
-            .points
-            .iter()
-            .map(|p| self.ctx.resolve(p, leg, c.start, self.safe))
-            .collect::<Result<Vec<_>, _>>()?;
+        let pts =
+            seg.points.iter().map(|p| self.ctx.resolve(p, leg, c.start, self.safe)).collect::<Result<Vec<_>, _>>()?;
         let order = pts.len() - 1;
         let end = pts[order];
         let params: Vec<f64> = match &seg.params {
@@ -394,7 +417,9 @@ impl<'a> LegSampler<'a> {
             self.ik_solves += 1;
             self.ik_iterations += sol.iterations;
             let missed = |s: &legi_kinematics::IkOutcome| {
-                s.clamped || s.position_residual > self.ik.position_tolerance || s.orientation_residual > self.ik.orientation_tolerance
+                s.clamped
+                    || s.position_residual > self.ik.position_tolerance
+                    || s.orientation_residual > self.ik.orientation_tolerance
             };
             if retry_from_stance && missed(&sol) {
                 // Near the straight-knee singularity a solver seeded from the last pose can
@@ -480,7 +505,8 @@ impl<'a> LegSampler<'a> {
         // (a limit engaging, a branch change): those the per-tick limit absorbs, and no
         // duration would remove them. So the 90th percentile decides, not the peak.
         step_ratios.sort_by(|a, b| a.total_cmp(b));
-        let p90 = if stopped { least_capping } else { step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0) };
+        let p90 =
+            if stopped { least_capping } else { step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0) };
         self.p90.push(p90);
         self.peak.push(step_ratios.last().copied().unwrap_or(0.0));
         self.step_ratios = step_ratios;
@@ -538,13 +564,27 @@ mod tests {
         ] {
             let behaviour = Behaviour::builtin(name).unwrap();
             let target = target.with_standard_key_points();
-            let ctx = Ctx { target: Some(&target), behaviour: name, rotation: target.rotation(), clearance: model.body.clearance };
+            let ctx = Ctx {
+                target: Some(&target),
+                behaviour: name,
+                rotation: target.rotation(),
+                clearance: model.body.clearance,
+            };
             for lb in &behaviour.legs {
                 let crate::LegSelector::Leg(id) = lb.leg else { continue };
                 let leg = model.leg(id);
                 let stretch = vec![1.0; lb.segments.len()];
                 let sampler = |provisional| {
-                    let mut s = LegSampler::new(leg, lb, &ctx, planner.ik_options(), model.time_delta, leg.stance_joints(), Vec::new()).unwrap();
+                    let mut s = LegSampler::new(
+                        leg,
+                        lb,
+                        &ctx,
+                        planner.ik_options(),
+                        model.time_delta,
+                        leg.stance_joints(),
+                        Vec::new(),
+                    )
+                    .unwrap();
                     s.sample_from(0, &stretch, provisional).unwrap();
                     s
                 };

@@ -88,8 +88,9 @@ impl ObstacleTarget {
     }
 
     pub fn validate(&self) -> Result<(), PlanError> {
-        let finite = self.centre.iter().chain(self.extents.iter()).chain(std::iter::once(&self.yaw)).all(|v| v.is_finite())
-            && self.key_points.iter().all(|k| k.position.iter().all(|v| v.is_finite()));
+        let finite =
+            self.centre.iter().chain(self.extents.iter()).chain(std::iter::once(&self.yaw)).all(|v| v.is_finite())
+                && self.key_points.iter().all(|k| k.position.iter().all(|v| v.is_finite()));
         if !finite {
             return Err(PlanError::BadTarget("a number is not finite".into()));
         }

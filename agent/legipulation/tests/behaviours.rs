@@ -43,21 +43,43 @@ fn a_user_behaviour_loads() {
 #[test]
 fn bad_behaviour_files_are_rejected_with_a_reason() {
     assert!(matches!(err("not toml ["), BehaviourError::Parse(_)));
-    assert!(matches!(err(&GOOD.replace("frame = \"safe\"", "frame = \"moon\"")), BehaviourError::Parse(m) if m.contains("unknown frame")));
-    assert!(matches!(err(&GOOD.replace("key_point", "x").replace("\"stance_tip\"", "\"key_point:0\"")), BehaviourError::Parse(_)));
-    assert!(matches!(err(&GOOD.replace("leg = \"BL\"", "leg = \"ZZ\"")), BehaviourError::Parse(m) if m.contains("unknown leg")));
+    assert!(
+        matches!(err(&GOOD.replace("frame = \"safe\"", "frame = \"moon\"")), BehaviourError::Parse(m) if m.contains("unknown frame"))
+    );
+    assert!(matches!(
+        err(&GOOD.replace("key_point", "x").replace("\"stance_tip\"", "\"key_point:0\"")),
+        BehaviourError::Parse(_)
+    ));
+    assert!(
+        matches!(err(&GOOD.replace("leg = \"BL\"", "leg = \"ZZ\"")), BehaviourError::Parse(m) if m.contains("unknown leg"))
+    );
     assert!(matches!(err(&GOOD.replace("quadratic", "cubic")), BehaviourError::PointCount { expected: 4, got: 3, .. }));
     assert!(matches!(err(&GOOD.replace("duration = 1.0", "")), BehaviourError::Timing { .. }));
     assert!(matches!(err(&GOOD.replace("duration = 1.0", "duration = -1.0")), BehaviourError::Timing { .. }));
-    assert!(matches!(err(&GOOD.replace("duration = 1.0", "duration = 1.0\nspeed = 0.1")), BehaviourError::Timing { .. }));
+    assert!(matches!(
+        err(&GOOD.replace("duration = 1.0", "duration = 1.0\nspeed = 0.1")),
+        BehaviourError::Timing { .. }
+    ));
     assert!(matches!(
         err(&GOOD.replace("[{ frame = \"current\" }", "[{ frame = \"body\" }")),
         BehaviourError::MustStartAtCurrent { .. }
     ));
-    assert!(matches!(err(&GOOD.replace("safe = { frame = \"body\", offset = [0.1, 0.3, -0.1] }", "")), BehaviourError::NoSafePose { .. }));
-    assert!(matches!(err(&GOOD.replace("duration = 1.0", "duration = 1.0\nparams = [0.0]")), BehaviourError::BadSegment { .. }));
+    assert!(matches!(
+        err(&GOOD.replace("safe = { frame = \"body\", offset = [0.1, 0.3, -0.1] }", "")),
+        BehaviourError::NoSafePose { .. }
+    ));
+    assert!(matches!(
+        err(&GOOD.replace("duration = 1.0", "duration = 1.0\nparams = [0.0]")),
+        BehaviourError::BadSegment { .. }
+    ));
     assert!(matches!(err(&GOOD.replace("duration = 1.0", "duration = 1.0\ncolour = 1")), BehaviourError::Parse(_)));
-    assert!(matches!(err(&format!("{GOOD}\n[[legs]]\nleg = \"BL\"\nsegments = []\n")), BehaviourError::DuplicateLeg { .. }));
+    assert!(matches!(
+        err(&format!("{GOOD}\n[[legs]]\nleg = \"BL\"\nsegments = []\n")),
+        BehaviourError::DuplicateLeg { .. }
+    ));
     assert!(matches!(err("name = \"x\"\nlegs = []\n"), BehaviourError::NoLegs(_)));
-    assert!(matches!(err(&GOOD.replace("offset = [0.0, 0.0, 0.05]", "offset = [0.0, nan, 0.05]")), BehaviourError::BadSegment { .. }));
+    assert!(matches!(
+        err(&GOOD.replace("offset = [0.0, 0.0, 0.05]", "offset = [0.0, nan, 0.05]")),
+        BehaviourError::BadSegment { .. }
+    ));
 }

@@ -137,7 +137,10 @@ fn bad_curve_input_is_a_typed_error() {
         Err(CurveError::PaperOrder(4))
     );
     assert_eq!(Bezier::through(ThroughMethod::Exact, z, &[(x, 0.5), (-x, 0.5)], x), Err(CurveError::Singular));
-    assert!(matches!(Bezier::through(ThroughMethod::Exact, z, &[(x * f64::INFINITY, 0.5)], x), Err(CurveError::NonFinite(1))));
+    assert!(matches!(
+        Bezier::through(ThroughMethod::Exact, z, &[(x * f64::INFINITY, 0.5)], x),
+        Err(CurveError::NonFinite(1))
+    ));
 }
 
 #[test]

@@ -25,7 +25,10 @@ fn run_on(scenario: &str, behaviour: &Behaviour, target: &ObstacleTarget) -> (Ex
 #[test]
 fn immovable_box_trips_the_monitor_and_the_leg_returns_to_stance() {
     let (report, robot) = run("immovable_box", &Behaviour::builtin("push_aside_near").unwrap());
-    println!("immovable: completed {} after {} ticks, overload {:?}, recovery ticks {}", report.completed, report.ticks, report.overload, report.recovery_ticks);
+    println!(
+        "immovable: completed {} after {} ticks, overload {:?}, recovery ticks {}",
+        report.completed, report.ticks, report.overload, report.recovery_ticks
+    );
     let o = report.overload.expect("the push on an immovable box overloads a joint");
     assert_eq!(o.leg, LegId::AL);
     assert!(o.effort_ma.abs() > 3200.0);
@@ -40,7 +43,10 @@ fn immovable_box_trips_the_monitor_and_the_leg_returns_to_stance() {
 fn a_light_box_is_pushed_aside_and_the_plan_completes() {
     let (report, robot) = run("object2_carpet", &Behaviour::builtin("push_aside_near").unwrap());
     let y = robot.object_states()[0].pose.translation[1];
-    println!("object 2: completed {} after {} ticks, box centre y {y:.3} m (was -0.030)", report.completed, report.ticks);
+    println!(
+        "object 2: completed {} after {} ticks, box centre y {y:.3} m (was -0.030)",
+        report.completed, report.ticks
+    );
     assert!(report.completed && report.overload.is_none());
     assert!(!robot.any_shutdown());
     assert!(y < -0.03 - 0.02, "pushed to the right (-y): {y}");
@@ -58,7 +64,8 @@ fn the_papers_key_point_5_sweep_stops_short_of_the_box_on_this_robot() {
 
 #[test]
 fn object_1_is_pushed_aside_with_the_tarsus_free() {
-    let (report, robot) = run_on("object1_carpet", &Behaviour::builtin("push_aside_free").unwrap(), &ObstacleTarget::paper_cylinder());
+    let (report, robot) =
+        run_on("object1_carpet", &Behaviour::builtin("push_aside_free").unwrap(), &ObstacleTarget::paper_cylinder());
     let c = robot.object_states()[0].pose.translation;
     println!("object 1 (push_aside_free): completed {} after {} ticks, cylinder centre ({:.3}, {:.3}, {:.4}) (was 0.393, -0.030, 0.0576)", report.completed, report.ticks, c[0], c[1], c[2]);
     assert!(report.completed && report.overload.is_none());
@@ -76,7 +83,8 @@ fn recovery_from_anywhere_on_the_push_ends_at_stance() {
     use legi_core::{LegJointCommand, RobotIo};
     let model = RobotModel::bullet();
     let planner = Planner::new(&model, PlanConfig::default()).unwrap();
-    let plan = planner.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
+    let plan =
+        planner.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
     let leg = &plan.legs[0];
     let l = model.leg(leg.leg);
     let stance = l.fk(&l.stance_joints()).translation.vector;
@@ -96,7 +104,8 @@ fn recovery_from_anywhere_on_the_push_ends_at_stance() {
         for id in LegId::ALL {
             start.set(id, s.leg_positions(id));
         }
-        let rec = planner.plan_recovery(&[(leg.leg, s.leg_positions(leg.leg))], &start, None, plan.target.as_ref()).unwrap();
+        let rec =
+            planner.plan_recovery(&[(leg.leg, s.leg_positions(leg.leg))], &start, None, plan.target.as_ref()).unwrap();
         let end = rec.legs[0].samples.last().unwrap().joints;
         let err = (l.fk(&end).translation.vector - stance).norm();
         if err > worst.1 {

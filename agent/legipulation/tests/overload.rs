@@ -58,7 +58,8 @@ fn overload_during_push_aside_returns_the_leg_to_stance() {
         }
     }
     let (i, o) = stop.unwrap();
-    let expected = leg.samples.iter().position(|s| s.time >= contact && -500.0 - 20_000.0 * (s.time - contact) < -3200.0).unwrap();
+    let expected =
+        leg.samples.iter().position(|s| s.time >= contact && -500.0 - 20_000.0 * (s.time - contact) < -3200.0).unwrap();
     assert_eq!(i, expected, "the first tick over the threshold stops the motion");
     assert_eq!(o.tick as usize, i + 1);
 
@@ -78,6 +79,8 @@ fn an_alternative_behaviour_can_replace_return_to_stance() {
     let planner = Planner::new(&model, PlanConfig::default()).unwrap();
     let alt = Behaviour::builtin("dual_push").unwrap();
     let q = model.leg(LegId::AL).stance_joints();
-    let plan = planner.plan_recovery(&[(LegId::AL, q)], &StartJoints::stance(&model), Some(&alt), Some(&ObstacleTarget::paper_box())).unwrap();
+    let plan = planner
+        .plan_recovery(&[(LegId::AL, q)], &StartJoints::stance(&model), Some(&alt), Some(&ObstacleTarget::paper_box()))
+        .unwrap();
     assert_eq!(plan.behaviour, "dual_push");
 }

@@ -10,7 +10,10 @@ fn planner(model: &RobotModel) -> Planner<'_> {
 }
 
 fn check<'a>(plan: &'a Plan, name: &str, leg: LegId) -> &'a Check {
-    plan.checks.iter().find(|c| c.name == name && c.leg == Some(leg)).unwrap_or_else(|| panic!("no check {name} for {leg}"))
+    plan.checks
+        .iter()
+        .find(|c| c.name == name && c.leg == Some(leg))
+        .unwrap_or_else(|| panic!("no check {name} for {leg}"))
 }
 
 #[test]
@@ -46,7 +49,10 @@ fn push_aside_for_the_papers_objects_stays_within_joint_limits() {
         assert_eq!(leg.segments.iter().map(|s| s.order).collect::<Vec<_>>(), vec![2, 3]);
         assert!(leg.segments[0].desired_points[0].residual < 1e-9);
         assert!(leg.segments[1].desired_points[1].residual < 1e-9);
-        println!("{name}: paper cubic residual at its first desired point {:.4} m", leg.segments[1].desired_points[0].residual);
+        println!(
+            "{name}: paper cubic residual at its first desired point {:.4} m",
+            leg.segments[1].desired_points[0].residual
+        );
     }
     // The box plan passes every check (clamping is a warning, as in the paper).
     let plan = p.plan(&b, Some(&ObstacleTarget::paper_box())).unwrap();
@@ -56,7 +62,8 @@ fn push_aside_for_the_papers_objects_stays_within_joint_limits() {
 #[test]
 fn samples_are_at_the_control_rate_and_the_sequence_is_continuous() {
     let m = RobotModel::bullet();
-    let plan = planner(&m).plan(&Behaviour::builtin("push_aside").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
+    let plan =
+        planner(&m).plan(&Behaviour::builtin("push_aside").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
     let leg = &plan.legs[0];
     let dt = m.time_delta;
     // Starts at the current (stance) tip.
@@ -83,7 +90,9 @@ fn samples_are_at_the_control_rate_and_the_sequence_is_continuous() {
     // The segment ends land on their end control points.
     for seg in &leg.segments {
         let last = leg.samples.iter().rev().find(|s| leg.segments[s.segment].name == seg.name).unwrap();
-        assert!((Vector3::from(last.tip.translation) - Vector3::from(*seg.control_points.last().unwrap())).norm() < 1e-9);
+        assert!(
+            (Vector3::from(last.tip.translation) - Vector3::from(*seg.control_points.last().unwrap())).norm() < 1e-9
+        );
     }
     assert_eq!(check(&plan, "continuity", LegId::AL).status, CheckStatus::Pass);
     assert_eq!(check(&plan, "joint_velocity", LegId::AL).status, CheckStatus::Pass);
@@ -138,7 +147,11 @@ fn tip_orientation_is_slerped_to_pointing_down() {
         .ik(
             &legi_kinematics::TipTarget {
                 position: leg.stance_tip + Vector3::new(0.0, 0.0, 0.06),
-                orientation: legi_kinematics::OrientationTarget::TipAxis(Vector3::new(0.5f64.sin(), 0.0, -0.5f64.cos())),
+                orientation: legi_kinematics::OrientationTarget::TipAxis(Vector3::new(
+                    0.5f64.sin(),
+                    0.0,
+                    -0.5f64.cos(),
+                )),
             },
             &leg.stance_joints(),
             &legi_kinematics::IkOptions::default(),
@@ -214,7 +227,8 @@ fn touching_the_obstacle_before_the_contact_segment_fails_the_plan() {
     assert!(!plan.accepted);
     // The same motion with contact intended from the segment's start (no key-point inner
     // point to mark a later contact) passes that check.
-    let b = Behaviour::from_toml_str(&INTO_THE_BOX.replace("duration = 2.0", "duration = 2.0\ncontact = true")).unwrap();
+    let b =
+        Behaviour::from_toml_str(&INTO_THE_BOX.replace("duration = 2.0", "duration = 2.0\ncontact = true")).unwrap();
     let plan = planner(&m).plan(&b, Some(&target)).unwrap();
     assert_eq!(check(&plan, "collision_obstacle_before_contact", LegId::AL).status, CheckStatus::Pass);
 }
@@ -290,8 +304,14 @@ fn planning_errors_are_typed() {
     assert!(matches!(p.plan(&rts, None), Err(PlanError::NoLegsGiven)));
     let mut start = StartJoints::stance(&m);
     start.set(LegId::AL, [f64::NAN; 5]);
-    assert!(matches!(p.plan_from(&b, Some(&ObstacleTarget::paper_box()), &start, &[]), Err(PlanError::BadStart { .. })));
-    assert!(matches!(Planner::new(&m, PlanConfig { friction_mu: -1.0, ..PlanConfig::default() }), Err(PlanError::BadConfig(_))));
+    assert!(matches!(
+        p.plan_from(&b, Some(&ObstacleTarget::paper_box()), &start, &[]),
+        Err(PlanError::BadStart { .. })
+    ));
+    assert!(matches!(
+        Planner::new(&m, PlanConfig { friction_mu: -1.0, ..PlanConfig::default() }),
+        Err(PlanError::BadConfig(_))
+    ));
     assert!(matches!(PlanConfig::from_toml_str("friction_mu = \"high\""), Err(PlanError::BadConfig(_))));
     assert!(matches!(PlanConfig::from_toml_str("no_such_key = 1"), Err(PlanError::BadConfig(_))));
     assert_eq!(PlanConfig::from_toml_str("object_mass_kg = 1.45").unwrap().object_mass_kg, 1.45);
@@ -300,7 +320,8 @@ fn planning_errors_are_typed() {
 #[test]
 fn the_plan_serialises_to_json_and_back() {
     let m = RobotModel::bullet();
-    let plan = planner(&m).plan(&Behaviour::builtin("push_aside").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
+    let plan =
+        planner(&m).plan(&Behaviour::builtin("push_aside").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
     let text = serde_json::to_string(&plan).unwrap();
     let back: Plan = serde_json::from_str(&text).unwrap();
     assert_eq!(back.legs[0].samples.len(), plan.legs[0].samples.len());
@@ -351,7 +372,13 @@ fn every_sample_reports_where_its_joints_put_the_tip() {
                 let reached = Vector3::from(s.reached);
                 assert!((fk - reached).norm() < 1e-12, "{name} {} t={}: reached is not fk(joints)", leg.leg, s.time);
                 let gap = (Vector3::from(s.tip.translation) - reached).norm();
-                assert!((gap - s.position_residual).abs() < 1e-9, "{name} {} t={}: residual {} but gap {gap}", leg.leg, s.time, s.position_residual);
+                assert!(
+                    (gap - s.position_residual).abs() < 1e-9,
+                    "{name} {} t={}: residual {} but gap {gap}",
+                    leg.leg,
+                    s.time,
+                    s.position_residual
+                );
                 if !s.clamped {
                     assert!(gap <= tol, "{name} {} t={}: reached but {gap} m away", leg.leg, s.time);
                 }
@@ -369,7 +396,8 @@ fn object_1_needs_the_tarsus_free_on_this_robot() {
     // point 4) from any of the IK's restarts...
     let kp = cylinder.key_point(4).unwrap().position;
     let at = Vector3::new(kp[0], kp[1], kp[2] - m.body.clearance);
-    let opts = legi_kinematics::IkOptions { position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..Default::default() };
+    let opts =
+        legi_kinematics::IkOptions { position_tolerance: 1e-4, orientation_tolerance: 1e-3, ..Default::default() };
     let al = m.leg(LegId::AL);
     let down = al.ik(&legi_kinematics::TipTarget::pointing_down(at), &al.stance_joints(), &opts).unwrap();
     assert!(!down.reachable, "{down:?}");

@@ -3,7 +3,9 @@
 
 use crate::options::{OptionsError, Role, ZenohOptions};
 use legi_protocol::keys::{parse_key, validate_robot_id, RobotIdError, Topic};
-use legi_protocol::{Command, CommandReply, CommandRequest, LeaseInfo, Mode, PlanMsg, ReplyResult, RequestError, State, Status};
+use legi_protocol::{
+    Command, CommandReply, CommandRequest, LeaseInfo, Mode, PlanMsg, ReplyResult, RequestError, State, Status,
+};
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 use thiserror::Error;
@@ -88,7 +90,8 @@ impl FleetClient {
 
     /// Robot ids with a liveliness token right now.
     pub fn alive_now(&self) -> Result<BTreeSet<String>, ClientError> {
-        let replies = self.session.liveliness().get(Topic::Alive.fleet_key()).timeout(self.timeout).wait().map_err(z)?;
+        let replies =
+            self.session.liveliness().get(Topic::Alive.fleet_key()).timeout(self.timeout).wait().map_err(z)?;
         let mut ids = BTreeSet::new();
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result() {
@@ -154,14 +157,16 @@ impl FleetClient {
     pub fn status(&self, robot: &str) -> Result<Status, ClientError> {
         self.find(robot)?;
         let bytes = self.query(robot, Topic::Status, None)?;
-        serde_json::from_slice(&bytes).map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })
+        serde_json::from_slice(&bytes)
+            .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })
     }
 
     /// The plan awaiting approval or executing on `robot`.
     pub fn plan(&self, robot: &str) -> Result<PlanMsg, ClientError> {
         self.find(robot)?;
         let bytes = self.query(robot, Topic::Plan, None)?;
-        serde_json::from_slice(&bytes).map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })
+        serde_json::from_slice(&bytes)
+            .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })
     }
 
     /// Sends a command and returns the robot's acknowledgement or its typed refusal.
@@ -175,7 +180,9 @@ impl FleetClient {
             .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })?;
         match reply.result {
             ReplyResult::Ack { state, mode, lease, message } => Ok(Ack { state, mode, lease, message }),
-            ReplyResult::Error { error, message } => Err(ClientError::Refused { robot: robot.to_string(), error, message }),
+            ReplyResult::Error { error, message } => {
+                Err(ClientError::Refused { robot: robot.to_string(), error, message })
+            }
         }
     }
 
@@ -221,7 +228,10 @@ impl FleetClient {
                     // The query ended at once with no reply: nobody serves that key.
                     let alive = self.alive_now()?;
                     if !alive.contains(robot) {
-                        return Err(ClientError::NoSuchRobot { robot: robot.to_string(), alive: alive.into_iter().collect() });
+                        return Err(ClientError::NoSuchRobot {
+                            robot: robot.to_string(),
+                            alive: alive.into_iter().collect(),
+                        });
                     }
                 }
                 Err(ClientError::Timeout { robot: robot.to_string(), timeout_ms: self.timeout.as_millis() })

@@ -10,8 +10,5 @@ pub use options::{OptionsError, Role, ZenohOptions};
 
 /// Wall clock, ns since the Unix epoch: stamps messages so latency can be measured on one machine.
 pub fn wall_time_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
 }

@@ -150,7 +150,11 @@ mod tests {
             "{ mode: 'client', connect: { endpoints: ['tcp/127.0.0.1:7999'] },\n  // a comment, as JSON5 allows\n  scouting: { multicast: { enabled: false } } }",
         )
         .unwrap();
-        let o = ZenohOptions { zenoh_config: Some(path.clone()), listen: vec!["tcp/127.0.0.1:7998".into()], ..Default::default() };
+        let o = ZenohOptions {
+            zenoh_config: Some(path.clone()),
+            listen: vec!["tcp/127.0.0.1:7998".into()],
+            ..Default::default()
+        };
         let c = o.to_config(Role::Peer).unwrap();
         assert_eq!(c.get_json("mode").unwrap(), "\"client\"", "the file's mode is kept");
         assert!(c.get_json("connect/endpoints").unwrap().contains("7999"));

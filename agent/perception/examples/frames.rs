@@ -32,7 +32,11 @@ impl Clock for ThreadCpu {
         let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
         // SAFETY: clock_gettime writes one timespec through a valid pointer.
         let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-        if rc == 0 { ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9 } else { f64::NAN }
+        if rc == 0 {
+            ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+        } else {
+            f64::NAN
+        }
     }
 }
 
@@ -106,12 +110,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let min = totals.iter().copied().fold(f64::INFINITY, f64::min);
-        println!("{name}: total {:.3} ms (median of {runs}, min {min:.3}, {})", median(totals), if wall { "wall" } else { "thread CPU" });
+        println!(
+            "{name}: total {:.3} ms (median of {runs}, min {min:.3}, {})",
+            median(totals),
+            if wall { "wall" } else { "thread CPU" }
+        );
         for (n, s) in StageTimes::NAMES.iter().zip(stages) {
             println!("  {n:<18} {:.3}", median(s));
         }
         let c = frame.counts;
-        println!("  counts: in_workspace {} voxels {} inliers {} non_plane {} clusters {}", c.in_workspace, c.voxels, c.plane_inliers, c.non_plane, c.clusters);
+        println!(
+            "  counts: in_workspace {} voxels {} inliers {} non_plane {} clusters {}",
+            c.in_workspace, c.voxels, c.plane_inliers, c.non_plane, c.clusters
+        );
         // The intermediates in order, so a change that reorders them shows up too.
         let mut h = Fnv::default();
         det.voxel_centroids().iter().flatten().for_each(|v| h.add(u64::from(v.to_bits())));

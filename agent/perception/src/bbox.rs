@@ -160,7 +160,13 @@ impl BoxFitter {
     /// area saving over the unrotated rectangle, the yaw stays 0 (round or square footprints).
     /// The yaw comes from the whole footprint's hull; the sides and top are then placed at the
     /// `trim` and `1 - trim` quantiles, because depth noise scatters single points outward.
-    pub fn fit(&mut self, points: impl IntoIterator<Item = [f32; 3]>, plane: &Plane, min_area_gain: f64, trim: f64) -> Option<OrientedBox> {
+    pub fn fit(
+        &mut self,
+        points: impl IntoIterator<Item = [f32; 3]>,
+        plane: &Plane,
+        min_area_gain: f64,
+        trim: f64,
+    ) -> Option<OrientedBox> {
         let (u, v, n) = plane_frame(plane);
         self.footprint.clear();
         self.heights.clear();
@@ -169,7 +175,9 @@ impl BoxFitter {
             self.footprint.push([u.dot(&q), v.dot(&q)]);
             self.heights.push(plane.height(&q));
         }
-        if self.footprint.is_empty() || !self.heights.iter().chain(self.footprint.iter().flatten()).all(|v| v.is_finite()) {
+        if self.footprint.is_empty()
+            || !self.heights.iter().chain(self.footprint.iter().flatten()).all(|v| v.is_finite())
+        {
             return None;
         }
         let trim = if trim.is_finite() { trim.clamp(0.0, 0.25) } else { 0.0 };
@@ -212,7 +220,9 @@ impl BoxFitter {
         let (s, c) = yaw.sin_cos();
         let ex = u * c + v * s;
         let ey = n.cross(&ex);
-        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[ex, ey, n])));
+        let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[
+            ex, ey, n,
+        ])));
         let pose = Pose::from_isometry(&Isometry3::from_parts(Translation3::from(centre), rot));
         Some(OrientedBox { centre: [centre.x, centre.y, centre.z], extents: [len[0], len[1], height], yaw, pose })
     }
@@ -234,7 +244,11 @@ impl OrientedBox {
     pub fn key_points(&self, specs: &[KeyPointSpec]) -> Vec<KeyPoint> {
         specs
             .iter()
-            .map(|s| KeyPoint { number: s.number, name: s.name.clone(), position: self.point_at(s.depth, s.width, s.height) })
+            .map(|s| KeyPoint {
+                number: s.number,
+                name: s.name.clone(),
+                position: self.point_at(s.depth, s.width, s.height),
+            })
             .collect()
     }
 }

@@ -231,7 +231,11 @@ mod tests {
     use super::*;
 
     fn blob(c: [f32; 3], n: usize, step: f32) -> Vec<[f32; 3]> {
-        (0..n).map(|i| [c[0] + (i % 10) as f32 * step, c[1] + (i / 10 % 10) as f32 * step, c[2] + (i / 100) as f32 * step]).collect()
+        (0..n)
+            .map(|i| {
+                [c[0] + (i % 10) as f32 * step, c[1] + (i / 10 % 10) as f32 * step, c[2] + (i / 100) as f32 * step]
+            })
+            .collect()
     }
 
     #[test]
@@ -265,7 +269,12 @@ mod tests {
     }
 
     /// The flood fill before per-cell bookkeeping: every point of the query cube, checked.
-    fn plain_flood(points: &[[f32; 3]], grid: &GridIndex, tol: f32, min_points: usize) -> (Vec<i32>, Vec<u32>, Vec<(u32, u32)>) {
+    fn plain_flood(
+        points: &[[f32; 3]],
+        grid: &GridIndex,
+        tol: f32,
+        min_points: usize,
+    ) -> (Vec<i32>, Vec<u32>, Vec<(u32, u32)>) {
         let mut labels = vec![UNSEEN; points.len()];
         let (mut members, mut spans) = (Vec::new(), Vec::new());
         for seed in 0..points.len() {
@@ -326,4 +335,3 @@ mod tests {
         }
     }
 }
-

@@ -180,7 +180,13 @@ impl Default for ClusterConfig {
 
 impl Default for ObstacleConfig {
     fn default() -> Self {
-        Self { steppable_height: 0.04, max_length: 0.5, max_height: 0.3, yaw_min_area_gain: 0.05, box_trim_fraction: 0.01 }
+        Self {
+            steppable_height: 0.04,
+            max_length: 0.5,
+            max_height: 0.3,
+            yaw_min_area_gain: 0.05,
+            box_trim_fraction: 0.01,
+        }
     }
 }
 
@@ -241,14 +247,29 @@ impl PerceptionConfig {
             }
         }
         let g = &c.ground;
-        check("ground.distance_threshold", g.distance_threshold, g.distance_threshold > 0.0 && g.distance_threshold <= 1.0, "must be in (0, 1] m")?;
+        check(
+            "ground.distance_threshold",
+            g.distance_threshold,
+            g.distance_threshold > 0.0 && g.distance_threshold <= 1.0,
+            "must be in (0, 1] m",
+        )?;
         check("ground.max_iterations", f64::from(g.max_iterations), g.max_iterations >= 1, "must be at least 1")?;
         check("ground.probability", g.probability, g.probability > 0.0 && g.probability < 1.0, "must be in (0, 1)")?;
-        check("ground.max_tilt_deg", g.max_tilt_deg, (0.0..=89.0).contains(&g.max_tilt_deg), "must be in [0, 89] degrees")?;
+        check(
+            "ground.max_tilt_deg",
+            g.max_tilt_deg,
+            (0.0..=89.0).contains(&g.max_tilt_deg),
+            "must be in [0, 89] degrees",
+        )?;
         check("ground.min_extent", g.min_extent, (0.0..=100.0).contains(&g.min_extent), "must be in [0, 100] m")?;
         check("ground.min_inliers", f64::from(g.min_inliers), g.min_inliers >= 3, "must be at least 3")?;
         let k = &c.cluster;
-        check("cluster.tolerance", k.tolerance, k.tolerance >= c.voxel_leaf * 0.5 && k.tolerance <= 1.0, "must be in [voxel_leaf / 2, 1] m")?;
+        check(
+            "cluster.tolerance",
+            k.tolerance,
+            k.tolerance >= c.voxel_leaf * 0.5 && k.tolerance <= 1.0,
+            "must be in [voxel_leaf / 2, 1] m",
+        )?;
         check("cluster.min_points", f64::from(k.min_points), k.min_points >= 1, "must be at least 1")?;
         if k.min_points > k.max_points {
             return Err(ConfigError::ClusterSizes { min: k.min_points, max: k.max_points });
@@ -257,17 +278,37 @@ impl PerceptionConfig {
         check("obstacle.steppable_height", o.steppable_height, o.steppable_height >= 0.0, "must be >= 0 m")?;
         check("obstacle.max_length", o.max_length, o.max_length > 0.0, "must be > 0 m")?;
         check("obstacle.max_height", o.max_height, o.max_height > o.steppable_height, "must exceed steppable_height")?;
-        check("obstacle.box_trim_fraction", o.box_trim_fraction, (0.0..=0.2).contains(&o.box_trim_fraction), "must be in [0, 0.2]")?;
-        check("obstacle.yaw_min_area_gain", o.yaw_min_area_gain, (0.0..1.0).contains(&o.yaw_min_area_gain), "must be in [0, 1)")?;
+        check(
+            "obstacle.box_trim_fraction",
+            o.box_trim_fraction,
+            (0.0..=0.2).contains(&o.box_trim_fraction),
+            "must be in [0, 0.2]",
+        )?;
+        check(
+            "obstacle.yaw_min_area_gain",
+            o.yaw_min_area_gain,
+            (0.0..1.0).contains(&o.yaw_min_area_gain),
+            "must be in [0, 1)",
+        )?;
         let s = &c.search;
         if let SeedPoint::Point(p) = s.seed {
             for v in p {
-                check("search.seed", v, v.abs() <= f64::from(MAX_COORDINATE), "must be finite and within the robot's surroundings")?;
+                check(
+                    "search.seed",
+                    v,
+                    v.abs() <= f64::from(MAX_COORDINATE),
+                    "must be finite and within the robot's surroundings",
+                )?;
             }
         }
         check("search.initial_radius", s.initial_radius, s.initial_radius > 0.0, "must be > 0 m")?;
         check("search.radius_step", s.radius_step, s.radius_step > 0.0, "must be > 0 m")?;
-        check("search.max_radius", s.max_radius, s.max_radius >= s.initial_radius && s.max_radius <= 100.0, "must be in [initial_radius, 100] m")?;
+        check(
+            "search.max_radius",
+            s.max_radius,
+            s.max_radius >= s.initial_radius && s.max_radius <= 100.0,
+            "must be in [initial_radius, 100] m",
+        )?;
         // Bound the number of search steps so a tiny step cannot make a frame take forever.
         let steps = (s.max_radius - s.initial_radius) / s.radius_step;
         check("search.radius_step", s.radius_step, steps <= 10_000.0, "gives more than 10,000 search steps")?;

@@ -200,12 +200,20 @@ impl<'a> Stopwatch<'a> {
         let t = self.clock.now();
         let d = (t - self.last) * 1e6;
         self.last = t;
-        if d.is_finite() { d.max(0.0) } else { 0.0 }
+        if d.is_finite() {
+            d.max(0.0)
+        } else {
+            0.0
+        }
     }
 
     fn total(&self) -> f64 {
         let d = (self.last - self.start) * 1e6;
-        if d.is_finite() { d.max(0.0) } else { 0.0 }
+        if d.is_finite() {
+            d.max(0.0)
+        } else {
+            0.0
+        }
     }
 }
 
@@ -256,7 +264,11 @@ impl Detector {
 
     /// Last frame: indices into `non_plane_points` of cluster `k`.
     pub fn cluster_members(&self, k: usize) -> &[u32] {
-        if k < self.clusterer.len() { self.clusterer.cluster(k) } else { &[] }
+        if k < self.clusterer.len() {
+            self.clusterer.cluster(k)
+        } else {
+            &[]
+        }
     }
 
     /// Last frame: the search seed and the radius at which it stopped (hit or gave up).
@@ -322,8 +334,14 @@ impl Detector {
             return frame_out(Err(NoTarget::NoPlane { voxels: counts.voxels }), counts, times, &sw, None, Vec::new());
         };
         let plane = fit.plane;
-        counts.plane_inliers = mark_inliers(&self.centroids, &plane, self.config.ground.distance_threshold, &mut self.ground_mask);
-        let ground = GroundPlane { plane, inliers: counts.plane_inliers, iterations: fit.iterations, tilt_deg: plane.tilt_deg() };
+        counts.plane_inliers =
+            mark_inliers(&self.centroids, &plane, self.config.ground.distance_threshold, &mut self.ground_mask);
+        let ground = GroundPlane {
+            plane,
+            inliers: counts.plane_inliers,
+            iterations: fit.iterations,
+            tilt_deg: plane.tilt_deg(),
+        };
         times.ground_plane = sw.lap();
 
         self.non_plane.extend(self.centroids.iter().zip(&self.ground_mask).filter(|(_, g)| !**g).map(|(p, _)| *p));
@@ -360,7 +378,12 @@ impl Detector {
         let members = self.clusterer.cluster(k);
         let pts = &self.non_plane;
         let aabb = Aabb::of(members.iter().map(|&i| pts[i as usize]));
-        let obb = self.boxes.fit(members.iter().map(|&i| pts[i as usize]), &plane, self.config.obstacle.yaw_min_area_gain, self.config.obstacle.box_trim_fraction);
+        let obb = self.boxes.fit(
+            members.iter().map(|&i| pts[i as usize]),
+            &plane,
+            self.config.obstacle.yaw_min_area_gain,
+            self.config.obstacle.box_trim_fraction,
+        );
         times.boxes = sw.lap();
         let (Some(aabb), Some(obb)) = (aabb, obb) else {
             // A kept cluster has at least one point, so this cannot happen; stay typed anyway.
@@ -424,11 +447,15 @@ impl Detector {
             ];
             // NaN and inf fail these comparisons (inf * 0 gives NaN), so only (0, 0, 0) needs
             // its own test; validity is counted on the rejected points only.
-            let inside = q[0] >= lx[0] && q[0] <= lx[1] && q[1] >= ly[0] && q[1] <= ly[1] && q[2] >= lz[0] && q[2] <= lz[1];
+            let inside =
+                q[0] >= lx[0] && q[0] <= lx[1] && q[1] >= ly[0] && q[1] <= ly[1] && q[2] >= lz[0] && q[2] <= lz[1];
             let zero = p[0] == 0.0 && p[1] == 0.0 && p[2] == 0.0;
             if inside && !zero {
                 keep(&q);
-            } else if zero || !PointCloud::is_valid_point(p) || !q.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORDINATE) {
+            } else if zero
+                || !PointCloud::is_valid_point(p)
+                || !q.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORDINATE)
+            {
                 invalid += 1;
             }
         }

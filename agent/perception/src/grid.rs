@@ -224,7 +224,11 @@ impl GridIndex {
                 let (s, e) = (self.row_cells[row] as usize, self.row_cells[row + 1] as usize);
                 let xs = &self.cell_x[s..e];
                 // Rows are mostly short: a linear scan beats a binary search there.
-                let mut k = if xs.len() <= 16 { xs.iter().take_while(|&&x| x < x0).count() } else { xs.partition_point(|&x| x < x0) };
+                let mut k = if xs.len() <= 16 {
+                    xs.iter().take_while(|&&x| x < x0).count()
+                } else {
+                    xs.partition_point(|&x| x < x0)
+                };
                 while k < xs.len() && xs[k] <= x1 {
                     f((s + k) as u32);
                     k += 1;
@@ -288,7 +292,13 @@ impl GridIndex {
 
 /// Stable counting sort of `items` (in their given order) by `keys[item]` < `buckets` into
 /// `out`; `cursor[k]` ends as the end of bucket k.
-fn counting_sort(keys: &[u32], items: impl Iterator<Item = u32> + Clone, buckets: usize, cursor: &mut Vec<u32>, out: &mut Vec<u32>) {
+fn counting_sort(
+    keys: &[u32],
+    items: impl Iterator<Item = u32> + Clone,
+    buckets: usize,
+    cursor: &mut Vec<u32>,
+    out: &mut Vec<u32>,
+) {
     cursor.clear();
     cursor.resize(buckets + 1, 0);
     let mut n = 0;
@@ -422,4 +432,3 @@ mod tests {
         assert!(outside > 0, "r above the cell size leaves the block");
     }
 }
-

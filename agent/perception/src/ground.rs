@@ -142,7 +142,11 @@ impl GroundFitter {
                     0.0
                 } else {
                     let denom = (1.0 - p_good).ln();
-                    if denom < 0.0 { log_fail / denom } else { f64::from(cfg.max_iterations) }
+                    if denom < 0.0 {
+                        log_fail / denom
+                    } else {
+                        f64::from(cfg.max_iterations)
+                    }
                 };
             }
         }
@@ -375,7 +379,11 @@ mod tests {
         }
         pts.extend((0..400).map(|i| {
             let f = f64::from(i);
-            [(frac(f * 0.414_214) * 0.4) as f32, (frac(f * 0.732_051) * 0.4 - 0.2) as f32, (0.05 + frac(f * 0.236_068) * 0.2) as f32]
+            [
+                (frac(f * 0.414_214) * 0.4) as f32,
+                (frac(f * 0.732_051) * 0.4 - 0.2) as f32,
+                (0.05 + frac(f * 0.236_068) * 0.2) as f32,
+            ]
         }));
         let cfg = GroundConfig::default();
         let b = GroundFitter::new().fit_at(Level::Baseline, &pts, &cfg).expect("a plane");
@@ -430,7 +438,11 @@ mod tests {
         }
         pts.extend((0..413).map(|i| {
             let f = f64::from(i);
-            [(frac(f * 0.414_214) * 0.4) as f32, (frac(f * 0.732_051) * 0.4 - 0.2) as f32, (0.05 + frac(f * 0.236_068) * 0.2) as f32]
+            [
+                (frac(f * 0.414_214) * 0.4) as f32,
+                (frac(f * 0.732_051) * 0.4 - 0.2) as f32,
+                (0.05 + frac(f * 0.236_068) * 0.2) as f32,
+            ]
         }));
         let tilt = 7f64.to_radians();
         let thr = 0.015;
@@ -450,7 +462,8 @@ mod tests {
     #[test]
     fn counting_stops_only_when_the_best_cannot_be_beaten() {
         // 3,000 points, every third on z = 0: 1,000 inliers of the plane z = 0.
-        let pts: Vec<[f32; 3]> = (0..3_000).map(|i| [i as f32 * 1e-3, 0.0, if i % 3 == 0 { 0.0 } else { 0.5 }]).collect();
+        let pts: Vec<[f32; 3]> =
+            (0..3_000).map(|i| [i as f32 * 1e-3, 0.0, if i % 3 == 0 { 0.0 } else { 0.5 }]).collect();
         let (n, d, thr) = (Vector3::z(), 0.0, 0.015);
         assert_eq!(count_inliers(&pts, &n, d, thr, None), 1_000);
         assert_eq!(count_inliers(&pts, &n, d, thr, Some(999)), 1_000, "a count that beats the best is exact");
@@ -459,4 +472,3 @@ mod tests {
         }
     }
 }
-

@@ -46,7 +46,11 @@ fn to_robot_aabb(smin: [f64; 3], smax: [f64; 3]) -> ([f64; 3], [f64; 3]) {
 
 fn to_robot_plane(n: [f64; 3], d: f64) -> ([f64; 3], f64) {
     let r = [n[2], -n[0], -n[1]];
-    if r[2] < 0.0 { (r.map(|v| -v), -d) } else { (r, d) }
+    if r[2] < 0.0 {
+        (r.map(|v| -v), -d)
+    } else {
+        (r, d)
+    }
 }
 
 struct Reference {
@@ -59,11 +63,46 @@ struct Reference {
 }
 
 const REFERENCE: [Reference; 5] = [
-    Reference { file: "synthetic_d435_box.pcd", sensor_frame: false, plane: [0.00061, 0.00010, 1.0, -0.00048], inliers: 5738, chosen_size: 1196, aabb: ([0.3580, -0.1417, 0.0153], [0.6631, 0.0815, 0.1155]) },
-    Reference { file: "synthetic_d435_cylinder.pcd", sensor_frame: false, plane: [-0.00007, 0.00001, 1.0, 0.00004], inliers: 9243, chosen_size: 226, aabb: ([0.3581, -0.0619, 0.0151], [0.4309, 0.0031, 0.1161]) },
-    Reference { file: "table_scene_mug_stereo_textured.pcd", sensor_frame: true, plane: [0.01540, -0.83816, -0.54520, 0.52813], inliers: 2417, chosen_size: 266, aabb: ([0.0079, 0.0087, 0.7147], [0.1377, 0.1163, 0.8027]) },
-    Reference { file: "milk_cartoon_all_small_clorox.pcd", sensor_frame: true, plane: [0.00570, -0.82199, -0.56947, 0.46399], inliers: 12598, chosen_size: 694, aabb: ([-0.1401, -0.2618, 0.7156], [0.0120, -0.0243, 0.8710]) },
-    Reference { file: "frame_20121214T142255.814212.pcd", sensor_frame: true, plane: [-0.07090, 0.69215, 0.71827, -0.71448], inliers: 14171, chosen_size: 866, aabb: ([0.0983, -0.1126, 0.8246], [0.3024, 0.1228, 1.0045]) },
+    Reference {
+        file: "synthetic_d435_box.pcd",
+        sensor_frame: false,
+        plane: [0.00061, 0.00010, 1.0, -0.00048],
+        inliers: 5738,
+        chosen_size: 1196,
+        aabb: ([0.3580, -0.1417, 0.0153], [0.6631, 0.0815, 0.1155]),
+    },
+    Reference {
+        file: "synthetic_d435_cylinder.pcd",
+        sensor_frame: false,
+        plane: [-0.00007, 0.00001, 1.0, 0.00004],
+        inliers: 9243,
+        chosen_size: 226,
+        aabb: ([0.3581, -0.0619, 0.0151], [0.4309, 0.0031, 0.1161]),
+    },
+    Reference {
+        file: "table_scene_mug_stereo_textured.pcd",
+        sensor_frame: true,
+        plane: [0.01540, -0.83816, -0.54520, 0.52813],
+        inliers: 2417,
+        chosen_size: 266,
+        aabb: ([0.0079, 0.0087, 0.7147], [0.1377, 0.1163, 0.8027]),
+    },
+    Reference {
+        file: "milk_cartoon_all_small_clorox.pcd",
+        sensor_frame: true,
+        plane: [0.00570, -0.82199, -0.56947, 0.46399],
+        inliers: 12598,
+        chosen_size: 694,
+        aabb: ([-0.1401, -0.2618, 0.7156], [0.0120, -0.0243, 0.8710]),
+    },
+    Reference {
+        file: "frame_20121214T142255.814212.pcd",
+        sensor_frame: true,
+        plane: [-0.07090, 0.69215, 0.71827, -0.71448],
+        inliers: 14171,
+        chosen_size: 866,
+        aabb: ([0.0983, -0.1126, 0.8246], [0.3024, 0.1228, 1.0045]),
+    },
 ];
 
 #[test]
@@ -94,9 +133,8 @@ fn plane_and_object_match_the_pcl_reference() {
         let (amin, amax) = if r.sensor_frame { to_robot_aabb(r.aabb.0, r.aabb.1) } else { r.aabb };
         let inlier_ratio = d.ground.inliers as f64 / r.inliers as f64;
         let size_ratio = d.cluster_points as f64 / r.chosen_size as f64;
-        let aabb_err = (0..3)
-            .map(|a| (d.aabb.min[a] - amin[a]).abs().max((d.aabb.max[a] - amax[a]).abs()))
-            .fold(0.0, f64::max);
+        let aabb_err =
+            (0..3).map(|a| (d.aabb.min[a] - amin[a]).abs().max((d.aabb.max[a] - amax[a]).abs())).fold(0.0, f64::max);
         println!(
             "{}: plane angle {angle:.2}° offset {:.4} vs {off:.4}; inliers {} vs {} ({inlier_ratio:.3}); chosen {} vs {} ({size_ratio:.3}); AABB max error {aabb_err:.4} m",
             r.file, got.offset, d.ground.inliers, r.inliers, d.cluster_points, r.chosen_size
@@ -121,7 +159,9 @@ fn plane_and_object_match_the_pcl_reference() {
 #[test]
 fn synthetic_files_match_their_ground_truth() {
     let Some(shared) = common::shared_dir("synthetic_files_match_their_ground_truth") else { return };
-    for (name, shape) in [("synthetic_d435_box.pcd", common::table1_box()), ("synthetic_d435_cylinder.pcd", common::table1_cylinder())] {
+    for (name, shape) in
+        [("synthetic_d435_box.pcd", common::table1_box()), ("synthetic_d435_cylinder.pcd", common::table1_cylinder())]
+    {
         let f = read_path(&shared.join("data/clouds").join(name)).unwrap();
         let mut det = Detector::new(PerceptionConfig::default()).unwrap();
         let frame = det.detect(&f.cloud, &f.viewpoint.unwrap(), &ManualClock::new());

@@ -34,7 +34,12 @@ fn assert_matches_truth(d: &Detection, shape: &Shape, check_yaw: bool) {
     for (kp, spec) in d.key_points.iter().zip(KeyPointSpec::paper_defaults()) {
         let want = truth_point(shape, [spec.depth, spec.width, spec.height]);
         for a in 0..3 {
-            assert!((kp.position[a] - want[a]).abs() < 0.01, "key point {} {:?} vs truth {want:?}", kp.name, kp.position);
+            assert!(
+                (kp.position[a] - want[a]).abs() < 0.01,
+                "key point {} {:?} vs truth {want:?}",
+                kp.name,
+                kp.position
+            );
         }
     }
     assert!(d.ground.tilt_deg < 1.0 && d.ground.plane.offset.abs() < 0.005, "{:?}", d.ground);
@@ -224,7 +229,8 @@ fn crop_then_voxel_matches_voxel_then_crop_within_a_voxel() {
                 for dy in -1..=1 {
                     for dz in -1..=1 {
                         for r in index.get(&[k[0] + dx, k[1] + dy, k[2] + dz]).into_iter().flatten() {
-                            best = best.min(((c[0] - r[0]).powi(2) + (c[1] - r[1]).powi(2) + (c[2] - r[2]).powi(2)).sqrt());
+                            best = best
+                                .min(((c[0] - r[0]).powi(2) + (c[1] - r[1]).powi(2) + (c[2] - r[2]).powi(2)).sqrt());
                         }
                     }
                 }

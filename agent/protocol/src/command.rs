@@ -76,7 +76,9 @@ pub struct LeaseInfo {
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Command {
     /// Execute this exact plan (supervised mode). Needs the lease.
-    Approve { plan_id: String },
+    Approve {
+        plan_id: String,
+    },
     /// Abandon whatever is going on; a moving leg returns to stance. Anyone, any state.
     Abort,
     /// Emergency stop: every joint holds where it is. Anyone, any state.
@@ -84,7 +86,9 @@ pub enum Command {
     /// Leave the emergency stop. Needs the lease if someone holds it.
     ReleaseEstop,
     /// Needs the lease.
-    SetMode { mode: Mode },
+    SetMode {
+        mode: Mode,
+    },
     /// Take the lease; `force` takes it over from its holder.
     LeaseTake {
         #[serde(default)]
@@ -156,7 +160,9 @@ pub enum RequestError {
     NoPlan,
     #[error("this needs the robot's lease and nobody holds it: take it first (operator-cli lease take ROBOT)")]
     LeaseRequired,
-    #[error("the lease is held by {holder}: ask them, or take it over explicitly (operator-cli lease take ROBOT --force)")]
+    #[error(
+        "the lease is held by {holder}: ask them, or take it over explicitly (operator-cli lease take ROBOT --force)"
+    )]
     LeaseHeldBy { holder: String },
     #[error("no plan {plan_id} is known to this robot")]
     UnknownPlan { plan_id: String },
@@ -259,12 +265,40 @@ mod tests {
         let cases: Vec<(Vec<u8>, &str)> = vec![
             (b"{not json".to_vec(), "malformed_request"),
             (b"".to_vec(), "malformed_request"),
-            (json(serde_json::json!({"robot_id": "r1", "operator": "a", "command": {"type": "abort"}})), "unsupported_schema_version"),
-            (json(serde_json::json!({"schema_version": 2, "robot_id": "r1", "operator": "a", "command": {"type": "abort"}})), "unsupported_schema_version"),
-            (json(serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "command": {"type": "fly"}})), "malformed_request"),
-            (json(serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "command": {"type": "abort"}, "extra": 1})), "malformed_request"),
-            (json(serde_json::json!({"schema_version": 1, "robot_id": "r2", "operator": "a", "command": {"type": "abort"}})), "wrong_robot"),
-            (json(serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": " ", "command": {"type": "abort"}})), "missing_operator"),
+            (
+                json(serde_json::json!({"robot_id": "r1", "operator": "a", "command": {"type": "abort"}})),
+                "unsupported_schema_version",
+            ),
+            (
+                json(
+                    serde_json::json!({"schema_version": 2, "robot_id": "r1", "operator": "a", "command": {"type": "abort"}}),
+                ),
+                "unsupported_schema_version",
+            ),
+            (
+                json(
+                    serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "command": {"type": "fly"}}),
+                ),
+                "malformed_request",
+            ),
+            (
+                json(
+                    serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "command": {"type": "abort"}, "extra": 1}),
+                ),
+                "malformed_request",
+            ),
+            (
+                json(
+                    serde_json::json!({"schema_version": 1, "robot_id": "r2", "operator": "a", "command": {"type": "abort"}}),
+                ),
+                "wrong_robot",
+            ),
+            (
+                json(
+                    serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": " ", "command": {"type": "abort"}}),
+                ),
+                "missing_operator",
+            ),
         ];
         for (bytes, code) in cases {
             let (_, err) = parse_request(&bytes, "r1").unwrap_err();

@@ -11,12 +11,11 @@ pub mod messages;
 pub mod schema;
 
 pub use command::{
-    Command, CommandReply, CommandRequest, LeaseInfo, Mode, ReplyResult, RequestError, State,
-    Transition,
+    Command, CommandReply, CommandRequest, LeaseInfo, Mode, ReplyResult, RequestError, State, Transition,
 };
 pub use messages::{
-    DetectionMsg, DetectionResult, EffortBatch, EffortSample, Event, EventKind, Header, Level, MotionPhase,
-    PlanMsg, PlanSummary, Status,
+    DetectionMsg, DetectionResult, EffortBatch, EffortSample, Event, EventKind, Header, Level, MotionPhase, PlanMsg,
+    PlanSummary, Status,
 };
 
 /// The version every message carries. A receiver refuses a message of another version with

@@ -190,21 +190,58 @@ pub struct Event {
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum EventKind {
     /// The agent came up.
-    Started { mode: Mode, robot: String },
+    Started {
+        mode: Mode,
+        robot: String,
+    },
     /// The agent is shutting down.
-    Stopping { reason: String },
-    Transition { transition: Transition },
+    Stopping {
+        reason: String,
+    },
+    Transition {
+        transition: Transition,
+    },
     /// A command the robot accepted.
-    Command { operator: String, request_id: Option<String>, command: Command },
+    Command {
+        operator: String,
+        request_id: Option<String>,
+        command: Command,
+    },
     /// A request the robot refused (bad payload, no lease, stale plan...). Nothing changed.
-    Refused { operator: Option<String>, request_id: Option<String>, command: Option<Command>, error: RequestError },
-    PlanMade { plan_id: String, accepted: bool, behaviour: String },
+    Refused {
+        operator: Option<String>,
+        request_id: Option<String>,
+        command: Option<Command>,
+        error: RequestError,
+    },
+    PlanMade {
+        plan_id: String,
+        accepted: bool,
+        behaviour: String,
+    },
     /// The first joint position of a plan was commanded.
-    MotionStarted { plan_id: String, phase: MotionPhase },
-    MotionEnded { plan_id: String, phase: MotionPhase, outcome: String },
-    Overload { leg: LegId, joint: JointId, effort_ma: f64, threshold_ma: f64 },
-    MotorShutdown { leg: LegId, joint: JointId },
-    Fault { detail: String },
+    MotionStarted {
+        plan_id: String,
+        phase: MotionPhase,
+    },
+    MotionEnded {
+        plan_id: String,
+        phase: MotionPhase,
+        outcome: String,
+    },
+    Overload {
+        leg: LegId,
+        joint: JointId,
+        effort_ma: f64,
+        threshold_ma: f64,
+    },
+    MotorShutdown {
+        leg: LegId,
+        joint: JointId,
+    },
+    Fault {
+        detail: String,
+    },
     /// Something worth telling that fits no other kind.
     Note,
 }

@@ -2,8 +2,8 @@
 //! root holds them as files (a test fails when they drift from the types; `agent schemas
 //! --write` regenerates them), so a client in any language can validate what it receives.
 
-use crate::{CommandReply, CommandRequest, DetectionMsg, EffortBatch, Event, PlanMsg, Status};
 use crate::keys::Topic;
+use crate::{CommandReply, CommandRequest, DetectionMsg, EffortBatch, Event, PlanMsg, Status};
 use schemars::{schema_for, Schema};
 
 /// One schema file.
@@ -28,12 +28,42 @@ impl SchemaFile {
 
 pub fn all() -> Vec<SchemaFile> {
     vec![
-        SchemaFile { file_name: "status.schema.json", topic: Topic::Status, role: "sample and query reply", schema: schema_for!(Status) },
-        SchemaFile { file_name: "detection.schema.json", topic: Topic::Detections, role: "sample", schema: schema_for!(DetectionMsg) },
-        SchemaFile { file_name: "plan.schema.json", topic: Topic::Plans, role: "sample; also the plan query's reply", schema: schema_for!(PlanMsg) },
-        SchemaFile { file_name: "efforts.schema.json", topic: Topic::Efforts, role: "sample", schema: schema_for!(EffortBatch) },
+        SchemaFile {
+            file_name: "status.schema.json",
+            topic: Topic::Status,
+            role: "sample and query reply",
+            schema: schema_for!(Status),
+        },
+        SchemaFile {
+            file_name: "detection.schema.json",
+            topic: Topic::Detections,
+            role: "sample",
+            schema: schema_for!(DetectionMsg),
+        },
+        SchemaFile {
+            file_name: "plan.schema.json",
+            topic: Topic::Plans,
+            role: "sample; also the plan query's reply",
+            schema: schema_for!(PlanMsg),
+        },
+        SchemaFile {
+            file_name: "efforts.schema.json",
+            topic: Topic::Efforts,
+            role: "sample",
+            schema: schema_for!(EffortBatch),
+        },
         SchemaFile { file_name: "event.schema.json", topic: Topic::Events, role: "sample", schema: schema_for!(Event) },
-        SchemaFile { file_name: "command_request.schema.json", topic: Topic::Command, role: "query payload", schema: schema_for!(CommandRequest) },
-        SchemaFile { file_name: "command_reply.schema.json", topic: Topic::Command, role: "query reply (also error replies of every queryable)", schema: schema_for!(CommandReply) },
+        SchemaFile {
+            file_name: "command_request.schema.json",
+            topic: Topic::Command,
+            role: "query payload",
+            schema: schema_for!(CommandRequest),
+        },
+        SchemaFile {
+            file_name: "command_reply.schema.json",
+            topic: Topic::Command,
+            role: "query reply (also error replies of every queryable)",
+            schema: schema_for!(CommandReply),
+        },
     ]
 }

@@ -26,7 +26,14 @@ pub struct SimBenchConfig {
 
 impl Default for SimBenchConfig {
     fn default() -> Self {
-        Self { scenario: "object2_carpet".into(), sim_seconds: 6.0, camera_hz: 15.0, decimation: 1, repeats: 5, seed: 1 }
+        Self {
+            scenario: "object2_carpet".into(),
+            sim_seconds: 6.0,
+            camera_hz: 15.0,
+            decimation: 1,
+            repeats: 5,
+            seed: 1,
+        }
     }
 }
 
@@ -83,7 +90,8 @@ pub fn bench_sim(model: &RobotModel, config: &SimBenchConfig) -> Result<SimBench
         let mut sim = SimRobot::new(model.clone(), scenario.clone(), config.seed)?;
         let dt = sim.control_period();
         let ticks = (config.sim_seconds / dt).round().max(1.0) as usize;
-        let frame_every = if config.camera_hz > 0.0 { ((1.0 / config.camera_hz) / dt).round().max(1.0) as usize } else { 0 };
+        let frame_every =
+            if config.camera_hz > 0.0 { ((1.0 / config.camera_hz) / dt).round().max(1.0) as usize } else { 0 };
         let start_tip = sim.tip_report(LegId::AR).actual;
         let mut frames = 0;
         let t0 = Instant::now();

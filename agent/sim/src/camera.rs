@@ -95,7 +95,12 @@ impl DepthCamera {
 
     /// One organised frame in the optical frame; `camera_in_world` is the optical frame's
     /// pose in the scene's frame.
-    pub fn capture(&self, scene: &impl RayScene, camera_in_world: &Isometry3<f64>, rng: &mut impl RngCore) -> PointCloud {
+    pub fn capture(
+        &self,
+        scene: &impl RayScene,
+        camera_in_world: &Isometry3<f64>,
+        rng: &mut impl RngCore,
+    ) -> PointCloud {
         let s = &self.settings;
         let origin = Point3::from(camera_in_world.translation.vector);
         let rot = camera_in_world.rotation;
@@ -171,7 +176,8 @@ impl DepthCamera {
                     }
                 }
             }
-            let (mut umin, mut umax, mut vmin, mut vmax) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+            let (mut umin, mut umax, mut vmin, mut vmax) =
+                (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
             for p in &front {
                 let u = k.fx * p.x / p.z + k.cx;
                 let v = k.fy * p.y / p.z + k.cy;
@@ -180,11 +186,12 @@ impl DepthCamera {
                 vmin = vmin.min(v);
                 vmax = vmax.max(v);
             }
-            let (umin, umax, vmin, vmax) = if umin.is_finite() && umax.is_finite() && vmin.is_finite() && vmax.is_finite() {
-                (umin, umax, vmin, vmax)
-            } else {
-                (f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY)
-            };
+            let (umin, umax, vmin, vmax) =
+                if umin.is_finite() && umax.is_finite() && vmin.is_finite() && vmax.is_finite() {
+                    (umin, umax, vmin, vmax)
+                } else {
+                    (f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY)
+                };
             let i0 = ((umin - 1.0) / d).ceil().max(0.0);
             let i1 = ((umax + 1.0) / d).floor().min(f64::from(self.width) - 1.0);
             let j0 = ((vmin - 1.0) / d).ceil().max(0.0);

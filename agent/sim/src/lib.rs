@@ -9,16 +9,18 @@
 pub mod bench;
 pub mod camera;
 pub mod robot;
-pub mod servo;
 pub mod scenario;
+pub mod servo;
 pub mod stability;
 pub mod surface;
 pub mod world;
 
+pub use bench::{bench_sim, SimBenchConfig, SimBenchReport};
 pub use camera::{DepthCamera, Intrinsics, RayScene};
-pub use scenario::{CameraSettings, ObjectShape, ObjectSpec, PhysicsSettings, Scenario, ScenarioError, BUILTIN, DEFAULT_SCENARIO};
+pub use robot::{ContactEvent, ShutdownEvent, SimError, SimReport, SimRobot, TipReport};
+pub use scenario::{
+    CameraSettings, ObjectShape, ObjectSpec, PhysicsSettings, Scenario, ScenarioError, BUILTIN, DEFAULT_SCENARIO,
+};
 pub use stability::{convex_hull, signed_margin, StabilityReport};
 pub use surface::{Material, Surface};
 pub use world::{Footprint, ObjectState, World};
-pub use robot::{ContactEvent, ShutdownEvent, SimError, SimReport, SimRobot, TipReport};
-pub use bench::{bench_sim, SimBenchConfig, SimBenchReport};

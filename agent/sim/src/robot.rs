@@ -170,14 +170,7 @@ impl SimRobot {
             });
             let anchor = tip_anchor(&base, &lm.fk(&q));
             let tip = world.add_tip(&anchor, TIP_RADIUS_M, TIP_MASS_KG);
-            let leg = SimLeg {
-                servos,
-                links,
-                tip,
-                anchor,
-                manipulating: false,
-                force: Vector3::zeros(),
-            };
+            let leg = SimLeg { servos, links, tip, anchor, manipulating: false, force: Vector3::zeros() };
             for (i, (body, _)) in leg.links.iter().enumerate() {
                 let (a, c) = segment_for_link(&segs, i);
                 world.place_link(*body, &(base * a), &(base * c), true);
@@ -432,8 +425,11 @@ impl SimRobot {
             let tip = self.actual_tip_base(id);
             let lm = self.model.leg(id);
             let leg = &mut self.legs[id.index()];
-            let at_goal_stance =
-                leg.servos.iter().zip(lm.stance_joints()).all(|(s, q)| (s.goal - q).abs() < 1e-3 && (s.position - q).abs() < 1e-3);
+            let at_goal_stance = leg
+                .servos
+                .iter()
+                .zip(lm.stance_joints())
+                .all(|(s, q)| (s.goal - q).abs() < 1e-3 && (s.position - q).abs() < 1e-3);
             if leg.manipulating && at_goal_stance && (tip - lm.stance_tip).norm() < STANDING_TOLERANCE_M {
                 leg.manipulating = false;
             }
@@ -489,10 +485,16 @@ impl SimRobot {
                 let servo = &mut self.legs[i].servos[j];
                 // An off motor draws no current: its torque demand is not an effort.
                 if servo.status == MotorStatus::Ok {
-                    self.peak[i][j] = self.peak[i][j].max(if effort.is_finite() { effort.abs() } else { f64::INFINITY });
+                    self.peak[i][j] =
+                        self.peak[i][j].max(if effort.is_finite() { effort.abs() } else { f64::INFINITY });
                 }
                 if servo.load(effort, shutdown_ma) {
-                    self.shutdowns.push(ShutdownEvent { time: self.time, leg: id, joint: JointId::ALL[j], effort_ma: effort });
+                    self.shutdowns.push(ShutdownEvent {
+                        time: self.time,
+                        leg: id,
+                        joint: JointId::ALL[j],
+                        effort_ma: effort,
+                    });
                 }
             }
         }

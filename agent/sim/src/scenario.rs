@@ -212,12 +212,7 @@ impl Scenario {
         positive("camera.max_range_m", c.max_range_m, false)?;
         range("camera.nan_fraction", c.nan_fraction, |v| (0.0..=1.0).contains(&v), "in [0, 1]")?;
         range("camera.zero_fraction", c.zero_fraction, |v| (0.0..=1.0).contains(&v), "in [0, 1]")?;
-        range(
-            "camera.nan_fraction + zero_fraction",
-            c.nan_fraction + c.zero_fraction,
-            |v| v <= 1.0,
-            "<= 1",
-        )?;
+        range("camera.nan_fraction + zero_fraction", c.nan_fraction + c.zero_fraction, |v| v <= 1.0, "<= 1")?;
         range("camera.decimation", c.decimation as f64, |v| (1.0..=64.0).contains(&v), "in 1..=64")?;
         for (i, o) in self.objects.iter().enumerate() {
             let f = |k: &str| format!("objects[{i}] ({}).{k}", o.name);

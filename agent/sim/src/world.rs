@@ -143,10 +143,11 @@ impl World {
                 ColliderBuilder::cuboid((length_m / 2.0) as f32, (width_m / 2.0) as f32, (height_m / 2.0) as f32)
             }
             // rapier's cylinder stands along y; turn it upright (z).
-            ObjectShape::Cylinder { diameter_m, height_m } => {
-                ColliderBuilder::cylinder((height_m / 2.0) as f32, (diameter_m / 2.0) as f32)
-                    .rotation(RVec::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
-            }
+            ObjectShape::Cylinder { diameter_m, height_m } => ColliderBuilder::cylinder(
+                (height_m / 2.0) as f32,
+                (diameter_m / 2.0) as f32,
+            )
+            .rotation(RVec::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0)),
         };
         let collider = self.pw.insert_collider(
             builder
@@ -305,7 +306,13 @@ impl World {
         let Some(o) = self.objects.get(i) else { return Vec::new() };
         self.contacts_of(o.collider)
             .into_iter()
-            .map(|c| (self.object_name(c.other).map(str::to_string).unwrap_or_else(|| format!("{:?}", c.other)), c.force, c.point))
+            .map(|c| {
+                (
+                    self.object_name(c.other).map(str::to_string).unwrap_or_else(|| format!("{:?}", c.other)),
+                    c.force,
+                    c.point,
+                )
+            })
             .collect()
     }
 
@@ -446,8 +453,11 @@ impl RayScene for WorldRays<'_> {
     fn cast(&self, origin: &Point3<f64>, dir: &Vector3<f64>, max_t: f64) -> Option<f64> {
         let floor_t = floor_t(origin, dir);
         let limit = floor_t.min(max_t);
-        let filter =
-            QueryFilter::default().groups(InteractionGroups::new(Group::ALL, G_OBJECT | G_LINK | G_TIP, InteractionTestMode::And));
+        let filter = QueryFilter::default().groups(InteractionGroups::new(
+            Group::ALL,
+            G_OBJECT | G_LINK | G_TIP,
+            InteractionTestMode::And,
+        ));
         let ray = Ray::new(rv(&origin.coords), rv(dir));
         let qp = self.world.pw.query_pipeline_with_filter(filter);
         let hit = qp.cast_ray(&ray, limit.min(1e6) as f32, true).map(|(_, t)| f64::from(t));

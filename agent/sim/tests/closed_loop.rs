@@ -22,7 +22,11 @@ fn execute(s: &mut SimRobot, plan: &Plan, monitor: &mut OverloadMonitor) -> bool
         let cmds: Vec<LegJointCommand> = plan
             .legs
             .iter()
-            .filter_map(|l| l.samples.get(i.min(l.samples.len().saturating_sub(1))).map(|x| LegJointCommand { leg: l.leg, positions: x.joints }))
+            .filter_map(|l| {
+                l.samples
+                    .get(i.min(l.samples.len().saturating_sub(1)))
+                    .map(|x| LegJointCommand { leg: l.leg, positions: x.joints })
+            })
             .collect();
         s.command_joints(&cmds).unwrap();
         s.wait_tick().unwrap();
@@ -88,7 +92,11 @@ fn run(name: &str, behaviour: &Behaviour) -> Outcome {
         centre: b.centre,
         extents: b.extents,
         yaw: b.yaw,
-        key_points: d.key_points.iter().map(|k| KeyPoint { number: k.number, name: k.name.clone(), position: k.position }).collect(),
+        key_points: d
+            .key_points
+            .iter()
+            .map(|k| KeyPoint { number: k.number, name: k.name.clone(), position: k.position })
+            .collect(),
     }
     .with_standard_key_points();
     let planner = Planner::new(&model, PlanConfig::default()).unwrap();

@@ -58,7 +58,15 @@ fn yawed_box_from_a_scenario_is_detected_with_its_yaw() {
 fn after_a_push_the_camera_sees_the_box_where_physics_put_it() {
     let mut s = SimRobot::new(RobotModel::bullet(), Scenario::builtin("object2_carpet").unwrap(), 3).unwrap();
     let start = s.tip_report(LegId::AR).actual;
-    let path = [start, [0.35, -0.25, -0.10], [0.48, -0.19, -0.10], [0.48, -0.19, -0.21], [0.48, -0.05, -0.21], [0.48, -0.05, -0.10], [0.35, -0.30, -0.10]];
+    let path = [
+        start,
+        [0.35, -0.25, -0.10],
+        [0.48, -0.19, -0.10],
+        [0.48, -0.19, -0.21],
+        [0.48, -0.05, -0.21],
+        [0.48, -0.05, -0.10],
+        [0.35, -0.30, -0.10],
+    ];
     for w in path.windows(2) {
         for k in 1..=120 {
             let f = f64::from(k) / 120.0;
@@ -76,6 +84,7 @@ fn after_a_push_the_camera_sees_the_box_where_physics_put_it() {
         q.euler_angles().2
     };
     // A box is the same box turned by 90 degrees: compare extents as the detector orders them.
-    let (depth, width) = if yaw.abs() > std::f64::consts::FRAC_PI_4 { (width_m, length_m) } else { (length_m, width_m) };
+    let (depth, width) =
+        if yaw.abs() > std::f64::consts::FRAC_PI_4 { (width_m, length_m) } else { (length_m, width_m) };
     assert_box(&d, truth.translation, [depth, width, height_m]);
 }

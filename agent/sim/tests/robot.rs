@@ -190,7 +190,11 @@ fn seeded_run_is_reproducible_bit_for_bit() {
     let b = run(11);
     assert!(a == b, "same seed, different run");
     let c = run(12);
-    assert_eq!(a.0.replace("\"seed\":11", ""), c.0.replace("\"seed\":12", ""), "physics must not depend on the camera seed");
+    assert_eq!(
+        a.0.replace("\"seed\":11", ""),
+        c.0.replace("\"seed\":12", ""),
+        "physics must not depend on the camera seed"
+    );
     assert_ne!(a.2, c.2, "a different seed must give different camera noise");
 }
 
@@ -218,7 +222,8 @@ fn camera_sees_the_known_scene_and_the_leg_when_in_view() {
         .collect();
     let on_box = |w: &Point3<f64>| {
         let in_y = (-0.1421..=0.0821).contains(&w.y);
-        ((w.x - 0.36).abs() < 1e-4 && in_y && w.z <= 0.1151) || ((w.z - 0.115).abs() < 1e-4 && in_y && (0.36..=0.66).contains(&w.x))
+        ((w.x - 0.36).abs() < 1e-4 && in_y && w.z <= 0.1151)
+            || ((w.z - 0.115).abs() < 1e-4 && in_y && (0.36..=0.66).contains(&w.x))
     };
     let floor = world.iter().filter(|w| w.z.abs() < 1e-4).count();
     let boxed = world.iter().filter(|w| on_box(w)).count();

@@ -1,6 +1,6 @@
 //! The camera against the analytic depth of a known scene: floor and the box's faces.
 
-use legi_core::{Pose, PointCloud};
+use legi_core::{PointCloud, Pose};
 use legi_sim::{CameraSettings, DepthCamera, Intrinsics, Scenario, World};
 use nalgebra::Point3;
 use rand::SeedableRng;

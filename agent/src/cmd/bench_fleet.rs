@@ -245,7 +245,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         optimised: !cfg!(debug_assertions),
         cores: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         perception_hz: args.perception_hz,
-        camera: format!("{}x{} (decimation {})", 640 / args.camera_decimation.max(1), 480 / args.camera_decimation.max(1), args.camera_decimation),
+        camera: format!(
+            "{}x{} (decimation {})",
+            640 / args.camera_decimation.max(1),
+            480 / args.camera_decimation.max(1),
+            args.camera_decimation
+        ),
         levels,
         robots_carried: carried,
         approval_to_first_command: approval,
@@ -256,10 +261,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&result)?);
     } else {
-        println!("robots carried at {} Hz: {} (of sizes {:?}){}", result.perception_hz, result.robots_carried, args.robots,
-            if result.optimised { "" } else { "  [debug build: use --release]" });
+        println!(
+            "robots carried at {} Hz: {} (of sizes {:?}){}",
+            result.perception_hz,
+            result.robots_carried,
+            args.robots,
+            if result.optimised { "" } else { "  [debug build: use --release]" }
+        );
         if let Some(l) = &result.approval_to_first_command {
-            println!("approval -> first joint command: p50 {:.2} ms, p99 {:.2} ms ({} approvals)", l.p50_ms, l.p99_ms, l.samples);
+            println!(
+                "approval -> first joint command: p50 {:.2} ms, p99 {:.2} ms ({} approvals)",
+                l.p50_ms, l.p99_ms, l.samples
+            );
         }
         if let Some(l) = &result.approval_round_trip {
             println!("approval request -> acknowledgement: p50 {:.2} ms, p99 {:.2} ms", l.p50_ms, l.p99_ms);

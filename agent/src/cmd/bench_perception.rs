@@ -108,9 +108,12 @@ fn pcl_binary() -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("LEGI_PCL_BENCH") {
         return Some(PathBuf::from(p));
     }
-    [PathBuf::from("target/pcl-reference/pcl_pipeline_bench"), PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/pcl-reference/pcl_pipeline_bench")]
-        .into_iter()
-        .find(|p| p.is_file())
+    [
+        PathBuf::from("target/pcl-reference/pcl_pipeline_bench"),
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/pcl-reference/pcl_pipeline_bench"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file())
 }
 
 /// The config for a file when none is given: the synthetic frames carry the camera's pose in
@@ -161,7 +164,9 @@ fn pcl_args(config: &PerceptionConfig, pose: &Pose, from_viewpoint: bool) -> Res
             }
             match config.search.seed {
                 SeedPoint::Point(p) => a.extend(["--seed".to_string(), format!("{},{},{}", p[0], p[1], p[2])]),
-                SeedPoint::OpticalAxisOnPlane => return Err("PCL's optical-axis seed works only in the sensor frame".into()),
+                SeedPoint::OpticalAxisOnPlane => {
+                    return Err("PCL's optical-axis seed works only in the sensor frame".into())
+                }
             }
         }
         PclFrame::Sensor => {
@@ -204,10 +209,20 @@ fn as_v3(v: &serde_json::Value) -> Option<[f64; 3]> {
     Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?, a.get(2)?.as_f64()?])
 }
 
-fn run_pcl(bin: &Path, file: &Path, args: &[String], frame: PclFrame, runs: usize, warmup: usize) -> anyhow::Result<PclResult> {
+fn run_pcl(
+    bin: &Path,
+    file: &Path,
+    args: &[String],
+    frame: PclFrame,
+    runs: usize,
+    warmup: usize,
+) -> anyhow::Result<PclResult> {
     let out_json = std::env::temp_dir().join(format!("legi-pcl-bench-{}.json", std::process::id()));
     let mut cmd = Command::new(bin);
-    cmd.arg(file).args(args).args(["--runs", &runs.to_string(), "--warmup", &warmup.to_string(), "--json"]).arg(&out_json);
+    cmd.arg(file)
+        .args(args)
+        .args(["--runs", &runs.to_string(), "--warmup", &warmup.to_string(), "--json"])
+        .arg(&out_json);
     cmd.env("OMP_NUM_THREADS", "1");
     let output = cmd.output().with_context(|| format!("cannot run {}", bin.display()))?;
     if !output.status.success() {
@@ -240,7 +255,14 @@ fn run_pcl(bin: &Path, file: &Path, args: &[String], frame: PclFrame, runs: usiz
             amax = Some(hi);
         }
     }
-    Ok(PclResult { total, stages_median_ms: serde_json::Value::Object(stages), counts: v["counts"].clone(), aabb_min: amin, aabb_max: amax, args: args.to_vec() })
+    Ok(PclResult {
+        total,
+        stages_median_ms: serde_json::Value::Object(stages),
+        counts: v["counts"].clone(),
+        aabb_min: amin,
+        aabb_max: amax,
+        args: args.to_vec(),
+    })
 }
 
 fn bench_file(path: &Path, args: &Args, fixed: Option<&PerceptionConfig>) -> anyhow::Result<FileResult> {
@@ -329,7 +351,9 @@ fn bench_file(path: &Path, args: &Args, fixed: Option<&PerceptionConfig>) -> any
             Ok(p) => {
                 result.speedup_vs_pcl = Some(p.total.median_ms / result.total.median_ms);
                 if let (Ok(d), Some(lo), Some(hi)) = (&result.frame.outcome, p.aabb_min, p.aabb_max) {
-                    let diff = (0..3).map(|k| (d.aabb.min[k] - lo[k]).abs().max((d.aabb.max[k] - hi[k]).abs())).fold(0.0, f64::max);
+                    let diff = (0..3)
+                        .map(|k| (d.aabb.min[k] - lo[k]).abs().max((d.aabb.max[k] - hi[k]).abs()))
+                        .fold(0.0, f64::max);
                     result.aabb_max_diff_m = Some(diff);
                     result.aabb_agrees_within_1cm = Some(diff <= 0.01);
                 }
@@ -343,13 +367,28 @@ fn bench_file(path: &Path, args: &Args, fixed: Option<&PerceptionConfig>) -> any
 fn human(r: &FileResult) -> String {
     use std::fmt::Write;
     let mut s = String::new();
-    let _ = writeln!(s, "{}  [config: {}; {} runs after {} warm-up; {:?} clock]", r.file, r.config, r.runs, r.warmup, r.clock);
+    let _ = writeln!(
+        s,
+        "{}  [config: {}; {} runs after {} warm-up; {:?} clock]",
+        r.file, r.config, r.runs, r.warmup, r.clock
+    );
     let _ = writeln!(s, "  {:<20} {:>10} {:>10}", "stage", "median ms", "p90 ms");
     for (n, st) in &r.stages {
         let _ = writeln!(s, "  {:<20} {:>10.4} {:>10.4}", n, st.median_ms, st.p90_ms);
     }
-    let _ = writeln!(s, "  {:<20} {:>10.4} {:>10.4}   ({:.0} Hz at the median)", "TOTAL", r.total.median_ms, r.total.p90_ms, 1000.0 / r.total.median_ms);
-    let _ = writeln!(s, "  {:<20} {:>10.4} {:>10.4}   (one plain read of the cloud, for calibration)", "one_pass", r.one_pass.median_ms, r.one_pass.p90_ms);
+    let _ = writeln!(
+        s,
+        "  {:<20} {:>10.4} {:>10.4}   ({:.0} Hz at the median)",
+        "TOTAL",
+        r.total.median_ms,
+        r.total.p90_ms,
+        1000.0 / r.total.median_ms
+    );
+    let _ = writeln!(
+        s,
+        "  {:<20} {:>10.4} {:>10.4}   (one plain read of the cloud, for calibration)",
+        "one_pass", r.one_pass.median_ms, r.one_pass.p90_ms
+    );
     let c = &r.frame.counts;
     let outcome = match &r.frame.outcome {
         Ok(d) => format!(
@@ -358,7 +397,8 @@ fn human(r: &FileResult) -> String {
         ),
         Err(e) => format!("no target: {e}"),
     };
-    let _ = writeln!(s, 
+    let _ = writeln!(
+        s,
         "  counts: in {} invalid {} workspace {} voxels {} ground {} above {} clusters {}; {}{}",
         c.input,
         c.invalid,
@@ -372,13 +412,15 @@ fn human(r: &FileResult) -> String {
     );
     match &r.pcl {
         Some(p) => {
-            let _ = writeln!(s, 
+            let _ = writeln!(
+                s,
                 "  PCL reference: TOTAL median {:.3} ms (p90 {:.3}); ratio PCL/ours {:.1}x; AABB max diff {}",
                 p.total.median_ms,
                 p.total.p90_ms,
                 r.speedup_vs_pcl.unwrap_or(f64::NAN),
                 match (r.aabb_max_diff_m, r.aabb_agrees_within_1cm) {
-                    (Some(d), Some(ok)) => format!("{:.4} m ({})", d, if ok { "agrees within 1 cm" } else { "DISAGREES" }),
+                    (Some(d), Some(ok)) =>
+                        format!("{:.4} m ({})", d, if ok { "agrees within 1 cm" } else { "DISAGREES" }),
                     _ => "n/a".into(),
                 }
             );

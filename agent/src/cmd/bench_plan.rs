@@ -5,7 +5,9 @@
 use crate::clock::WallClock;
 use legi_core::LegId;
 use legi_kinematics::RobotModel;
-use legi_legipulation::{paper_cases, time_plans, Behaviour, CaseTiming, OverloadMonitor, PlanConfig, Planner, Quantiles};
+use legi_legipulation::{
+    paper_cases, time_plans, Behaviour, CaseTiming, OverloadMonitor, PlanConfig, Planner, Quantiles,
+};
 use serde::Serialize;
 use std::hint::black_box;
 use std::process::ExitCode;
@@ -84,7 +86,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
 
     let mut monitor = OverloadMonitor::new(model.motor.overload_threshold_ma);
-    let efforts = [(LegId::AL, [-1200.0, 300.0, 900.0, -400.0, 50.0]), (LegId::AR, [800.0, -250.0, 700.0, -300.0, 20.0])];
+    let efforts =
+        [(LegId::AL, [-1200.0, 300.0, 900.0, -400.0, 50.0]), (LegId::AR, [800.0, -250.0, 700.0, -300.0, 20.0])];
     let mut per_tick = Vec::with_capacity(args.tick_batches.max(3));
     for _ in 0..args.tick_batches.max(3) {
         let t0 = Instant::now();
@@ -124,7 +127,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             );
         }
         let m = &report.monitor_tick_ns;
-        println!("  overload monitor tick (2 legs): median {:.1} ns (p10 {:.1}, p90 {:.1}; {} batches of 1000)", m.median, m.p10, m.p90, m.runs);
+        println!(
+            "  overload monitor tick (2 legs): median {:.1} ns (p10 {:.1}, p90 {:.1}; {} batches of 1000)",
+            m.median, m.p10, m.p90, m.runs
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

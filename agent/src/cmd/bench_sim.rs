@@ -49,7 +49,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             r.max_realtime_factor,
             if r.optimised { "" } else { "  [debug build: use --release]" }
         );
-        println!("  tick {:.0} us, tip command {:.1} us, depth frame {:.1} ms ({} frames of {} ticks)", r.median_tick_us, r.median_command_us, r.median_frame_ms, r.frames_per_repeat, r.ticks_per_repeat);
+        println!(
+            "  tick {:.0} us, tip command {:.1} us, depth frame {:.1} ms ({} frames of {} ticks)",
+            r.median_tick_us, r.median_command_us, r.median_frame_ms, r.frames_per_repeat, r.ticks_per_repeat
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

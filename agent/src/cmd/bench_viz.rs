@@ -9,10 +9,12 @@
 //! CPU time, and the part of each spent building and queueing the log record (the hand-off).
 //! Build with --release.
 
+use crate::clock::ThreadCpuClock;
 use crate::runtime::adapt::{target_from_detection, trajectory_from_plan};
 use crate::runtime::run_trajectory;
 use crate::trial::{frame_viz, tick_viz};
 use crate::viz::{SinkSpec, Viz, VizMsg};
+use legi_core::Clock;
 use legi_core::{LegId, ManualClock, RobotIo};
 use legi_kinematics::RobotModel;
 use legi_legipulation::{Behaviour, PlanConfig, Planner, StartJoints};
@@ -21,8 +23,6 @@ use legi_sim::{Scenario, SimRobot};
 use serde::Serialize;
 use std::process::ExitCode;
 use std::time::Instant;
-use crate::clock::ThreadCpuClock;
-use legi_core::Clock;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -102,7 +102,11 @@ fn process_cpu_s() -> f64 {
     let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
     // SAFETY: clock_gettime writes one timespec through a valid pointer.
     let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-    if rc == 0 { ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9 } else { f64::NAN }
+    if rc == 0 {
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    } else {
+        f64::NAN
+    }
 }
 
 /// The value at fraction `q` of the sorted values (nearest rank), NaN for none.
@@ -252,7 +256,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let _ = std::fs::remove_file(&save);
     // Cost: within each repeat, the mode against the off run next to it; the median of those
     // paired ratios, so load that changes between repeats cancels.
-    let costs = |x: &[f64], base: &[f64]| -> Vec<f64> { x.iter().zip(base).map(|(a, b)| 100.0 * (a / b - 1.0)).collect() };
+    let costs =
+        |x: &[f64], base: &[f64]| -> Vec<f64> { x.iter().zip(base).map(|(a, b)| 100.0 * (a / b - 1.0)).collect() };
     let paired = |x: &[f64], base: &[f64]| median(&mut costs(x, base));
     let iqr = |x: &[f64], base: &[f64]| {
         let mut c = costs(x, base);
@@ -284,13 +289,30 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             messages_dropped: a.dropped,
         });
     }
-    let out = VizBench { optimised: !cfg!(debug_assertions), paced: !args.unpaced, repeats: args.repeats, ticks_per_repeat: ticks, frames_per_repeat: args.frames, modes: results };
+    let out = VizBench {
+        optimised: !cfg!(debug_assertions),
+        paced: !args.unpaced,
+        repeats: args.repeats,
+        ticks_per_repeat: ticks,
+        frames_per_repeat: args.frames,
+        modes: results,
+    };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!(
             "{:<8} {:>9} {:>8} {:>9} {:>8} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8}",
-            "mode", "tick ms", "tick %", "tick cpu", "cpu %", "handoff", "frame ms", "frame %", "frm cpu", "cpu %", "dropped"
+            "mode",
+            "tick ms",
+            "tick %",
+            "tick cpu",
+            "cpu %",
+            "handoff",
+            "frame ms",
+            "frame %",
+            "frm cpu",
+            "cpu %",
+            "dropped"
         );
         for r in &out.modes {
             println!(

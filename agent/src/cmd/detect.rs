@@ -1,8 +1,8 @@
 //! `agent detect FILE [--config FILE] [--json]`: the perception pipeline on one cloud file.
 //! Exit status: 0 = an obstacle to manipulate, 1 = a reason why there is none, 2 = bad input.
 
-use anyhow::Context;
 use crate::clock::WallClock;
+use anyhow::Context;
 use legi_core::Pose;
 use legi_perception::{read_path, CloudFile, Detector, Frame, PerceptionConfig};
 use serde::Serialize;
@@ -66,19 +66,22 @@ fn human(path: &Path, frame: &Frame) -> String {
     let mut s = String::new();
     let c = &frame.counts;
     let _ = writeln!(s, "{}", path.display());
-    let _ = writeln!(s, 
+    let _ = writeln!(
+        s,
         "  points {} (invalid {}), in workspace {}, voxels {}, ground {}, above ground {}, clusters {}",
         c.input, c.invalid, c.in_workspace, c.voxels, c.plane_inliers, c.non_plane, c.clusters
     );
     if let Some(g) = &frame.ground {
         let n = g.plane.normal;
-        let _ = writeln!(s, 
+        let _ = writeln!(
+            s,
             "  ground plane {:.5} x + {:.5} y + {:.5} z + {:.5} = 0 (tilt {:.2}°, {} inliers)",
             n[0], n[1], n[2], g.plane.offset, g.tilt_deg, g.inliers
         );
     }
     for (k, cl) in frame.clusters.iter().enumerate() {
-        let _ = writeln!(s, 
+        let _ = writeln!(
+            s,
             "  cluster {k}: {} voxels, top {:.3} m{}, AABB {} -> {}",
             cl.points,
             cl.top_height,
@@ -90,7 +93,8 @@ fn human(path: &Path, frame: &Frame) -> String {
     match &frame.outcome {
         Ok(d) => {
             let b = &d.obstacle_box;
-            let _ = writeln!(s, 
+            let _ = writeln!(
+                s,
                 "  obstacle: cluster {} ({} voxels), hit at r = {:.2} m from seed {}, nearest {:.3} m",
                 d.cluster,
                 d.cluster_points,
@@ -99,7 +103,8 @@ fn human(path: &Path, frame: &Frame) -> String {
                 d.search.nearest_distance
             );
             let _ = writeln!(s, "  raw AABB      {} -> {}", v3(&d.aabb.min), v3(&d.aabb.max));
-            let _ = writeln!(s, 
+            let _ = writeln!(
+                s,
                 "  obstacle box  centre {} extents (depth {:.3}, width {:.3}, height {:.3}) m, yaw {:.2}°",
                 v3(&b.centre),
                 b.extents[0],

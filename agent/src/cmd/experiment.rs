@@ -114,7 +114,17 @@ fn markdown(rows: &[ScenarioSummary], args: &Args) -> String {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.4} | {:.4} |",
-            r.scenario, r.surface, r.trials, r.successes, r.overload_aborts, r.motor_shutdowns, r.falls, r.path_cleared, e, r.tip_error_max_m, r.tip_error_mean_m
+            r.scenario,
+            r.surface,
+            r.trials,
+            r.successes,
+            r.overload_aborts,
+            r.motor_shutdowns,
+            r.falls,
+            r.path_cleared,
+            e,
+            r.tip_error_max_m,
+            r.tip_error_mean_m
         );
     }
     s
@@ -127,7 +137,17 @@ fn csv_summary(rows: &[ScenarioSummary]) -> String {
         let _ = writeln!(
             s,
             "{},{},{},{},{},{},{},{},{},{:.5},{:.5}",
-            r.scenario, r.surface, r.trials, r.successes, r.overload_aborts, r.motor_shutdowns, r.falls, r.path_cleared, e, r.tip_error_max_m, r.tip_error_mean_m
+            r.scenario,
+            r.surface,
+            r.trials,
+            r.successes,
+            r.overload_aborts,
+            r.motor_shutdowns,
+            r.falls,
+            r.path_cleared,
+            e,
+            r.tip_error_max_m,
+            r.tip_error_mean_m
         );
     }
     s
@@ -200,7 +220,13 @@ fn figures(out: &Path, all: &[(String, Vec<TrialResult>)], model: &RobotModel) -
         let path = out.join("figure9_effort.png");
         draw_png(
             &path,
-            &LinePlot { title: "Joint effort while pushing (first trial)", x_label: "time (s)", y_label: "effort (mA)", series: &series, ref_lines: &lines },
+            &LinePlot {
+                title: "Joint effort while pushing (first trial)",
+                x_label: "time (s)",
+                y_label: "effort (mA)",
+                series: &series,
+                ref_lines: &lines,
+            },
         )?;
         written.push(path);
     }
@@ -208,7 +234,10 @@ fn figures(out: &Path, all: &[(String, Vec<TrialResult>)], model: &RobotModel) -
     let series: Vec<Series> = [("object1_carpet", "Object 1"), ("object2_carpet", "Object 2")]
         .iter()
         .filter_map(|(n, l)| {
-            first(n).map(|t| Series { label: (*l).to_string(), points: t.traces.tip_error.iter().map(|e| (e.0, e.2)).collect() })
+            first(n).map(|t| Series {
+                label: (*l).to_string(),
+                points: t.traces.tip_error.iter().map(|e| (e.0, e.2)).collect(),
+            })
         })
         .filter(|s| !s.points.is_empty())
         .collect();
@@ -216,7 +245,13 @@ fn figures(out: &Path, all: &[(String, Vec<TrialResult>)], model: &RobotModel) -
         let path = out.join("figure12_tip_error.png");
         draw_png(
             &path,
-            &LinePlot { title: "Tip tracking error |desired - actual| (first trial)", x_label: "time (s)", y_label: "error (m)", series: &series, ref_lines: &[] },
+            &LinePlot {
+                title: "Tip tracking error |desired - actual| (first trial)",
+                x_label: "time (s)",
+                y_label: "error (m)",
+                series: &series,
+                ref_lines: &[],
+            },
         )?;
         written.push(path);
     }
@@ -232,8 +267,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let model = RobotModel::bullet();
     let behaviour = load_behaviour(&args.behaviour)?;
-    let names: Vec<String> =
-        if args.scenarios.is_empty() { PAPER_SCENARIOS.iter().map(|s| s.to_string()).collect() } else { args.scenarios.clone() };
+    let names: Vec<String> = if args.scenarios.is_empty() {
+        PAPER_SCENARIOS.iter().map(|s| s.to_string()).collect()
+    } else {
+        args.scenarios.clone()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let clock = crate::clock::WallClock::new();
     let viz = Viz::off();
@@ -271,8 +309,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
         print!("{md}");
-        println!("\nwritten: {}/table.md, table.csv, trials.csv{}", args.out.display(),
-            figs.iter().map(|p| format!(", {}", p.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default())).collect::<String>());
+        println!(
+            "\nwritten: {}/table.md, table.csv, trials.csv{}",
+            args.out.display(),
+            figs.iter()
+                .map(|p| format!(", {}", p.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()))
+                .collect::<String>()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

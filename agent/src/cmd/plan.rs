@@ -64,7 +64,8 @@ pub fn load_behaviour(spec: &str) -> anyhow::Result<Behaviour> {
 
 pub fn load_target(path: &Path) -> anyhow::Result<ObstacleTarget> {
     let text = read(path, "target")?;
-    let is_json = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) || text.trim_start().starts_with('{');
+    let is_json =
+        path.extension().is_some_and(|e| e.eq_ignore_ascii_case("json")) || text.trim_start().starts_with('{');
     let target: ObstacleTarget = if is_json {
         serde_json::from_str(&text).with_context(|| format!("bad target JSON {}", path.display()))?
     } else {
@@ -77,14 +78,16 @@ pub fn load_target(path: &Path) -> anyhow::Result<ObstacleTarget> {
 pub fn load_model(path: Option<&Path>) -> anyhow::Result<RobotModel> {
     match path {
         None => Ok(RobotModel::bullet()),
-        Some(p) => RobotModel::from_toml_str(&read(p, "robot model")?).with_context(|| format!("bad robot model {}", p.display())),
+        Some(p) => RobotModel::from_toml_str(&read(p, "robot model")?)
+            .with_context(|| format!("bad robot model {}", p.display())),
     }
 }
 
 pub fn load_plan_config(path: Option<&Path>) -> anyhow::Result<PlanConfig> {
     match path {
         None => Ok(PlanConfig::default()),
-        Some(p) => PlanConfig::from_toml_str(&read(p, "plan config")?).with_context(|| format!("bad plan config {}", p.display())),
+        Some(p) => PlanConfig::from_toml_str(&read(p, "plan config")?)
+            .with_context(|| format!("bad plan config {}", p.display())),
     }
 }
 
@@ -154,7 +157,12 @@ fn print_human(plan: &Plan, every: usize) {
         1.0 / plan.time_delta
     );
     if let Some(t) = &plan.target {
-        println!("  obstacle (base_footprint): centre {} extents {} yaw {:.3} rad", v3(&t.centre), v3(&t.extents), t.yaw);
+        println!(
+            "  obstacle (base_footprint): centre {} extents {} yaw {:.3} rad",
+            v3(&t.centre),
+            v3(&t.extents),
+            t.yaw
+        );
     }
     if let Some(k) = &plan.key_point {
         println!(
@@ -167,7 +175,11 @@ fn print_human(plan: &Plan, every: usize) {
     }
     println!("  positions below in base_link, m; joints coxa, coxat, femur, tibia, tarsus, rad");
     for leg in &plan.legs {
-        println!("leg {}{}", leg.leg, leg.contact_time.map(|t| format!(" (contact intended from {t:.2} s)")).unwrap_or_default());
+        println!(
+            "leg {}{}",
+            leg.leg,
+            leg.contact_time.map(|t| format!(" (contact intended from {t:.2} s)")).unwrap_or_default()
+        );
         for s in &leg.segments {
             println!(
                 "  segment {:?}: order {} ({:?} through-points, {:?} join), {:.2}-{:.2} s{}{}",
@@ -186,7 +198,10 @@ fn print_human(plan: &Plan, every: usize) {
                 println!("    desired {} at t = {:.3}: residual {:.2e} m", v3(&d.position), d.t, d.residual);
             }
         }
-        println!("  {:>6} {:>3} {:>23} {:>23} {:>9} {:>42}", "t (s)", "seg", "desired tip", "reached tip", "resid m", "joints");
+        println!(
+            "  {:>6} {:>3} {:>23} {:>23} {:>9} {:>42}",
+            "t (s)", "seg", "desired tip", "reached tip", "resid m", "joints"
+        );
         let n = leg.samples.len();
         for (i, s) in leg.samples.iter().enumerate() {
             if i % every != 0 && i + 1 != n {
@@ -251,7 +266,11 @@ mod tests {
         let Some(path) = shared_cloud("synthetic_d435_box.pcd") else { return };
         let target = detect(&path, None).unwrap().expect("the synthetic box is detected");
         // Ground truth (clouds README): x 0.36..0.66, y -0.142..0.082, z 0..0.115.
-        assert!((target.centre[0] - 0.51).abs() < 0.02 && (target.centre[1] + 0.03).abs() < 0.02, "{:?}", target.centre);
+        assert!(
+            (target.centre[0] - 0.51).abs() < 0.02 && (target.centre[1] + 0.03).abs() < 0.02,
+            "{:?}",
+            target.centre
+        );
         let derived = ObstacleTarget::from_box(target.centre, target.extents, target.yaw);
         for k in &derived.key_points {
             let got = target.key_point(k.number).expect("perception reports all five key points");
@@ -259,7 +278,13 @@ mod tests {
             // Perception's box stands on the fitted (slightly tilted) floor plane, ours on z:
             // the same convention agrees to well under a millimetre; a different one would be
             // off by half a box.
-            assert!(d < 1e-3, "key point {}: perception {:?} vs box fractions {:?}", k.number, got.position, k.position);
+            assert!(
+                d < 1e-3,
+                "key point {}: perception {:?} vs box fractions {:?}",
+                k.number,
+                got.position,
+                k.position
+            );
         }
         let model = RobotModel::bullet();
         let plan = Planner::new(&model, PlanConfig::default())
@@ -278,7 +303,8 @@ mod tests {
         let t = load_target(&json).unwrap();
         assert_eq!(t.key_points.len(), 5);
         let toml_path = dir.join("t.toml");
-        std::fs::write(&toml_path, "centre = [0.51, -0.03, 0.0575]\nextents = [0.3, 0.224, 0.115]\nyaw = 0.1\n").unwrap();
+        std::fs::write(&toml_path, "centre = [0.51, -0.03, 0.0575]\nextents = [0.3, 0.224, 0.115]\nyaw = 0.1\n")
+            .unwrap();
         assert_eq!(load_target(&toml_path).unwrap().yaw, 0.1);
         std::fs::write(&toml_path, "centre = [0.51, -0.03]\n").unwrap();
         assert!(load_target(&toml_path).is_err());

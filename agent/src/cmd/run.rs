@@ -206,10 +206,23 @@ struct VizObserver {
 }
 
 impl crate::service::LoopObserver<SimRobot> for VizObserver {
-    fn frame(&mut self, _robot: &SimRobot, depth: &legi_core::DepthFrame, detector: &Detector, frame: &legi_perception::Frame) {
+    fn frame(
+        &mut self,
+        _robot: &SimRobot,
+        depth: &legi_core::DepthFrame,
+        detector: &Detector,
+        frame: &legi_perception::Frame,
+    ) {
         self.frame += 1;
         if let Ok(v) = self.viz.lock() {
-            v.send(crate::viz::VizMsg::Frame(crate::trial::frame_viz(depth, detector, frame, self.frame, &v.frames, v.frame_buffer())));
+            v.send(crate::viz::VizMsg::Frame(crate::trial::frame_viz(
+                depth,
+                detector,
+                frame,
+                self.frame,
+                &v.frames,
+                v.frame_buffer(),
+            )));
         }
     }
 

@@ -83,7 +83,12 @@ pub fn load_behaviour(name_or_path: &str) -> anyhow::Result<Behaviour> {
 
 /// Asks on the terminal, showing what the operator approves.
 fn terminal_approval(plan: &Plan, plan_id: &str) -> bool {
-    eprintln!("plan {plan_id}: behaviour {}, {:.2} s, legs {:?}", plan.behaviour, plan.duration, plan.legs.iter().map(|l| l.leg).collect::<Vec<_>>());
+    eprintln!(
+        "plan {plan_id}: behaviour {}, {:.2} s, legs {:?}",
+        plan.behaviour,
+        plan.duration,
+        plan.legs.iter().map(|l| l.leg).collect::<Vec<_>>()
+    );
     for l in &plan.effort.legs {
         eprintln!(
             "  predicted peak effort {}: {:?} mA{}",
@@ -137,7 +142,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         eprintln!("stopping: returning the leg to stance and closing the recording (again to quit at once)");
     })
     .map_err(|e| anyhow::anyhow!("cannot install the signal handler: {e}"))?;
-    let result = run_trial(&model, scenario, &options, &behaviour, &viz, &clock, Arc::clone(&stop), &mut terminal_approval)?;
+    let result =
+        run_trial(&model, scenario, &options, &behaviour, &viz, &clock, Arc::clone(&stop), &mut terminal_approval)?;
     let stats = viz.close();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&result)?);

@@ -111,7 +111,8 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("legi-plot-{}", std::process::id()));
         std::fs::create_dir_all(&dir).ok();
         let path = dir.join("effort.png");
-        let series = [Series { label: "coxa".into(), points: (0..100).map(|i| (i as f64 * 0.01, -30.0 * i as f64)).collect() }];
+        let series =
+            [Series { label: "coxa".into(), points: (0..100).map(|i| (i as f64 * 0.01, -30.0 * i as f64)).collect() }];
         let lines = [RefLine { label: "threshold -3200 mA".into(), y: -3200.0 }];
         let plot = LinePlot { title: "effort", x_label: "t (s)", y_label: "mA", series: &series, ref_lines: &lines };
         draw_png(&path, &plot).expect("plot");

@@ -175,7 +175,8 @@ impl<'m> Mission<'m> {
 
         // Back to stance from wherever the legs got to (an alternative behaviour after an
         // overload, if one is configured).
-        let reached: Vec<(LegId, [f64; 5])> = trajectory.legs.iter().copied().zip(push.reached.iter().copied()).collect();
+        let reached: Vec<(LegId, [f64; 5])> =
+            trajectory.legs.iter().copied().zip(push.reached.iter().copied()).collect();
         let state = robot.joint_states()?;
         let mut start = StartJoints::stance(self.model());
         for leg in LegId::ALL {
@@ -190,7 +191,8 @@ impl<'m> Mission<'m> {
         };
         if let ExecOutcome::Stopped { reason: StopReason::MotorShutdown { leg, joint }, .. } = &recovery.outcome {
             if !matches!(outcome, MissionOutcome::MotorShutdown { .. }) {
-                outcome = MissionOutcome::MotorShutdown { leg: *leg, joint: JointId::ALL[*joint], phase: Phase::Recovery };
+                outcome =
+                    MissionOutcome::MotorShutdown { leg: *leg, joint: JointId::ALL[*joint], phase: Phase::Recovery };
             }
         }
         hooks.event(robot.time(), "INFO", "legs back at stance");

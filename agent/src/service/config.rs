@@ -133,7 +133,8 @@ pub enum ConfigError {
 impl AgentConfig {
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
-        let c: Self = toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.into(), detail: e.to_string() })?;
+        let c: Self =
+            toml::from_str(&text).map_err(|e| ConfigError::Parse { path: path.into(), detail: e.to_string() })?;
         Ok(c)
     }
 
@@ -160,7 +161,11 @@ impl AgentConfig {
         }
         if let Some(t) = self.legipulation.overload_threshold_ma {
             if !pos(t) || t >= legi_protocol::MOTOR_SHUTDOWN_MA {
-                return bad("legipulation.overload_threshold_ma", t.to_string(), "must be in (0, 3500): the motors shut down at 3500 mA");
+                return bad(
+                    "legipulation.overload_threshold_ma",
+                    t.to_string(),
+                    "must be in (0, 3500): the motors shut down at 3500 mA",
+                );
             }
         }
         let l = &self.legipulation;

@@ -13,9 +13,8 @@ use legi_kinematics::RobotModel;
 use legi_legipulation::{Behaviour, ObstacleTarget, OverloadMonitor, Plan, PlanError, Planner, StartJoints};
 use legi_perception::{Detection, Detector};
 use legi_protocol::{
-    Command, CommandReply, CommandRequest, DetectionMsg, DetectionResult, EffortBatch, EffortSample, Event,
-    EventKind, Header, LeaseInfo, Level, MotionPhase, PlanMsg, PlanSummary, ReplyResult, RequestError, Status,
-    SCHEMA_VERSION,
+    Command, CommandReply, CommandRequest, DetectionMsg, DetectionResult, EffortBatch, EffortSample, Event, EventKind,
+    Header, LeaseInfo, Level, MotionPhase, PlanMsg, PlanSummary, ReplyResult, RequestError, Status, SCHEMA_VERSION,
 };
 use std::collections::VecDeque;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, TryRecvError};
@@ -59,7 +58,14 @@ pub enum Inbound {
 /// Watches the loop from the side (Rerun): sees every frame, plan, tick and event. Default
 /// methods do nothing; an observer must not block.
 pub trait LoopObserver<R>: Send {
-    fn frame(&mut self, _robot: &R, _depth: &legi_core::DepthFrame, _detector: &Detector, _frame: &legi_perception::Frame) {}
+    fn frame(
+        &mut self,
+        _robot: &R,
+        _depth: &legi_core::DepthFrame,
+        _detector: &Detector,
+        _frame: &legi_perception::Frame,
+    ) {
+    }
     fn plan(&mut self, _robot: &R, _plan: &Plan, _plan_id: &str) {}
     fn tick(&mut self, _robot: &R, _tick: &TickRecord) {}
     fn event(&mut self, _event: &Event) {}
@@ -252,7 +258,10 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             header,
             state: self.sup.state(),
             mode: self.sup.mode(),
-            lease: self.sup.lease().map(|l| LeaseInfo { holder: l.holder.clone(), expires_in_s: (l.expires_at - now).max(0.0) }),
+            lease: self
+                .sup
+                .lease()
+                .map(|l| LeaseInfo { holder: l.holder.clone(), expires_in_s: (l.expires_at - now).max(0.0) }),
             pending_plan: self.sup.pending_plan().map(str::to_owned),
             executing_plan: self.sup.executing_plan().map(str::to_owned),
             robot: self.robot_name.clone(),
@@ -303,7 +312,11 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
 
     fn finish(&mut self, reason: &str) {
         self.finished = true;
-        self.event(Level::Info, format!("agent stopping: {reason}"), EventKind::Stopping { reason: reason.to_string() });
+        self.event(
+            Level::Info,
+            format!("agent stopping: {reason}"),
+            EventKind::Stopping { reason: reason.to_string() },
+        );
         self.publish_status();
     }
 
@@ -589,8 +602,11 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             let mut check = |s: &legi_core::RobotState| {
                 let mon = monitor.as_mut()?;
                 let efforts: Vec<(LegId, [f64; 5])> = legs.iter().map(|l| (*l, s.leg_efforts(*l))).collect();
-                mon.tick(&efforts)
-                    .map(|o| StopReason::Overload { leg: o.leg, joint: o.joint.index(), effort_ma: o.effort_ma })
+                mon.tick(&efforts).map(|o| StopReason::Overload {
+                    leg: o.leg,
+                    joint: o.joint.index(),
+                    effort_ma: o.effort_ma,
+                })
             };
             m.motion.step(&mut self.robot, &mut check)?
         };
@@ -609,7 +625,11 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
                     (ExecOutcome::Stopped { reason: StopReason::MotorShutdown { leg, joint }, .. }, phase) => {
                         let (leg, joint) = (*leg, JointId::ALL[*joint]);
                         self.motion_ended(&m.plan_id, phase, "motor shutdown");
-                        self.event(Level::Error, format!("motor shutdown: {leg} {joint}"), EventKind::MotorShutdown { leg, joint });
+                        self.event(
+                            Level::Error,
+                            format!("motor shutdown: {leg} {joint}"),
+                            EventKind::MotorShutdown { leg, joint },
+                        );
                         let out = self.sup.fault(&format!("motor {leg} {joint} shut down"), now);
                         self.apply(out)
                     }
@@ -618,7 +638,10 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
                         self.overloads += 1;
                         self.event(
                             Level::Warn,
-                            format!("overload: {leg} {joint} at {effort_ma:.0} mA (threshold {:.0}); abandoning the push", self.threshold_ma),
+                            format!(
+                                "overload: {leg} {joint} at {effort_ma:.0} mA (threshold {:.0}); abandoning the push",
+                                self.threshold_ma
+                            ),
                             EventKind::Overload { leg, joint, effort_ma, threshold_ma: self.threshold_ma },
                         );
                         // start_recovery reads the tripped monitor from the motion.
@@ -720,12 +743,14 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
                 Ok(())
             }
             (State::AwaitingApproval, Some(d)) => {
-                let moved = self.sup.pending_plan().and_then(|id| self.plans.iter().find(|p| p.id == id)).is_some_and(|p| {
-                    let (a, b) = (p.target.centre, d.obstacle_box.centre);
-                    let dist = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-                    dist > self.cfg.legipulation.replan_distance_m
-                        || (p.target.yaw - d.obstacle_box.yaw).abs().to_degrees() > self.cfg.legipulation.replan_yaw_deg
-                });
+                let moved =
+                    self.sup.pending_plan().and_then(|id| self.plans.iter().find(|p| p.id == id)).is_some_and(|p| {
+                        let (a, b) = (p.target.centre, d.obstacle_box.centre);
+                        let dist = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+                        dist > self.cfg.legipulation.replan_distance_m
+                            || (p.target.yaw - d.obstacle_box.yaw).abs().to_degrees()
+                                > self.cfg.legipulation.replan_yaw_deg
+                    });
                 if moved {
                     self.make_plan(&d, n)
                 } else {
@@ -783,7 +808,12 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
         }
         self.out.send(Outgoing::Plan(Box::new(published)));
         let text = if accepted {
-            format!("plan {id} made ({}, {:.2} s, predicted peak {:.0} mA)", plan.behaviour, plan.duration, msg.summary.peak_ma())
+            format!(
+                "plan {id} made ({}, {:.2} s, predicted peak {:.0} mA)",
+                plan.behaviour,
+                plan.duration,
+                msg.summary.peak_ma()
+            )
         } else {
             format!("plan {id} rejected: {}", msg.summary.failed_checks.join("; "))
         };

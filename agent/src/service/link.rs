@@ -136,10 +136,16 @@ impl Link {
             })
             .map_err(z)?;
 
-        let status_q = serve_latest(&session, robot_id, Topic::Status, &latest, |l| l.status.clone(), || {
-            RequestError::AgentUnavailable { detail: "starting up".into() }
-        })?;
-        let plan_q = serve_latest(&session, robot_id, Topic::Plan, &latest, |l| l.plan.clone(), || RequestError::NoPlan)?;
+        let status_q = serve_latest(
+            &session,
+            robot_id,
+            Topic::Status,
+            &latest,
+            |l| l.status.clone(),
+            || RequestError::AgentUnavailable { detail: "starting up".into() },
+        )?;
+        let plan_q =
+            serve_latest(&session, robot_id, Topic::Plan, &latest, |l| l.plan.clone(), || RequestError::NoPlan)?;
 
         let command_q = session.declare_queryable(Topic::Command.key(robot_id)).wait().map_err(z)?;
         let id = robot_id.to_string();
@@ -220,12 +226,20 @@ fn serve_commands(
                 let request_id = request.request_id.clone();
                 let (tx, rx) = mpsc::channel();
                 if inbox.send(Inbound::Command { request, reply: tx }).is_err() {
-                    CommandReply::error(robot_id, request_id, RequestError::AgentUnavailable { detail: "the control loop has stopped".into() })
+                    CommandReply::error(
+                        robot_id,
+                        request_id,
+                        RequestError::AgentUnavailable { detail: "the control loop has stopped".into() },
+                    )
                 } else {
                     rx.recv_timeout(timeout).unwrap_or_else(|_| {
-                        CommandReply::error(robot_id, request_id, RequestError::AgentUnavailable {
-                            detail: format!("no answer from the control loop within {} ms", timeout.as_millis()),
-                        })
+                        CommandReply::error(
+                            robot_id,
+                            request_id,
+                            RequestError::AgentUnavailable {
+                                detail: format!("no answer from the control loop within {} ms", timeout.as_millis()),
+                            },
+                        )
                     })
                 }
             }

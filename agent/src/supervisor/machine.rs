@@ -26,7 +26,9 @@ impl Default for SupervisorConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "action", rename_all = "snake_case")]
 pub enum Action {
-    Execute { plan_id: String },
+    Execute {
+        plan_id: String,
+    },
     /// Abandon the motion and return the legs in use to stance from where they are.
     ReturnToStance,
     /// Hold every joint where it is.
@@ -456,7 +458,10 @@ mod tests {
     #[test]
     fn mode_change_needs_the_lease_and_drops_a_waiting_plan() {
         let mut s = supervised();
-        assert_eq!(s.command("ann", &Command::SetMode { mode: Mode::Autonomous }, 0.0), Err(RequestError::LeaseRequired));
+        assert_eq!(
+            s.command("ann", &Command::SetMode { mode: Mode::Autonomous }, 0.0),
+            Err(RequestError::LeaseRequired)
+        );
         s.command("ann", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
         s.plan_ready("p1", 0.0);

@@ -137,7 +137,9 @@ impl Logger {
     /// Sends the layout and what never moves, and starts logging.
     pub(super) fn new(rec: rerun::RecordingStream, robot: String, scene: Scene) -> Self {
         send_blueprint(&rec, &robot);
-        warn_on_error(rec.log_static(format!("{robot}/robot/body"), &rerun::LineStrips3D::new(scene.body.iter().cloned())));
+        warn_on_error(
+            rec.log_static(format!("{robot}/robot/body"), &rerun::LineStrips3D::new(scene.body.iter().cloned())),
+        );
         Self { rec, robot, scene, ticks: Vec::with_capacity(TICK_BATCH), oldest: None }
     }
 
@@ -163,7 +165,9 @@ impl Logger {
             }
             VizMsg::Event { time, level, text } => {
                 set_time(rec, time);
-                warn_on_error(rec.log(format!("{robot}/events"), &rerun::TextLog::new(text.as_str()).with_level(level)));
+                warn_on_error(
+                    rec.log(format!("{robot}/events"), &rerun::TextLog::new(text.as_str()).with_level(level)),
+                );
                 None
             }
         }
@@ -290,8 +294,10 @@ fn log_plan(rec: &rerun::RecordingStream, robot: &str, p: &PlanViz) {
         &rerun::Points3D::new(desired).with_colors([rerun::Color::from_rgb(0, 200, 200)]).with_radii([0.006f32]),
     ));
     let arrows: Vec<&([f64; 3], [f64; 3])> = p.segments.iter().flat_map(|s| s.orientation.iter()).collect();
-    let arch = rerun::Arrows3D::from_vectors(arrows.iter().map(|(_, d)| [d[0] as f32 * 0.03, d[1] as f32 * 0.03, d[2] as f32 * 0.03]))
-        .with_origins(arrows.iter().map(|(o, _)| p32(o)));
+    let arch = rerun::Arrows3D::from_vectors(
+        arrows.iter().map(|(_, d)| [d[0] as f32 * 0.03, d[1] as f32 * 0.03, d[2] as f32 * 0.03]),
+    )
+    .with_origins(arrows.iter().map(|(o, _)| p32(o)));
     warn_on_error(rec.log(format!("{robot}/plan/orientation"), &arch));
     if !p.failed.is_empty() {
         let arch = rerun::Points3D::new(p.failed.iter().map(|(_, q)| p32(q)))
@@ -313,12 +319,13 @@ fn log_ticks(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, ticks: &[
     let times = || TimeColumn::new_duration_secs("robot_time", ticks.iter().map(|t| t.time));
     let lift = scene.model.body.clearance;
     let up = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, (v[2] + lift) as f32];
-    let send = |path: String, index: TimeColumn, cols: rerun::SerializationResult<Vec<rerun::SerializedComponentColumn>>| {
-        match cols {
-            Ok(cols) => warn_on_error(rec.send_columns(path, [index], cols)),
-            Err(e) => eprintln!("warning: rerun logging failed: {e}"),
-        }
-    };
+    let send =
+        |path: String, index: TimeColumn, cols: rerun::SerializationResult<Vec<rerun::SerializedComponentColumn>>| {
+            match cols {
+                Ok(cols) => warn_on_error(rec.send_columns(path, [index], cols)),
+                Err(e) => eprintln!("warning: rerun logging failed: {e}"),
+            }
+        };
 
     let legs: Vec<Vec<[f32; 3]>> = ticks
         .iter()
@@ -330,7 +337,11 @@ fn log_ticks(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, ticks: &[
         })
         .collect();
     let lengths = std::iter::repeat_n(LegId::ALL.len(), ticks.len());
-    send(format!("{robot}/robot/legs"), times(), rerun::LineStrips3D::update_fields().with_strips(legs).columns(lengths).map(Iterator::collect));
+    send(
+        format!("{robot}/robot/legs"),
+        times(),
+        rerun::LineStrips3D::update_fields().with_strips(legs).columns(lengths).map(Iterator::collect),
+    );
 
     // The manipulating legs' tips: as many points in a tick as legs manipulating (none clears).
     let counts: Vec<usize> = ticks.iter().map(|t| t.manipulating.iter().flatten().count()).collect();
@@ -348,7 +359,8 @@ fn log_ticks(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, ticks: &[
     }
 
     for (i, leg) in LegId::ALL.into_iter().enumerate() {
-        let rows: Vec<(f64, &LegTickViz)> = ticks.iter().filter_map(|t| t.manipulating[i].as_ref().map(|m| (t.time, m))).collect();
+        let rows: Vec<(f64, &LegTickViz)> =
+            ticks.iter().filter_map(|t| t.manipulating[i].as_ref().map(|m| (t.time, m))).collect();
         if rows.is_empty() {
             continue;
         }
@@ -373,7 +385,9 @@ fn log_ticks(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, ticks: &[
 
 /// The layout a newcomer sees: the 3D scene, the efforts against their limits, the event log.
 fn send_blueprint(rec: &rerun::RecordingStream, robot: &str) {
-    use rerun::blueprint::{Blueprint, ContainerLike, Horizontal, Spatial3DView, TextLogView, TimeSeriesView, Vertical};
+    use rerun::blueprint::{
+        Blueprint, ContainerLike, Horizontal, Spatial3DView, TextLogView, TimeSeriesView, Vertical,
+    };
     let scene = Spatial3DView::new("scene").with_origin(robot.to_string()).with_contents([
         format!("{robot}/**"),
         format!("- {robot}/effort/**"),

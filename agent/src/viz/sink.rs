@@ -32,8 +32,14 @@ fn parse_serve(arg: &str) -> Result<SinkSpec, String> {
     let (port, limit) = match (port_of(a), b) {
         (Some(p), Some(l)) if !l.is_empty() => (p, l.to_string()),
         (Some(p), None) => (p, DEFAULT_SERVE_LIMIT.to_string()),
-        (None, None) if !a.is_empty() && !a.chars().all(|c| c.is_ascii_digit()) => (rerun::DEFAULT_SERVER_PORT, a.to_string()),
-        _ => return Err(format!("bad serve sink {arg:?}: use serve, serve:PORT, serve:MEMORY_LIMIT or serve:PORT,MEMORY_LIMIT")),
+        (None, None) if !a.is_empty() && !a.chars().all(|c| c.is_ascii_digit()) => {
+            (rerun::DEFAULT_SERVER_PORT, a.to_string())
+        }
+        _ => {
+            return Err(format!(
+                "bad serve sink {arg:?}: use serve, serve:PORT, serve:MEMORY_LIMIT or serve:PORT,MEMORY_LIMIT"
+            ))
+        }
     };
     rerun::MemoryLimit::parse(&limit).map_err(|e| format!("bad memory limit {limit:?}: {e}"))?;
     Ok(SinkSpec::Serve { port, memory_limit: limit })
@@ -51,7 +57,9 @@ impl FromStr for SinkSpec {
             ("save", Some(p)) if !p.is_empty() => Ok(SinkSpec::Save(Some(PathBuf::from(p)))),
             ("connect", Some(u)) if !u.is_empty() => Ok(SinkSpec::Connect(u.to_string())),
             ("connect", _) => Ok(SinkSpec::Connect("rerun+http://127.0.0.1:9876/proxy".to_string())),
-            ("serve", None) => Ok(SinkSpec::Serve { port: rerun::DEFAULT_SERVER_PORT, memory_limit: DEFAULT_SERVE_LIMIT.into() }),
+            ("serve", None) => {
+                Ok(SinkSpec::Serve { port: rerun::DEFAULT_SERVER_PORT, memory_limit: DEFAULT_SERVE_LIMIT.into() })
+            }
             ("serve", Some(m)) => parse_serve(m),
             _ => Err(format!(
                 "unknown rerun sink {s:?}: use save, save:PATH, connect:URL or serve[:PORT][,MEMORY_LIMIT]"
@@ -98,7 +106,15 @@ impl Default for FrameOptions {
 impl Viz {
     /// No sink: every `send` is a no-op.
     pub fn off() -> Self {
-        Self { tx: None, spare_frames: None, sent: Arc::default(), dropped: Arc::default(), worker: None, files: Vec::new(), frames: FrameOptions::default() }
+        Self {
+            tx: None,
+            spare_frames: None,
+            sent: Arc::default(),
+            dropped: Arc::default(),
+            worker: None,
+            files: Vec::new(),
+            frames: FrameOptions::default(),
+        }
     }
 
     /// Opens every sink and starts the logging thread. `default_dir` is where `save` without a
@@ -121,7 +137,8 @@ impl Viz {
             if let SinkSpec::Save(path) = spec {
                 let p = path.clone().unwrap_or_else(|| default_dir.join(default_name));
                 if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-                    std::fs::create_dir_all(dir).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
+                    std::fs::create_dir_all(dir)
+                        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", dir.display()))?;
                 }
                 files.push(p.clone());
                 *path = Some(p);
@@ -178,7 +195,15 @@ impl Viz {
             }
             Err(_) => anyhow::bail!("the rerun logging thread ended before opening its sinks"),
         }
-        Ok(Self { tx: Some(tx), spare_frames: Some(spare_rx), sent: Arc::default(), dropped: Arc::default(), worker: Some(worker), files, frames: FrameOptions::default() })
+        Ok(Self {
+            tx: Some(tx),
+            spare_frames: Some(spare_rx),
+            sent: Arc::default(),
+            dropped: Arc::default(),
+            worker: Some(worker),
+            files,
+            frames: FrameOptions::default(),
+        })
     }
 
     pub fn is_on(&self) -> bool {
@@ -279,7 +304,10 @@ fn lower_thread_priority() {
         // SAFETY: plain syscalls on the calling thread's own id.
         let r = unsafe { libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, nice) };
         if r != 0 {
-            eprintln!("warning: could not lower the rerun logging thread's priority: {}", std::io::Error::last_os_error());
+            eprintln!(
+                "warning: could not lower the rerun logging thread's priority: {}",
+                std::io::Error::last_os_error()
+            );
         }
     }
 }
@@ -292,7 +320,10 @@ mod tests {
     fn sink_specs_parse() {
         assert_eq!("save".parse(), Ok(SinkSpec::Save(None)));
         assert_eq!("save:/tmp/a.rrd".parse(), Ok(SinkSpec::Save(Some(PathBuf::from("/tmp/a.rrd")))));
-        assert_eq!("connect=rerun+http://h:9876/proxy".parse(), Ok(SinkSpec::Connect("rerun+http://h:9876/proxy".into())));
+        assert_eq!(
+            "connect=rerun+http://h:9876/proxy".parse(),
+            Ok(SinkSpec::Connect("rerun+http://h:9876/proxy".into()))
+        );
         assert_eq!("serve".parse(), Ok(SinkSpec::Serve { port: 9876, memory_limit: "256MB".into() }));
         assert_eq!("serve:9900".parse(), Ok(SinkSpec::Serve { port: 9900, memory_limit: "256MB".into() }));
         assert_eq!("serve:1GB".parse(), Ok(SinkSpec::Serve { port: 9876, memory_limit: "1GB".into() }));

@@ -64,7 +64,8 @@ fn looks_like_pcd(bytes: &[u8]) -> bool {
 
 /// Reads and parses a file.
 pub fn read_path(path: &std::path::Path) -> Result<CloudFile, FormatError> {
-    let bytes = std::fs::read(path).map_err(|e| FormatError::Io { path: path.display().to_string(), why: e.to_string() })?;
+    let bytes =
+        std::fs::read(path).map_err(|e| FormatError::Io { path: path.display().to_string(), why: e.to_string() })?;
     parse_cloud(&bytes)
 }
 
@@ -80,7 +81,10 @@ pub(crate) fn split_header<'a>(bytes: &'a [u8], last_key: &str, max_lines: usize
     while pos < bytes.len() {
         number += 1;
         if number > max_lines {
-            return Err(FormatError::BadHeader { line: number, why: format!("no {last_key} line in the first {max_lines} lines") });
+            return Err(FormatError::BadHeader {
+                line: number,
+                why: format!("no {last_key} line in the first {max_lines} lines"),
+            });
         }
         let end = bytes[pos..].iter().position(|&b| b == b'\n').map(|i| pos + i);
         let (line_end, next) = match end {
@@ -89,7 +93,8 @@ pub(crate) fn split_header<'a>(bytes: &'a [u8], last_key: &str, max_lines: usize
         };
         let raw = &bytes[pos..line_end];
         let raw = raw.strip_suffix(b"\r").unwrap_or(raw);
-        let line = std::str::from_utf8(raw).map_err(|_| FormatError::BadHeader { line: number, why: "not text".into() })?;
+        let line =
+            std::str::from_utf8(raw).map_err(|_| FormatError::BadHeader { line: number, why: "not text".into() })?;
         pos = next;
         let is_last = line.split_whitespace().next() == Some(last_key);
         lines.push((number, line));

@@ -53,7 +53,9 @@ fn parse_header(lines: &[(usize, &str)]) -> Result<Header, FormatError> {
         let key = it.next().unwrap_or("");
         let rest: Vec<&str> = it.collect();
         let nums = |what: &str| -> Result<Vec<usize>, FormatError> {
-            rest.iter().map(|t| t.parse::<usize>().map_err(|_| bad(n, format!("{what}: {t:?} is not a count")))).collect()
+            rest.iter()
+                .map(|t| t.parse::<usize>().map_err(|_| bad(n, format!("{what}: {t:?} is not a count"))))
+                .collect()
         };
         let one = |what: &str| -> Result<u64, FormatError> {
             match rest.as_slice() {
@@ -209,15 +211,22 @@ pub fn parse(bytes: &[u8]) -> Result<CloudFile, FormatError> {
         }
         Encoding::Compressed => {
             let word = |i: usize| -> Result<usize, FormatError> {
-                let b = data.get(i..i + 4).ok_or(FormatError::Truncated { needed: (i + 4) as u64, have: data.len() as u64 })?;
+                let b = data
+                    .get(i..i + 4)
+                    .ok_or(FormatError::Truncated { needed: (i + 4) as u64, have: data.len() as u64 })?;
                 Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
             };
             let (csize, usize_) = (word(0)?, word(4)?);
             let needed = n as u64 * h.point_size as u64;
             if usize_ as u64 != needed {
-                return Err(FormatError::Inconsistent(format!("uncompressed size {usize_} != {n} points x {} bytes", h.point_size)));
+                return Err(FormatError::Inconsistent(format!(
+                    "uncompressed size {usize_} != {n} points x {} bytes",
+                    h.point_size
+                )));
             }
-            let comp = data.get(8..8 + csize).ok_or(FormatError::Truncated { needed: 8 + csize as u64, have: data.len() as u64 })?;
+            let comp = data
+                .get(8..8 + csize)
+                .ok_or(FormatError::Truncated { needed: 8 + csize as u64, have: data.len() as u64 })?;
             // LZF expands at most ~132x (a 2-byte reference gives up to 264 bytes): a bigger
             // claim is corrupt, and must not make us allocate it.
             if usize_ > csize.saturating_mul(140).saturating_add(64) {
@@ -249,7 +258,8 @@ pub fn parse(bytes: &[u8]) -> Result<CloudFile, FormatError> {
             }
         }
         Encoding::Ascii => {
-            let text = std::str::from_utf8(data).map_err(|_| FormatError::BadData { point: 0, why: "ascii data is not text".into() })?;
+            let text = std::str::from_utf8(data)
+                .map_err(|_| FormatError::BadData { point: 0, why: "ascii data is not text".into() })?;
             let tokens_per_point: usize = h.fields.iter().map(|f| f.count).sum();
             // Token index of each needed value within a point's line.
             let tok = |i: usize| h.fields[..i].iter().map(|f| f.count).sum::<usize>();
@@ -261,17 +271,25 @@ pub fn parse(bytes: &[u8]) -> Result<CloudFile, FormatError> {
                 let line = lines.next().ok_or(FormatError::Truncated { needed: n as u64, have: k as u64 })?;
                 let toks: Vec<&str> = line.split_whitespace().collect();
                 if toks.len() < tokens_per_point {
-                    return Err(FormatError::BadData { point: k, why: format!("{} values, need {tokens_per_point}", toks.len()) });
+                    return Err(FormatError::BadData {
+                        point: k,
+                        why: format!("{} values, need {tokens_per_point}", toks.len()),
+                    });
                 }
                 let num = |t: usize| -> Result<f32, FormatError> {
-                    toks[t].parse::<f64>().map(|v| v as f32).map_err(|_| FormatError::BadData { point: k, why: format!("{:?} is not a number", toks[t]) })
+                    toks[t]
+                        .parse::<f64>()
+                        .map(|v| v as f32)
+                        .map_err(|_| FormatError::BadData { point: k, why: format!("{:?} is not a number", toks[t]) })
                 };
                 pts.push([num(tx)?, num(ty)?, num(tz)?]);
                 if let (Some(c), Some(t), Some(ci)) = (colours.as_mut(), tc, lay.colour) {
                     let bits = if h.fields[ci].kind == 'F' {
                         num(t)?.to_bits()
                     } else {
-                        toks[t].parse::<u32>().map_err(|_| FormatError::BadData { point: k, why: "bad colour".into() })?
+                        toks[t]
+                            .parse::<u32>()
+                            .map_err(|_| FormatError::BadData { point: k, why: "bad colour".into() })?
                     };
                     c.push(unpack_rgb(bits));
                 }
@@ -343,7 +361,8 @@ mod tests {
 
     #[test]
     fn compressed_column_major() {
-        let header = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary_compressed\n";
+        let header =
+            b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA binary_compressed\n";
         let mut raw = Vec::new();
         for v in [1.0f32, 4.0, 2.0, 5.0, 3.0, 6.0] {
             raw.extend_from_slice(&v.to_le_bytes());

@@ -186,7 +186,10 @@ struct Bin<'a> {
 impl Bin<'_> {
     fn take(&mut self, n: usize) -> Result<&[u8], FormatError> {
         let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len());
-        let end = end.ok_or(FormatError::Truncated { needed: (self.pos as u64).saturating_add(n as u64), have: self.data.len() as u64 })?;
+        let end = end.ok_or(FormatError::Truncated {
+            needed: (self.pos as u64).saturating_add(n as u64),
+            have: self.data.len() as u64,
+        })?;
         let s = &self.data[self.pos..end];
         self.pos = end;
         Ok(s)
@@ -253,9 +256,7 @@ struct VertexLayout {
 }
 
 fn vertex_layout(v: &Element) -> Result<VertexLayout, FormatError> {
-    let find = |name: &str| {
-        v.props.iter().position(|p| matches!(p, Property::Scalar { name: n, .. } if n == name))
-    };
+    let find = |name: &str| v.props.iter().position(|p| matches!(p, Property::Scalar { name: n, .. } if n == name));
     let mut xyz = [0usize; 3];
     for (k, name) in [(0, "x"), (1, "y"), (2, "z")] {
         let i = find(name).ok_or(FormatError::MissingField(["x", "y", "z"][k]))?;
@@ -297,7 +298,8 @@ pub fn parse(bytes: &[u8]) -> Result<CloudFile, FormatError> {
     let mut colours: Option<Vec<[u8; 3]>> = lay.rgb.map(|_| Vec::with_capacity(n));
     match format {
         Format::Ascii => {
-            let text = std::str::from_utf8(data).map_err(|_| FormatError::BadData { point: 0, why: "ascii data is not text".into() })?;
+            let text = std::str::from_utf8(data)
+                .map_err(|_| FormatError::BadData { point: 0, why: "ascii data is not text".into() })?;
             let mut src = Ascii { tokens: text.split_whitespace(), vertices: n };
             read_vertices(&mut src, &elements, vi, &lay, &mut pts, colours.as_mut())?;
         }
@@ -357,7 +359,10 @@ mod tests {
 
     #[test]
     fn bad_headers_are_typed() {
-        assert!(matches!(parse(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n"), Err(FormatError::MissingField("y"))));
+        assert!(matches!(
+            parse(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n"),
+            Err(FormatError::MissingField("y"))
+        ));
         assert!(matches!(parse(b"ply\nformat zip 1.0\nend_header\n"), Err(FormatError::Unsupported(_))));
         assert!(matches!(parse(b"ply\nformat ascii 1.0\nelement vertex 1\n"), Err(FormatError::MissingHeader(_))));
         assert!(parse(b"ply\nformat ascii 1.0\nelement vertex 9999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n").is_err());
@@ -371,9 +376,18 @@ mod tests {
         let f = parse(format!("{head}2 9 9 1\n0 2\n1 2 3\n4 5 6\n").as_bytes()).unwrap();
         assert_eq!(f.cloud.points, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
         assert!(f.colours.is_none());
-        assert!(matches!(parse(format!("{head}2 9 9 1\n0 2\n1 2 3\n4 5").as_bytes()), Err(FormatError::Truncated { .. })));
-        assert!(matches!(parse(format!("{head}2 9 9 1\n0 2\n1 x 3\n4 5 6\n").as_bytes()), Err(FormatError::BadData { point: 0, .. })));
-        assert!(matches!(parse(format!("{head}-1 1\n0 2\n1 2 3\n4 5 6\n").as_bytes()), Err(FormatError::BadData { .. })));
+        assert!(matches!(
+            parse(format!("{head}2 9 9 1\n0 2\n1 2 3\n4 5").as_bytes()),
+            Err(FormatError::Truncated { .. })
+        ));
+        assert!(matches!(
+            parse(format!("{head}2 9 9 1\n0 2\n1 x 3\n4 5 6\n").as_bytes()),
+            Err(FormatError::BadData { point: 0, .. })
+        ));
+        assert!(matches!(
+            parse(format!("{head}-1 1\n0 2\n1 2 3\n4 5 6\n").as_bytes()),
+            Err(FormatError::BadData { .. })
+        ));
     }
 
     #[test]
@@ -386,4 +400,3 @@ mod tests {
         assert_eq!(parse(&b).unwrap().cloud.points, vec![[1.0, 2.0, 3.0]]);
     }
 }
-

@@ -180,13 +180,28 @@ impl VoxelGrid {
     ///
     /// Cells are `trunc((v - lo * leaf) / leaf)`, the same leaf-aligned cells as `floor(v / leaf) - lo`
     /// except for rounding within a few ulps of a cell boundary.
-    pub fn crop_accumulate(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+    pub fn crop_accumulate(
+        &mut self,
+        points: &[[f32; 3]],
+        r: [[f32; 3]; 3],
+        t: [f32; 3],
+        lim: [[f32; 2]; 3],
+        max_abs: f32,
+    ) -> (usize, usize) {
         self.crop_accumulate_at(Level::detect(), points, r, t, lim, max_abs)
     }
 
     /// [`VoxelGrid::crop_accumulate`] compiled for `level`, which the CPU must run: the same
     /// result at every level, bit for bit.
-    fn crop_accumulate_at(&mut self, level: Level, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+    fn crop_accumulate_at(
+        &mut self,
+        level: Level,
+        points: &[[f32; 3]],
+        r: [[f32; 3]; 3],
+        t: [f32; 3],
+        lim: [[f32; 2]; 3],
+        max_abs: f32,
+    ) -> (usize, usize) {
         match level {
             // SAFETY: `Level::detect` found the CPU runs these (callers pass it or a lower level).
             #[cfg(target_arch = "x86_64")]
@@ -199,19 +214,40 @@ impl VoxelGrid {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn crop_accumulate_avx2(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+    fn crop_accumulate_avx2(
+        &mut self,
+        points: &[[f32; 3]],
+        r: [[f32; 3]; 3],
+        t: [f32; 3],
+        lim: [[f32; 2]; 3],
+        max_abs: f32,
+    ) -> (usize, usize) {
         self.crop_accumulate_any(points, r, t, lim, max_abs)
     }
 
     #[cfg(target_arch = "x86_64")]
     // The features `Level::detect` checks for `Level::Avx512`.
     #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2")]
-    fn crop_accumulate_avx512(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+    fn crop_accumulate_avx512(
+        &mut self,
+        points: &[[f32; 3]],
+        r: [[f32; 3]; 3],
+        t: [f32; 3],
+        lim: [[f32; 2]; 3],
+        max_abs: f32,
+    ) -> (usize, usize) {
         self.crop_accumulate_any(points, r, t, lim, max_abs)
     }
 
     #[inline(always)]
-    fn crop_accumulate_any(&mut self, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> (usize, usize) {
+    fn crop_accumulate_any(
+        &mut self,
+        points: &[[f32; 3]],
+        r: [[f32; 3]; 3],
+        t: [f32; 3],
+        lim: [[f32; 2]; 3],
+        max_abs: f32,
+    ) -> (usize, usize) {
         let [nx, ny, _] = self.dims;
         if nx == 0 {
             return (0, points.len());
@@ -360,7 +396,14 @@ impl Geometry {
 /// cells, and its highest relative to that, if its cells fit a dense table of
 /// `MAX_PART_CELLS`. This only picks the table: a point beyond the part still gets its own
 /// cell, through the slower hash table.
-fn sampled_part(g: &Geometry, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3], lim: [[f32; 2]; 3], max_abs: f32) -> Option<([i32; 3], [u32; 3])> {
+fn sampled_part(
+    g: &Geometry,
+    points: &[[f32; 3]],
+    r: [[f32; 3]; 3],
+    t: [f32; 3],
+    lim: [[f32; 2]; 3],
+    max_abs: f32,
+) -> Option<([i32; 3], [u32; 3])> {
     let (mut lo, mut hi) = ([u32::MAX; 3], [0u32; 3]);
     // Plain loops: an array `map` here stayed an out-of-line call per point.
     for p in points.chunks(SAMPLE_STRIDE).flat_map(|c| &c[..c.len().min(SAMPLE_RUN)]) {
@@ -384,7 +427,8 @@ fn sampled_part(g: &Geometry, points: &[[f32; 3]], r: [[f32; 3]; 3], t: [f32; 3]
     }
     let q = PART_QUANTUM;
     let ring_lo = lo.map(|l| ((i64::from(l) - SAMPLE_MARGIN).div_euclid(q) * q - 1).max(-1));
-    let ring_hi = [0, 1, 2].map(|a| ((i64::from(hi[a]) + SAMPLE_MARGIN + q).div_euclid(q) * q).min(i64::from(g.crop[a])));
+    let ring_hi =
+        [0, 1, 2].map(|a| ((i64::from(hi[a]) + SAMPLE_MARGIN + q).div_euclid(q) * q).min(i64::from(g.crop[a])));
     let ring_max = [0, 1, 2].map(|a| (ring_hi[a] - ring_lo[a]) as u32);
     let cells = ring_max.iter().map(|&m| u64::from(m) + 1).product::<u64>();
     (cells <= MAX_PART_CELLS).then(|| (ring_lo.map(|v| v as i32), ring_max))
@@ -438,7 +482,8 @@ fn crop_into<T: SlotTable>(
             // NaN and inf fail every comparison (inf * 0 gives NaN).
             let zero = (x == 0.0) & (y == 0.0) & (z == 0.0);
             let small = (qx.abs() <= max_abs) & (qy.abs() <= max_abs) & (qz.abs() <= max_abs);
-            let inside = (qx >= lx[0]) & (qx <= lx[1]) & (qy >= ly[0]) & (qy <= ly[1]) & (qz >= lz[0]) & (qz <= lz[1]) & !zero;
+            let inside =
+                (qx >= lx[0]) & (qx <= lx[1]) & (qy >= ly[0]) & (qy <= ly[1]) & (qz >= lz[0]) & (qz <= lz[1]) & !zero;
             bad += u32::from(zero | !small);
             let ix = to_cell((qx - g.origin[0]) * g.inv, g.max[0]);
             let iy = to_cell((qy - g.origin[1]) * g.inv, g.max[1]);
@@ -511,7 +556,14 @@ fn add_chunk<T: SlotTable>(
 /// ring entry stays as it is. Out of line: rare, and kept out of the per-point loop's registers.
 #[cold]
 #[inline(never)]
-fn beyond_part<T: SlotTable>(table: &mut T, sums: &mut [[f32; 4]], touched: &mut [u32], g: &Geometry, used: usize, q: [f32; 3]) -> usize {
+fn beyond_part<T: SlotTable>(
+    table: &mut T,
+    sums: &mut [[f32; 4]],
+    touched: &mut [u32],
+    g: &Geometry,
+    used: usize,
+    q: [f32; 3],
+) -> usize {
     let whole = g.crop_number(q);
     let slot = table.lookup_beyond(whole);
     if slot != EMPTY {
@@ -570,7 +622,11 @@ mod tests {
         let lo = [0, 1, 2].map(|k| cell_of(b.min[k], inv));
         g.sorted(&pts, inv, lo, &mut s);
         // Same cells, same centroids (up to summation order in the last bits).
-        let sort = |v: &mut Vec<[f32; 3]>| v.sort_by(|p, q| p.iter().zip(q).map(|(a, b)| a.total_cmp(b)).find(|o| o.is_ne()).unwrap_or(std::cmp::Ordering::Equal));
+        let sort = |v: &mut Vec<[f32; 3]>| {
+            v.sort_by(|p, q| {
+                p.iter().zip(q).map(|(a, b)| a.total_cmp(b)).find(|o| o.is_ne()).unwrap_or(std::cmp::Ordering::Equal)
+            })
+        };
         sort(&mut a);
         sort(&mut s);
         assert_eq!(a.len(), s.len());
@@ -588,7 +644,11 @@ mod tests {
         (0..40_000)
             .map(|i| {
                 let f = f64::from(i);
-                [c[0] + frac(f * 0.618_034) * 0.6 - 0.3, c[1] + frac(f * 0.414_214) * 0.4 - 0.2, c[2] + frac(f * 0.732_051) * 0.3]
+                [
+                    c[0] + frac(f * 0.618_034) * 0.6 - 0.3,
+                    c[1] + frac(f * 0.414_214) * 0.4 - 0.2,
+                    c[2] + frac(f * 0.732_051) * 0.3,
+                ]
             })
             .collect()
     }
@@ -619,7 +679,9 @@ mod tests {
         // part the sample finds. With two points at the box's corners first in the input (so in
         // the sample), the part is the whole box: bricks, or wider still, more bricks than
         // their directory takes: the hash table.
-        for (half, corners, table) in [(2.0, false, Table::Part), (2.0, true, Table::Bricked), (3.5, true, Table::Hashed)] {
+        for (half, corners, table) in
+            [(2.0, false, Table::Part), (2.0, true, Table::Bricked), (3.5, true, Table::Hashed)]
+        {
             let wide = Bounds { min: [-half; 3], max: [half; 3] };
             let ends = [[-half + 0.001; 3], [half - 0.001; 3]];
             let input: Vec<[f32; 3]> = if corners { ends.iter().chain(&pts).copied().collect() } else { pts.clone() };
@@ -660,13 +722,19 @@ mod tests {
         // The first two share a cell: one centroid, their mean; the others are their own.
         let mean = [0, 1, 2].map(|a| (far[0][a] + far[1][a]) / 2.0);
         for p in [mean, far[2], far[3]] {
-            assert_eq!(out.iter().filter(|q| q.iter().zip(&p).all(|(a, b)| (a - b).abs() < 1e-6)).count(), 1, "{p:?} once in the output");
+            assert_eq!(
+                out.iter().filter(|q| q.iter().zip(&p).all(|(a, b)| (a - b).abs() < 1e-6)).count(),
+                1,
+                "{p:?} once in the output"
+            );
         }
         // The rest are the block's cells, as the dense table over the block gives them.
-        let block_only: Vec<[f32; 3]> = pts.iter().filter(|p| p[0].abs() < 1.0 && p[1].abs() < 1.0 && p[2].abs() < 1.0).copied().collect();
+        let block_only: Vec<[f32; 3]> =
+            pts.iter().filter(|p| p[0].abs() < 1.0 && p[1].abs() < 1.0 && p[2].abs() < 1.0).copied().collect();
         let mut reference = Vec::new();
         VoxelGrid::new().downsample(&block_only, &bounds_of(&block_only), 0.01, &mut reference);
-        let rest: Vec<[f32; 3]> = out.iter().filter(|p| p[0].abs() < 1.0 && p[1].abs() < 1.0 && p[2].abs() < 1.0).copied().collect();
+        let rest: Vec<[f32; 3]> =
+            out.iter().filter(|p| p[0].abs() < 1.0 && p[1].abs() < 1.0 && p[2].abs() < 1.0).copied().collect();
         same_cells(&reference, &rest);
         assert_eq!(out.len(), rest.len() + 3);
         // The next frame sees clean tables, the ring still marked.
@@ -700,7 +768,9 @@ mod tests {
     fn points_opening_too_many_bricks_fall_back_to_the_hash_table() {
         // One point per brick over a 2 m cube (125,000 bricks, above the cap on open ones).
         let pts: Vec<[f32; 3]> = (0..50u32 * 50 * 50)
-            .map(|i| [(i % 50) as f32 * 0.04 - 0.98, (i / 50 % 50) as f32 * 0.04 - 0.98, (i / 2500) as f32 * 0.04 - 0.98])
+            .map(|i| {
+                [(i % 50) as f32 * 0.04 - 0.98, (i / 50 % 50) as f32 * 0.04 - 0.98, (i / 2500) as f32 * 0.04 - 0.98]
+            })
             .collect();
         let wide = Bounds { min: [-1.0; 3], max: [1.0; 3] };
         let mut g = VoxelGrid::new();

@@ -195,7 +195,9 @@ pub fn box_truth(shape: &Shape) -> ([f64; 3], [f64; 3], f64) {
             }
             ([centre[0], centre[1], size[2] / 2.0], [l[0], l[1], size[2]], y)
         }
-        Shape::Cylinder { centre, radius, height } => ([centre[0], centre[1], height / 2.0], [2.0 * radius, 2.0 * radius, height], 0.0),
+        Shape::Cylinder { centre, radius, height } => {
+            ([centre[0], centre[1], height / 2.0], [2.0 * radius, 2.0 * radius, height], 0.0)
+        }
         Shape::Wall { .. } => panic!("a wall has no box"),
     }
 }
