@@ -6,7 +6,7 @@ use crate::viz::{FrameViz, LegTickViz, ObstacleViz, PlanViz, SegmentViz, TickViz
 use legi_core::{Clock, DepthFrame, LegId, RobotIo};
 use legi_kinematics::RobotModel;
 use legi_legipulation::{Behaviour, Plan, PlanConfig, Planner};
-use legi_perception::{Detector, Frame, PerceptionConfig};
+use legi_perception::{Detector, FrameReport, PerceptionConfig};
 use legi_sim::{Footprint, Scenario, SimRobot};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -139,7 +139,7 @@ struct Hooks<'a> {
 }
 
 impl MissionHooks<SimRobot> for Hooks<'_> {
-    fn frame(&mut self, _robot: &SimRobot, depth: &DepthFrame, detector: &Detector, frame: &Frame) {
+    fn frame(&mut self, _robot: &SimRobot, depth: &DepthFrame, detector: &Detector, frame: &FrameReport) {
         if !self.viz.is_on() {
             return;
         }
@@ -226,7 +226,7 @@ fn depth_image_mm(cloud: &legi_core::PointCloud, out: &mut Vec<u16>) {
 pub(crate) fn frame_viz(
     depth: &DepthFrame,
     detector: &Detector,
-    frame: &Frame,
+    frame: &FrameReport,
     seq: i64,
     opts: &crate::viz::FrameOptions,
     mut buf: Box<FrameViz>,

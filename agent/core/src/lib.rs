@@ -7,12 +7,14 @@
 
 pub mod clock;
 pub mod cloud;
+pub mod key_point;
 pub mod legs;
 pub mod pose;
 pub mod robot;
 
 pub use clock::{Clock, ManualClock};
 pub use cloud::{CloudError, PointCloud};
+pub use key_point::KeyPoint;
 pub use legs::{JointId, LegId, JOINTS_PER_LEG, LEG_COUNT};
 pub use pose::Pose;
 pub use robot::{DepthFrame, JointState, LegJointCommand, LegTipCommand, MotorStatus, RobotError, RobotIo, RobotState};

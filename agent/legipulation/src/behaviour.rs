@@ -22,7 +22,7 @@ pub const PUSH_ASIDE_FREE_TOML: &str = include_str!("../../behaviours/push_aside
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(try_from = "String", into = "String")]
 #[schemars(with = "String")]
-pub enum Frame {
+pub enum PointFrame {
     /// The leg's stance tip (flat ground).
     StanceTip,
     /// base_link's origin: the offset is a position in the body frame.
@@ -35,45 +35,45 @@ pub enum Frame {
     Safe,
 }
 
-impl TryFrom<String> for Frame {
+impl TryFrom<String> for PointFrame {
     type Error = BehaviourError;
     fn try_from(s: String) -> Result<Self, Self::Error> {
         s.parse()
     }
 }
 
-impl std::str::FromStr for Frame {
+impl std::str::FromStr for PointFrame {
     type Err = BehaviourError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
-            "stance_tip" => Ok(Frame::StanceTip),
-            "body" => Ok(Frame::Body),
-            "current" => Ok(Frame::Current),
-            "safe" => Ok(Frame::Safe),
+            "stance_tip" => Ok(PointFrame::StanceTip),
+            "body" => Ok(PointFrame::Body),
+            "current" => Ok(PointFrame::Current),
+            "safe" => Ok(PointFrame::Safe),
             _ => s
                 .strip_prefix("key_point:")
                 .and_then(|n| n.parse::<u32>().ok())
                 .filter(|n| *n >= 1)
-                .map(Frame::KeyPoint)
+                .map(PointFrame::KeyPoint)
                 .ok_or_else(|| BehaviourError::BadFrame(s.to_string())),
         }
     }
 }
 
-impl fmt::Display for Frame {
+impl fmt::Display for PointFrame {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Frame::StanceTip => f.write_str("stance_tip"),
-            Frame::Body => f.write_str("body"),
-            Frame::KeyPoint(n) => write!(f, "key_point:{n}"),
-            Frame::Current => f.write_str("current"),
-            Frame::Safe => f.write_str("safe"),
+            PointFrame::StanceTip => f.write_str("stance_tip"),
+            PointFrame::Body => f.write_str("body"),
+            PointFrame::KeyPoint(n) => write!(f, "key_point:{n}"),
+            PointFrame::Current => f.write_str("current"),
+            PointFrame::Safe => f.write_str("safe"),
         }
     }
 }
 
-impl From<Frame> for String {
-    fn from(f: Frame) -> String {
+impl From<PointFrame> for String {
+    fn from(f: PointFrame) -> String {
         f.to_string()
     }
 }
@@ -82,7 +82,7 @@ impl From<Frame> for String {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PointSpec {
-    pub frame: Frame,
+    pub frame: PointFrame,
     /// m
     #[serde(default)]
     pub offset: [f64; 3],
@@ -241,7 +241,7 @@ impl Behaviour {
             l.safe
                 .iter()
                 .chain(l.segments.iter().flat_map(|s| s.points.iter()))
-                .any(|p| matches!(p.frame, Frame::KeyPoint(_)))
+                .any(|p| matches!(p.frame, PointFrame::KeyPoint(_)))
         })
     }
 
@@ -259,7 +259,7 @@ impl Behaviour {
                 return Err(BehaviourError::NoSegments { behaviour: self.name.clone(), leg: leg_name });
             }
             if let Some(safe) = &leg.safe {
-                if matches!(safe.frame, Frame::Safe | Frame::Current) {
+                if matches!(safe.frame, PointFrame::Safe | PointFrame::Current) {
                     return Err(BehaviourError::BadSegment {
                         segment: format!("{leg_name} safe pose"),
                         detail: "the safe pose cannot be relative to itself or to the current tip".into(),
@@ -269,7 +269,7 @@ impl Behaviour {
             }
             for seg in &leg.segments {
                 validate_segment(seg)?;
-                if leg.safe.is_none() && seg.points.iter().any(|p| p.frame == Frame::Safe) {
+                if leg.safe.is_none() && seg.points.iter().any(|p| p.frame == PointFrame::Safe) {
                     return Err(BehaviourError::NoSafePose { leg: leg_name });
                 }
             }
@@ -306,7 +306,7 @@ fn validate_segment(seg: &SegmentSpec) -> Result<(), BehaviourError> {
         _ => {}
     }
     let first = seg.points[0];
-    if first.frame != Frame::Current || first.offset != [0.0; 3] {
+    if first.frame != PointFrame::Current || first.offset != [0.0; 3] {
         return Err(BehaviourError::MustStartAtCurrent { segment: seg.name.clone() });
     }
     for p in &seg.points {

@@ -33,7 +33,7 @@ mod sampling;
 pub mod target;
 
 pub use behaviour::{
-    Behaviour, CurveKind, Frame, Join, LegBehaviour, LegSelector, OrientationSpec, PointSpec, SegmentSpec,
+    Behaviour, CurveKind, Join, LegBehaviour, LegSelector, OrientationSpec, PointFrame, PointSpec, SegmentSpec,
 };
 pub use bench::{paper_cases, time_plans, BenchCase, CaseTiming, Quantiles};
 pub use bezier::{bernstein, Bezier, CurveError, ThroughMethod};
@@ -46,4 +46,4 @@ pub use plan::{
 };
 pub use planner::{Planner, StartJoints};
 pub use profile::PlanProfile;
-pub use target::{KeyPoint, ObstacleTarget, STANDARD_KEY_POINTS};
+pub use target::{ObstacleTarget, STANDARD_KEY_POINTS};

@@ -6,7 +6,7 @@
 //! segment resamples from that segment on: the segments before it do not depend on its
 //! duration and are kept as they are.
 
-use crate::behaviour::{Frame, Join, LegBehaviour, OrientationSpec, PointSpec, SegmentSpec};
+use crate::behaviour::{Join, LegBehaviour, OrientationSpec, PointFrame, PointSpec, SegmentSpec};
 use crate::bezier::Bezier;
 use crate::error::PlanError;
 use crate::plan::{DesiredPoint, LegPlan, Sample, SegmentPlan};
@@ -54,11 +54,11 @@ impl Ctx<'_> {
     ) -> Result<Vector3<f64>, PlanError> {
         let off = Vector3::from(p.offset);
         Ok(match p.frame {
-            Frame::Current => current + off,
-            Frame::StanceTip => leg.stance_tip + off,
-            Frame::Body => off,
-            Frame::KeyPoint(n) => self.key_point(n)? + self.rotation * off,
-            Frame::Safe => {
+            PointFrame::Current => current + off,
+            PointFrame::StanceTip => leg.stance_tip + off,
+            PointFrame::Body => off,
+            PointFrame::KeyPoint(n) => self.key_point(n)? + self.rotation * off,
+            PointFrame::Safe => {
                 let s = safe.ok_or_else(|| crate::error::BehaviourError::NoSafePose { leg: leg.id.to_string() })?;
                 s + off
             }
@@ -365,7 +365,7 @@ impl<'a> LegSampler<'a> {
         };
 
         let seg_contact = if seg.contact {
-            let first_kp = seg.points[1..order].iter().position(|p| matches!(p.frame, Frame::KeyPoint(_)));
+            let first_kp = seg.points[1..order].iter().position(|p| matches!(p.frame, PointFrame::KeyPoint(_)));
             Some(time + first_kp.map(|i| params[i] * duration).unwrap_or(0.0))
         } else {
             None

@@ -1,21 +1,12 @@
 //! What the planner is told about the obstacle. Its own type, so that legipulation does not
 //! depend on the perception crate: an adapter fills it from a detection.
 
+use legi_core::KeyPoint;
 use nalgebra::{Rotation3, Vector3};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::error::PlanError;
-
-/// One named point on the obstacle's bounding box.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct KeyPoint {
-    /// 1-based, perception's numbering (Figure 4).
-    pub number: u32,
-    pub name: String,
-    /// base_footprint, m.
-    pub position: [f64; 3],
-}
 
 /// An obstacle as a box on the floor, in base_footprint (origin on the floor under the body
 /// centre, REP-103 axes).

@@ -5,6 +5,7 @@
 
 use crate::config::KeyPointSpec;
 use crate::ground::Plane;
+use legi_core::KeyPoint;
 use legi_core::Pose;
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use schemars::JsonSchema;
@@ -52,15 +53,6 @@ pub struct OrientedBox {
     pub yaw: f64,
     /// The box frame (x = depth, y = width, z = the plane normal) in the robot frame, centred.
     pub pose: Pose,
-}
-
-/// A key contact point on the obstacle box.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct KeyPoint {
-    pub number: u32,
-    pub name: String,
-    /// Robot frame, m.
-    pub position: [f64; 3],
 }
 
 /// Orthonormal frame on the plane: `u` = robot x projected onto it, `v` = n × u, `n` up.

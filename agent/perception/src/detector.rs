@@ -2,12 +2,13 @@
 //! constrained RANSAC ground plane, Euclidean clusters, widening radius search from a point
 //! straight ahead, boxes and key points. One `Detector` keeps its buffers across frames.
 
-use crate::bbox::{Aabb, BoxFitter, KeyPoint, OrientedBox};
+use crate::bbox::{Aabb, BoxFitter, OrientedBox};
 use crate::cluster::{Clusterer, NOISE};
 use crate::config::{ConfigError, PerceptionConfig, SeedPoint, MAX_COORDINATE};
 use crate::grid::{dist2, GridIndex};
 use crate::ground::{mark_inliers, GroundFitter, Plane};
 use crate::voxel::{Bounds, VoxelGrid};
+use legi_core::KeyPoint;
 use legi_core::{Clock, PointCloud, Pose};
 use nalgebra::Vector3;
 use schemars::JsonSchema;
@@ -82,7 +83,7 @@ pub struct SearchInfo {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Detection {
     pub ground: GroundPlane,
-    /// Index into `Frame::clusters`.
+    /// Index into `FrameReport::clusters`.
     pub cluster: usize,
     /// Voxels in the chosen cluster.
     pub cluster_points: usize,
@@ -156,7 +157,7 @@ impl StageTimes {
 
 /// Everything one frame produced.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct Frame {
+pub struct FrameReport {
     pub outcome: Result<Detection, NoTarget>,
     pub counts: StageCounts,
     pub times_us: StageTimes,
@@ -257,7 +258,7 @@ impl Detector {
         &self.non_plane
     }
 
-    /// Last frame: per non-plane point, its cluster index (into `Frame::clusters`) or -1.
+    /// Last frame: per non-plane point, its cluster index (into `FrameReport::clusters`) or -1.
     pub fn cluster_labels(&self) -> &[i32] {
         &self.clusterer.labels
     }
@@ -287,7 +288,7 @@ impl Detector {
 
     /// Runs the pipeline on one frame. `camera_pose` is the cloud's frame in the robot frame.
     /// Never panics; bad input yields a [`NoTarget`].
-    pub fn detect(&mut self, cloud: &PointCloud, camera_pose: &Pose, clock: &dyn Clock) -> Frame {
+    pub fn detect(&mut self, cloud: &PointCloud, camera_pose: &Pose, clock: &dyn Clock) -> FrameReport {
         let mut sw = Stopwatch::new(clock);
         let mut times = StageTimes::default();
         let mut counts = StageCounts { input: cloud.points.len(), ..StageCounts::default() };
@@ -302,7 +303,7 @@ impl Detector {
         self.clusterer.members.clear();
         let frame_out = |outcome, counts, mut times: StageTimes, sw: &Stopwatch, ground, clusters| {
             times.total = sw.total();
-            Frame { outcome, counts, times_us: times, ground, clusters }
+            FrameReport { outcome, counts, times_us: times, ground, clusters }
         };
 
         if !camera_pose.is_valid() {

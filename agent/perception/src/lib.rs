@@ -24,13 +24,13 @@ pub mod ground;
 mod simd;
 pub mod voxel;
 
-pub use bbox::{Aabb, KeyPoint, OrientedBox};
+pub use bbox::{Aabb, OrientedBox};
 pub use config::{
     ClusterConfig, ConfigError, GroundConfig, KeyPointSpec, ObstacleConfig, Passthrough, PerceptionConfig,
     SearchConfig, SeedPoint,
 };
 pub use detector::{
-    ClusterSummary, Detection, Detector, Frame, GroundPlane, NoTarget, SearchInfo, StageCounts, StageTimes,
+    ClusterSummary, Detection, Detector, FrameReport, GroundPlane, NoTarget, SearchInfo, StageCounts, StageTimes,
 };
 pub use formats::{parse_cloud, read_path, CloudFile, FormatError};
 pub use ground::Plane;

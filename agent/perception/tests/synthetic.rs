@@ -4,16 +4,16 @@ mod common;
 
 use common::*;
 use legi_core::ManualClock;
-use legi_perception::{Detection, Detector, Frame, KeyPointSpec, NoTarget, PerceptionConfig};
+use legi_perception::{Detection, Detector, FrameReport, KeyPointSpec, NoTarget, PerceptionConfig};
 
-fn run(scene: &Scene) -> (Frame, Detector) {
+fn run(scene: &Scene) -> (FrameReport, Detector) {
     let cloud = render(scene, &camera());
     let mut det = Detector::new(PerceptionConfig::default()).expect("default config is valid");
     let frame = det.detect(&cloud, &camera(), &ManualClock::new());
     (frame, det)
 }
 
-fn detection(frame: &Frame) -> &Detection {
+fn detection(frame: &FrameReport) -> &Detection {
     match &frame.outcome {
         Ok(d) => d,
         Err(e) => panic!("expected a detection, got {e:?}; counts {:?}", frame.counts),

@@ -5,7 +5,7 @@
 
 use legi_core::{LegId, LegJointCommand, ManualClock, RobotIo};
 use legi_kinematics::RobotModel;
-use legi_legipulation::{Behaviour, KeyPoint, ObstacleTarget, OverloadMonitor, Plan, PlanConfig, Planner, StartJoints};
+use legi_legipulation::{Behaviour, ObstacleTarget, OverloadMonitor, Plan, PlanConfig, Planner, StartJoints};
 use legi_perception::{Detector, PerceptionConfig};
 use legi_sim::{Scenario, SimReport, SimRobot};
 
@@ -92,11 +92,7 @@ fn run(name: &str, behaviour: &Behaviour) -> Outcome {
         centre: b.centre,
         extents: b.extents,
         yaw: b.yaw,
-        key_points: d
-            .key_points
-            .iter()
-            .map(|k| KeyPoint { number: k.number, name: k.name.clone(), position: k.position })
-            .collect(),
+        key_points: d.key_points.iter().cloned().collect(),
     }
     .with_standard_key_points();
     let planner = Planner::new(&model, PlanConfig::default()).unwrap();

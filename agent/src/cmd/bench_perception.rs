@@ -6,7 +6,7 @@ use super::detect::{camera_pose, emit, load_config};
 use crate::clock::{ThreadCpuClock, WallClock};
 use anyhow::Context;
 use legi_core::{Clock, Pose};
-use legi_perception::{read_path, Detector, Frame, PerceptionConfig, SeedPoint, StageTimes};
+use legi_perception::{read_path, Detector, FrameReport, PerceptionConfig, SeedPoint, StageTimes};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -83,7 +83,7 @@ struct FileResult {
     /// One plain pass over the cloud (calibration), same clock.
     one_pass: Stat,
     /// The last run's frame (outcome, counts).
-    frame: Frame,
+    frame: FrameReport,
     /// Identical outcome in every timed run.
     deterministic: bool,
     pcl: Option<PclResult>,
@@ -287,7 +287,7 @@ fn bench_file(path: &Path, args: &Args, fixed: Option<&PerceptionConfig>) -> any
     }
     let mut per_stage: Vec<Vec<f64>> = vec![Vec::with_capacity(args.runs); StageTimes::NAMES.len()];
     let mut totals = Vec::with_capacity(args.runs);
-    let mut last: Option<Frame> = None;
+    let mut last: Option<FrameReport> = None;
     let mut deterministic = true;
     for _ in 0..args.runs.max(1) {
         let f = det.detect(&file.cloud, &pose, clock);

@@ -4,7 +4,7 @@
 use crate::clock::WallClock;
 use anyhow::Context;
 use legi_core::Pose;
-use legi_perception::{read_path, CloudFile, Detector, Frame, PerceptionConfig};
+use legi_perception::{read_path, CloudFile, Detector, FrameReport, PerceptionConfig};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -54,14 +54,14 @@ pub fn camera_pose(config: &PerceptionConfig, file: &CloudFile, path: &Path) -> 
 struct Report<'a> {
     file: String,
     camera_pose: Pose,
-    frame: &'a Frame,
+    frame: &'a FrameReport,
 }
 
 fn v3(p: &[f64; 3]) -> String {
     format!("({:.4}, {:.4}, {:.4})", p[0], p[1], p[2])
 }
 
-fn human(path: &Path, frame: &Frame) -> String {
+fn human(path: &Path, frame: &FrameReport) -> String {
     use std::fmt::Write;
     let mut s = String::new();
     let c = &frame.counts;

@@ -211,7 +211,7 @@ impl crate::service::LoopObserver<SimRobot> for VizObserver {
         _robot: &SimRobot,
         depth: &legi_core::DepthFrame,
         detector: &Detector,
-        frame: &legi_perception::Frame,
+        frame: &legi_perception::FrameReport,
     ) {
         self.frame += 1;
         if let Ok(v) = self.viz.lock() {

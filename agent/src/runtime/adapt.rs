@@ -2,7 +2,7 @@
 //! joint trajectory the executor follows.
 
 use super::executor::JointTrajectory;
-use legi_legipulation::{KeyPoint, ObstacleTarget, Plan};
+use legi_legipulation::{ObstacleTarget, Plan};
 use legi_perception::Detection;
 
 /// The obstacle box and key points of a detection, both in base_footprint.
@@ -11,11 +11,7 @@ pub fn target_from_detection(d: &Detection) -> ObstacleTarget {
         centre: d.obstacle_box.centre,
         extents: d.obstacle_box.extents,
         yaw: d.obstacle_box.yaw,
-        key_points: d
-            .key_points
-            .iter()
-            .map(|k| KeyPoint { number: k.number, name: k.name.clone(), position: k.position })
-            .collect(),
+        key_points: d.key_points.clone(),
     }
     .with_standard_key_points()
 }

@@ -6,7 +6,7 @@ use super::executor::{run_trajectory, ExecOutcome, ExecReport, StopReason, TickR
 use legi_core::{Clock, DepthFrame, JointId, LegId, RobotError, RobotIo};
 use legi_kinematics::RobotModel;
 use legi_legipulation::{Behaviour, Overload, OverloadMonitor, Plan, PlanError, Planner, StartJoints};
-use legi_perception::{Detector, Frame, NoTarget};
+use legi_perception::{Detector, FrameReport, NoTarget};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use thiserror::Error;
@@ -22,7 +22,7 @@ pub enum Phase {
 /// Callbacks through which the shell watches a mission (Rerun, Zenoh, a report) and, in
 /// supervised mode, approves the plan. All have do-nothing defaults.
 pub trait MissionHooks<R: ?Sized> {
-    fn frame(&mut self, _robot: &R, _depth: &DepthFrame, _detector: &Detector, _frame: &Frame) {}
+    fn frame(&mut self, _robot: &R, _depth: &DepthFrame, _detector: &Detector, _frame: &FrameReport) {}
     fn plan(&mut self, _robot: &R, _plan: &Plan, _plan_id: &str) {}
     /// Supervised mode asks here; autonomous mode never calls it.
     fn approve(&mut self, _plan: &Plan, _plan_id: &str) -> bool {
@@ -65,7 +65,7 @@ pub enum MissionError {
 
 #[derive(Debug, Clone)]
 pub struct MissionReport {
-    pub frame: Frame,
+    pub frame: FrameReport,
     pub plan_id: Option<String>,
     pub plan: Option<Plan>,
     pub push: Option<ExecReport>,
@@ -208,6 +208,6 @@ impl<'m> Mission<'m> {
     }
 }
 
-fn report(frame: Frame, outcome: MissionOutcome) -> MissionReport {
+fn report(frame: FrameReport, outcome: MissionOutcome) -> MissionReport {
     MissionReport { frame, plan_id: None, plan: None, push: None, recovery_plan: None, recovery: None, outcome }
 }

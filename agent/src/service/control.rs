@@ -63,7 +63,7 @@ pub trait LoopObserver<R>: Send {
         _robot: &R,
         _depth: &legi_core::DepthFrame,
         _detector: &Detector,
-        _frame: &legi_perception::Frame,
+        _frame: &legi_perception::FrameReport,
     ) {
     }
     fn plan(&mut self, _robot: &R, _plan: &Plan, _plan_id: &str) {}
