@@ -169,7 +169,7 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
     assert_eq!(cli(port, "carol", &["estop", "--release", "r2", "r3"]).code, 0);
 
     // --- a robot killed: its presence goes.
-    r3.signal(libc::SIGKILL);
+    r3.signal(rustix::process::Signal::KILL);
     wait_for("r3 gone from the robot list", LONG, || {
         let l = robots(port);
         (l.len() == 2 && !l.iter().any(|(id, _)| id == "r3")).then_some(())

@@ -30,13 +30,7 @@ pub struct ThreadCpuClock;
 
 impl legi_core::Clock for ThreadCpuClock {
     fn now(&self) -> f64 {
-        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-        // SAFETY: clock_gettime writes one timespec through a valid pointer.
-        let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-        if rc == 0 {
-            ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-        } else {
-            f64::NAN
-        }
+        let ts = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
     }
 }

@@ -199,10 +199,9 @@ fn rerun_cli(args: &[String]) -> std::process::Child {
 
 /// Ends a `rerun_cli` (the wrapper and the binary it started).
 fn stop_rerun_cli(child: &mut std::process::Child) {
-    // SAFETY: kill(2) on the process group our own child leads.
-    unsafe {
-        libc::kill(-(child.id() as i32), libc::SIGKILL);
-    }
+    // The group's leader is our child; a group already gone has nothing to receive it.
+    let _gone =
+        rustix::process::kill_process_group(rustix::process::Pid::from_child(child), rustix::process::Signal::KILL);
     let _ = child.wait();
 }
 

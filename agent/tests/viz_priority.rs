@@ -6,8 +6,7 @@
 use legi_agent::viz::{log_thread_nice, SinkSpec, Viz, VizMsg};
 
 fn thread_nice() -> i32 {
-    // SAFETY: reads the calling thread's own priority.
-    unsafe { libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t) }
+    rustix::process::getpriority_process(Some(rustix::thread::gettid())).unwrap_or(i32::MIN)
 }
 
 /// (name, nice) of every thread of this process, from /proc.

@@ -65,16 +65,14 @@ impl Proc {
         self.stderr.lock().map(|l| l.join("\n")).unwrap_or_default()
     }
 
-    pub fn signal(&self, sig: i32) {
-        // SAFETY: kill(2) on our own child's pid.
-        unsafe {
-            libc::kill(self.child.id() as i32, sig);
-        }
+    /// Sends `sig`; a child already gone has nothing to receive it.
+    pub fn signal(&self, sig: rustix::process::Signal) {
+        let _gone = rustix::process::kill_process(rustix::process::Pid::from_child(&self.child), sig);
     }
 
     /// SIGTERM, then wait up to `limit` for a clean exit.
     pub fn terminate(&mut self, limit: Duration) -> Option<ExitStatus> {
-        self.signal(libc::SIGTERM);
+        self.signal(rustix::process::Signal::TERM);
         let start = Instant::now();
         while start.elapsed() < limit {
             if let Ok(Some(s)) = self.child.try_wait() {

@@ -96,10 +96,9 @@ struct Agents(Vec<Child>);
 impl Drop for Agents {
     fn drop(&mut self) {
         for c in &mut self.0 {
-            // SAFETY: kill(2) on our own child's pid; SIGTERM lets it close its session.
-            unsafe {
-                libc::kill(c.id() as i32, libc::SIGTERM);
-            }
+            // SIGTERM lets it close its session; one already gone has nothing to close.
+            let _gone =
+                rustix::process::kill_process(rustix::process::Pid::from_child(c), rustix::process::Signal::TERM);
         }
         let deadline = Instant::now() + Duration::from_secs(20);
         for c in &mut self.0 {

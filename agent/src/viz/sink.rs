@@ -301,13 +301,9 @@ fn lower_thread_priority() {
     #[cfg(target_os = "linux")]
     {
         let nice = log_thread_nice();
-        // SAFETY: plain syscalls on the calling thread's own id.
-        let r = unsafe { libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, nice) };
-        if r != 0 {
-            eprintln!(
-                "warning: could not lower the rerun logging thread's priority: {}",
-                std::io::Error::last_os_error()
-            );
+        // PRIO_PROCESS with a thread id sets that one thread's nice value on Linux.
+        if let Err(e) = rustix::process::setpriority_process(Some(rustix::thread::gettid()), nice) {
+            eprintln!("warning: could not lower the rerun logging thread's priority: {e}");
         }
     }
 }
