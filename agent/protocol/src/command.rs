@@ -24,6 +24,24 @@ impl fmt::Display for Mode {
     }
 }
 
+/// A mode name that is not one.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("unknown mode {0:?}: use autonomous or supervised")]
+pub struct UnknownMode(pub String);
+
+impl std::str::FromStr for Mode {
+    type Err = UnknownMode;
+
+    /// `autonomous` (or its short form `auto`) or `supervised`, as typed on a command line.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "autonomous" | "auto" => Ok(Mode::Autonomous),
+            "supervised" => Ok(Mode::Supervised),
+            other => Err(UnknownMode(other.to_string())),
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum State {

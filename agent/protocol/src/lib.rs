@@ -11,7 +11,7 @@ pub mod messages;
 pub mod schema;
 
 pub use command::{
-    Command, CommandReply, CommandRequest, LeaseInfo, Mode, ReplyResult, RequestError, State, Transition,
+    Command, CommandReply, CommandRequest, LeaseInfo, Mode, ReplyResult, RequestError, State, Transition, UnknownMode,
 };
 pub use messages::{
     DetectionMsg, DetectionResult, EffortBatch, EffortSample, Event, EventKind, Header, Level, MotionPhase, PlanMsg,
