@@ -235,6 +235,31 @@ impl Behaviour {
         ["push_aside", "return_to_stance", "dual_push", "push_aside_near", "push_aside_free"]
     }
 
+    /// The behaviour a robot runs unless told otherwise: the paper's push-aside through key
+    /// point 4 (its key point 5 is out of the Bullet proxy leg's reach on the Table 1 box; see
+    /// agent/behaviours/).
+    pub const DEFAULT: &'static str = "push_aside_near";
+
+    /// A built-in behaviour by name, or else the behaviour file at that path. A name that is
+    /// both a built-in and an existing file is the built-in; a path to a file that does not
+    /// exist says so.
+    pub fn resolve(name_or_path: &str) -> Result<Behaviour, BehaviourError> {
+        if Self::builtin_names().contains(&name_or_path) {
+            return Self::builtin(name_or_path);
+        }
+        let path = std::path::Path::new(name_or_path);
+        let text = std::fs::read_to_string(path).map_err(|e| BehaviourError::Read {
+            path: path.display().to_string(),
+            reason: if e.kind() == std::io::ErrorKind::NotFound {
+                format!("no such file, and not a built-in behaviour ({})", Self::builtin_names().join(", "))
+            } else {
+                e.to_string()
+            },
+        })?;
+        Self::from_toml_str(&text)
+            .map_err(|e| BehaviourError::File { path: path.display().to_string(), source: Box::new(e) })
+    }
+
     /// True if any point is relative to the obstacle.
     pub fn needs_target(&self) -> bool {
         self.legs.iter().any(|l| {

@@ -28,8 +28,12 @@ pub enum BehaviourError {
     BadLeg(String),
     #[error("leg {leg}: a point uses frame \"safe\" but the leg defines no safe pose")]
     NoSafePose { leg: String },
-    #[error("no built-in behaviour {0:?}: built-ins are push_aside, push_aside_near, return_to_stance, dual_push")]
+    #[error("no built-in behaviour {0:?}: built-ins are push_aside, push_aside_near, push_aside_free, return_to_stance, dual_push")]
     UnknownBuiltin(String),
+    #[error("cannot read behaviour {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("behaviour {path}: {source}")]
+    File { path: String, source: Box<BehaviourError> },
 }
 
 /// A plan that cannot be made (as opposed to one made and failing its checks).

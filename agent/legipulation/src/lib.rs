@@ -1,13 +1,15 @@
 //! Legipulation: plan a leg-tip motion that pushes an obstacle out of the robot's path,
 //! check it, predict its effort, and watch for overload while it runs (Lu, Tam, Kottege,
-//! Section 2.2). Pure library: behaviours and configs are parsed from strings; no I/O, no
-//! clock.
+//! Section 2.2). Pure library: planning, checks and the monitor are functions of their inputs,
+//! with no clock; the only I/O is [`Behaviour::resolve`] reading a behaviour file a user names.
 //!
 //! - [`bezier`]: curves of any order, the paper's modified control points and an exact fit.
 //! - [`behaviour`]: behaviours as data (TOML), control points relative to frames.
 //! - [`Planner`]: behaviour + [`ObstacleTarget`] -> sampled, IK-solved, checked [`Plan`].
 //! - [`OverloadMonitor`] and [`Planner::plan_recovery`]: stop and return to stance;
-//!   [`execute`] follows a plan on a `RobotIo` with both.
+//!   [`motion::Motion`] follows a plan on a `RobotIo` one control tick at a time (the agent's
+//!   control loop steps it).
+//! - [`Corridor`]: what "the path is clear" means for a robot model.
 //!
 //! Frames: targets come in base_footprint; the plan is in base_link
 //! (= base_footprint + (0, 0, body_clearance) on flat ground).
@@ -21,9 +23,9 @@ pub mod bezier;
 mod checks;
 mod collision;
 pub mod config;
+pub mod corridor;
 mod effort;
 pub mod error;
-mod execute;
 pub mod motion;
 pub mod overload;
 pub mod plan;
@@ -38,8 +40,8 @@ pub use behaviour::{
 pub use bench::{paper_cases, time_plans, BenchCase, CaseTiming, Quantiles};
 pub use bezier::{bernstein, Bezier, CurveError, ThroughMethod};
 pub use config::PlanConfig;
+pub use corridor::Corridor;
 pub use error::{BehaviourError, PlanError};
-pub use execute::{execute, ExecuteError, ExecutionReport};
 pub use overload::{Overload, OverloadMonitor, DEFAULT_THRESHOLD_MA};
 pub use plan::{
     Check, CheckStatus, DesiredPoint, EffortPrediction, KeyPointUsed, LegEffort, LegPlan, Plan, Sample, SegmentPlan,

@@ -1,7 +1,7 @@
 //! Follows a sampled joint trajectory on a robot, one control tick at a time, and lets a
 //! monitor stop it at the tick it sees trouble. The one executor of the workspace: the
-//! agent's control loop steps a [`Motion`] between other work; [`run_trajectory`] and the
-//! plan-level [`crate::execute()`] run one to its end.
+//! agent's control loop steps a [`Motion`] between other work; [`run_trajectory`] runs one
+//! to its end.
 
 use legi_core::{LegId, LegJointCommand, RobotError, RobotIo, RobotState, JOINTS_PER_LEG};
 
@@ -73,7 +73,7 @@ pub struct ExecReport {
 }
 
 /// A trajectory being followed, one tick per [`Motion::step`]: the agent's control loop steps
-/// it between other work (commands, telemetry); [`execute`] runs it to the end.
+/// it between other work (commands, telemetry); [`run_trajectory`] runs it to the end.
 #[derive(Debug, Clone)]
 pub struct Motion {
     trajectory: JointTrajectory,

@@ -1,0 +1,113 @@
+//! What "the path is clear" means: the corridor the robot walks in is the floor ahead of its
+//! body, as wide as the body plus a margin on each side (the paper's Section 3.2). An obstacle
+//! whose footprint overlaps it blocks the path. The control loop decides from its own detection
+//! whether to push; the simulator's judge asks the same question of the ground truth.
+
+use crate::target::ObstacleTarget;
+use legi_kinematics::RobotModel;
+use serde::Serialize;
+
+/// The corridor ahead of the robot, in base_footprint (x forward, y left), m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Corridor {
+    /// Half its width: half the body's width plus the margin.
+    pub half_width_m: f64,
+    /// Where it starts along x: the body's front edge (or 0.2 m, if that is nearer).
+    pub x_from_m: f64,
+    /// Where it ends along x: how far ahead the robot looks.
+    pub x_to_m: f64,
+}
+
+impl Corridor {
+    /// The margin on each side of the body, m: the paper's 0.10 m.
+    pub const MARGIN_M: f64 = 0.10;
+
+    /// How far ahead of base_footprint the corridor reaches, m: the camera's working range
+    /// on the floor (perception's passthrough box ends there too).
+    pub const AHEAD_M: f64 = 1.0;
+
+    /// Body width plus `margin_m` on each side, from the body's front edge to
+    /// [`Corridor::AHEAD_M`].
+    pub fn for_model(model: &RobotModel, margin_m: f64) -> Self {
+        let front = model.body.center_x + 0.5 * model.body.length;
+        Self { half_width_m: 0.5 * model.body.width + margin_m, x_from_m: front.min(0.2), x_to_m: Self::AHEAD_M }
+    }
+
+    /// Whether a convex footprint polygon (base_footprint x, y, m; any winding) overlaps the
+    /// corridor: separating axes. An empty polygon blocks nothing.
+    pub fn blocked_by(&self, polygon: &[[f64; 2]]) -> bool {
+        if polygon.is_empty() {
+            return false;
+        }
+        let rect = [
+            [self.x_from_m, -self.half_width_m],
+            [self.x_to_m, -self.half_width_m],
+            [self.x_to_m, self.half_width_m],
+            [self.x_from_m, self.half_width_m],
+        ];
+        !separated(&rect, polygon) && !separated(polygon, &rect)
+    }
+
+    /// Whether an obstacle box (its footprint: centre, depth and width, yaw) overlaps the
+    /// corridor.
+    pub fn blocked_by_box(&self, target: &ObstacleTarget) -> bool {
+        self.blocked_by(&footprint(target))
+    }
+}
+
+/// The four corners of a box's footprint on the floor, base_footprint x, y, m.
+pub fn footprint(target: &ObstacleTarget) -> [[f64; 2]; 4] {
+    let (c, s) = (target.yaw.cos(), target.yaw.sin());
+    let (hx, hy) = (0.5 * target.extents[0], 0.5 * target.extents[1]);
+    [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+        .map(|(x, y)| [target.centre[0] + c * x - s * y, target.centre[1] + s * x + c * y])
+}
+
+/// True if an edge normal of `a` separates the convex polygons `a` and `b`.
+fn separated(a: &[[f64; 2]], b: &[[f64; 2]]) -> bool {
+    let n = a.len();
+    (0..n).any(|i| {
+        let p = a[i];
+        let q = a[(i + 1) % n];
+        let axis = [-(q[1] - p[1]), q[0] - p[0]];
+        let proj = |v: &[f64; 2]| v[0] * axis[0] + v[1] * axis[1];
+        let range = |poly: &[[f64; 2]]| {
+            poly.iter().map(proj).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
+        };
+        let ((amin, amax), (bmin, bmax)) = (range(a), range(b));
+        amax < bmin || bmax < amin
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square(x: f64, y: f64, h: f64) -> Vec<[f64; 2]> {
+        vec![[x - h, y - h], [x + h, y - h], [x + h, y + h], [x - h, y + h]]
+    }
+
+    #[test]
+    fn overlap_by_separating_axes() {
+        let c = Corridor { half_width_m: 0.17, x_from_m: 0.2, x_to_m: 1.0 };
+        assert!(c.blocked_by(&square(0.5, 0.0, 0.1)));
+        assert!(c.blocked_by(&square(0.5, -0.25, 0.1)), "reaches in to y = -0.15");
+        assert!(!c.blocked_by(&square(0.5, -0.30, 0.1)), "all beyond y = -0.17");
+        assert!(!c.blocked_by(&square(1.3, 0.0, 0.1)), "beyond the look-ahead");
+        assert!(!c.blocked_by(&[]));
+    }
+
+    #[test]
+    fn a_box_is_judged_by_its_yawed_footprint() {
+        let model = RobotModel::bullet();
+        let c = Corridor::for_model(&model, Corridor::MARGIN_M);
+        assert!((c.half_width_m - (0.5 * model.body.width + 0.10)).abs() < 1e-12);
+        let edge = c.half_width_m;
+        // A 0.2 m square whose near side is 1 cm beyond the corridor's right edge...
+        let clear = ObstacleTarget::from_box([0.5, -(edge + 0.11), 0.05], [0.2, 0.2, 0.1], 0.0);
+        assert!(!c.blocked_by_box(&clear));
+        // ... turned 45 degrees its corner reaches 4 cm further in, across the edge.
+        let turned = ObstacleTarget { yaw: std::f64::consts::FRAC_PI_4, ..clear };
+        assert!(c.blocked_by_box(&turned));
+    }
+}
