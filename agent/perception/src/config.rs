@@ -223,6 +223,12 @@ pub enum ConfigError {
     BadKeyPoint { name: String },
     #[error("cluster min_points {min} exceeds max_points {max}")]
     ClusterSizes { min: u32, max: u32 },
+    #[error("not a perception config: {0}")]
+    Parse(String),
+    #[error("cannot read perception config {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("perception config {path}: {source}")]
+    File { path: String, source: Box<ConfigError> },
 }
 
 fn check(field: &'static str, value: f64, ok: bool, why: &'static str) -> Result<(), ConfigError> {
@@ -234,6 +240,22 @@ fn check(field: &'static str, value: f64, ok: bool, why: &'static str) -> Result
 }
 
 impl PerceptionConfig {
+    /// Parses and validates a config file's text (agent/config/perception.toml lists every
+    /// field with its default; a missing field takes it).
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads, parses and validates the config file at `path`.
+    pub fn load(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let file = |source| ConfigError::File { path: path.display().to_string(), source: Box::new(source) };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::Read { path: path.display().to_string(), reason: e.to_string() })?;
+        Self::from_toml_str(&text).map_err(file)
+    }
+
     /// Rejects values the pipeline cannot run with, so `detect` never meets them.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let c = self;

@@ -17,10 +17,8 @@ pub mod world;
 
 pub use bench::{bench_sim, SimBenchConfig, SimBenchReport};
 pub use camera::{DepthCamera, Intrinsics, RayScene};
-pub use robot::{ContactEvent, ShutdownEvent, SimError, SimReport, SimRobot, TipReport};
-pub use scenario::{
-    CameraSettings, ObjectShape, ObjectSpec, PhysicsSettings, Scenario, ScenarioError, BUILTIN, DEFAULT_SCENARIO,
-};
+pub use robot::{ContactEvent, ShutdownEvent, SimError, SimReport, SimRobot, TipReport, WorldHand};
+pub use scenario::{CameraSettings, ObjectShape, ObjectSpec, PhysicsSettings, Scenario, ScenarioError, BUILTIN};
 pub use stability::{convex_hull, signed_margin, StabilityReport};
 pub use surface::{Material, Surface};
 pub use world::{Footprint, ObjectState, World};

@@ -27,6 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{ColliderHandle, RigidBodyHandle};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use std::sync::{Arc, Mutex};
 use thiserror::Error;
 
 const N: usize = JOINTS_PER_LEG;
@@ -138,6 +139,27 @@ pub struct SimRobot {
     contacts: Vec<ContactEvent>,
     contact_log: Vec<ContactEvent>,
     ik_options: IkOptions,
+    hand: WorldHand,
+}
+
+/// A hand in the simulated world: moves objects without the robot touching them (a person, a
+/// test's disturbance) while the control loop owns the robot. A move takes effect at the
+/// robot's next control tick.
+#[derive(Debug, Clone, Default)]
+pub struct WorldHand(Arc<Mutex<Vec<(usize, [f64; 3])>>>);
+
+impl WorldHand {
+    /// Moves movable object `index` (in the scenario's order) by `delta`, m, at the next tick;
+    /// an index with no movable object is ignored then.
+    pub fn displace_object(&self, index: usize, delta: [f64; 3]) {
+        if let Ok(mut moves) = self.0.lock() {
+            moves.push((index, delta));
+        }
+    }
+
+    fn take(&self) -> Vec<(usize, [f64; 3])> {
+        self.0.lock().map(|mut m| std::mem::take(&mut *m)).unwrap_or_default()
+    }
 }
 
 impl SimRobot {
@@ -183,6 +205,7 @@ impl SimRobot {
             // Streamed targets move a little per tick: start from the last goal, no restarts,
             // a bounded effort (a tick is 10 ms of robot time).
             ik_options: IkOptions { max_iterations: 40, restarts: false, ..IkOptions::default() },
+            hand: WorldHand::default(),
             model,
             seed,
             world,
@@ -240,12 +263,6 @@ impl SimRobot {
 
     pub fn stability(&self) -> &StabilityReport {
         &self.stability
-    }
-
-    /// Moves object `index` by `delta` m without the robot touching it (a person's hand, a
-    /// test's disturbance). False if there is no such movable object.
-    pub fn displace_object(&mut self, index: usize, delta: [f64; 3]) -> bool {
-        self.world.displace_object(index, &nalgebra::Vector3::from(delta))
     }
 
     pub fn object_states(&self) -> Vec<ObjectState> {
@@ -326,6 +343,9 @@ impl SimRobot {
     /// One control period: servos track, the world steps with the tips' springs, then the
     /// loads, efforts, shutdowns and stability follow.
     fn tick(&mut self) {
+        for (index, delta) in self.hand.take() {
+            self.world.displace_object(index, &Vector3::from(delta));
+        }
         let period = self.model.time_delta;
         let substeps = self.scenario.physics.substeps;
         let mut targets = Vec::with_capacity(LEG_COUNT);
@@ -629,6 +649,17 @@ impl RobotIo for SimRobot {
 }
 
 impl SimRobot {
+    /// A hand that can move objects while someone else owns the robot.
+    pub fn hand(&self) -> WorldHand {
+        self.hand.clone()
+    }
+
+    /// One leg's joint angles as the servos hold them, rad (what `joint_states` reports,
+    /// without needing the robot mutably).
+    pub fn joint_positions(&self, leg: LegId) -> [f64; N] {
+        self.legs[leg.index()].servos.map(|s| s.position)
+    }
+
     /// Motors that are off.
     pub fn shutdowns(&self) -> &[ShutdownEvent] {
         &self.shutdowns

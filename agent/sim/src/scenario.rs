@@ -146,6 +146,8 @@ pub enum ScenarioError {
     InsideRobot(String),
     #[error("no built-in scenario {0:?}; built-ins are {1}")]
     UnknownBuiltin(String, String),
+    #[error("scenario {path}: {source}")]
+    File { path: String, source: Box<ScenarioError> },
 }
 
 /// The scenarios that ship with the agent (agent/scenarios/*.toml).
@@ -158,10 +160,10 @@ pub const BUILTIN: [(&str, &str); 6] = [
     ("immovable_box", include_str!("../../scenarios/immovable_box.toml")),
 ];
 
-/// The default experiment: Object 2 on carpet.
-pub const DEFAULT_SCENARIO: &str = "object2_carpet";
-
 impl Scenario {
+    /// The default experiment: Object 2 on carpet.
+    pub const DEFAULT: &'static str = "object2_carpet";
+
     /// Parses and validates a scenario file's bytes.
     pub fn from_toml_bytes(bytes: &[u8]) -> Result<Self, ScenarioError> {
         let text = std::str::from_utf8(bytes).map_err(|_| ScenarioError::NotUtf8)?;
@@ -175,10 +177,11 @@ impl Scenario {
         let bytes = std::fs::read(path)
             .map_err(|e| ScenarioError::Io { path: path.display().to_string(), reason: e.to_string() })?;
         Self::from_toml_bytes(&bytes)
+            .map_err(|e| ScenarioError::File { path: path.display().to_string(), source: Box::new(e) })
     }
 
     /// A built-in scenario by name, or else a file at that path.
-    pub fn builtin_or_file(name_or_path: &str) -> Result<Self, ScenarioError> {
+    pub fn resolve(name_or_path: &str) -> Result<Self, ScenarioError> {
         if BUILTIN.iter().any(|(n, _)| *n == name_or_path) {
             Self::builtin(name_or_path)
         } else {
@@ -282,7 +285,7 @@ mod tests {
 
     #[test]
     fn default_is_object2_on_carpet_as_table_1() {
-        let s = Scenario::builtin(DEFAULT_SCENARIO).unwrap();
+        let s = Scenario::builtin(Scenario::DEFAULT).unwrap();
         assert_eq!(s.surface, Surface::Carpet);
         let o = &s.objects[0];
         assert_eq!(o.mass_kg, 0.39);
@@ -358,7 +361,7 @@ mod tests {
         assert!(matches!(e, ScenarioError::DuplicateObject(..)), "{e}");
 
         assert_eq!(Scenario::from_toml_bytes(&[0xff, 0xfe]), Err(ScenarioError::NotUtf8));
-        let e = Scenario::builtin_or_file("/nonexistent/scenario.toml").unwrap_err();
+        let e = Scenario::resolve("/nonexistent/scenario.toml").unwrap_err();
         assert!(matches!(&e, ScenarioError::Io { path, .. } if path.contains("nonexistent")), "{e}");
     }
 
