@@ -1,10 +1,12 @@
 //! The agent's control loop on the simulated robot, on simulated time, without a network:
 //! commands go in as they would from the Zenoh queryable, everything published is read back.
 
-use legi_agent::service::{AgentConfig, ControlLoop, Inbound, Outgoing, Parts};
+use legi_agent::config::AgentConfig;
+use legi_agent::control::{AttemptOutcome, ChannelOutbox, ControlLoop, Inbound, LoopParts, Outgoing};
 use legi_agent::supervisor::{Mode, State};
 use legi_core::{LegId, ManualClock, RobotIo};
 use legi_kinematics::RobotModel;
+use legi_legipulation::Behaviour;
 use legi_perception::{Detector, PerceptionConfig};
 use legi_protocol::{Command, CommandRequest, EventKind, MotionPhase, ReplyResult, RequestError};
 use legi_sim::SimRobot;
@@ -22,29 +24,37 @@ fn model() -> &'static RobotModel {
 }
 
 fn rig(scenario: &str, mode: Mode, tweak: impl FnOnce(&mut AgentConfig)) -> Rig {
+    rig_with(scenario, mode, Behaviour::builtin("push_aside_near").unwrap(), tweak)
+}
+
+fn rig_with(scenario: &str, mode: Mode, behaviour: Behaviour, tweak: impl FnOnce(&mut AgentConfig)) -> Rig {
+    rig_in(legi_sim::Scenario::builtin(scenario).unwrap(), mode, behaviour, tweak)
+}
+
+fn rig_in(mut sc: legi_sim::Scenario, mode: Mode, behaviour: Behaviour, tweak: impl FnOnce(&mut AgentConfig)) -> Rig {
+    let scenario = sc.name.clone();
     let model = model();
     let mut cfg = AgentConfig { robot_id: "t1".into(), mode, ..Default::default() };
     cfg.robot.realtime = false;
     tweak(&mut cfg);
-    let mut sc = legi_sim::Scenario::builtin(scenario).unwrap();
     // Half the D435's rows and columns: the box is still hundreds of voxels, the test is 4x faster.
     sc.camera.decimation = 2;
     let robot = SimRobot::new(model.clone(), sc, 7).unwrap();
     let (out_tx, out) = mpsc::channel();
     let (inbox_tx, inbox) = mpsc::channel();
-    let lp = ControlLoop::new(Parts {
+    let lp = ControlLoop::new(LoopParts {
         robot,
         robot_name: format!("sim:{scenario}"),
         model,
         detector: Detector::new(PerceptionConfig::default()).unwrap(),
-        behaviour: legi_legipulation::Behaviour::builtin("push_aside_near").unwrap(),
+        behaviour,
         alternative: None,
         config: cfg,
         clock: Box::new(ManualClock::default()),
         wall_ns: Box::new(|| 0),
-        outbox: Box::new(out_tx),
+        outbox: Box::new(ChannelOutbox::new(out_tx)),
         inbox,
-        observer: None,
+        observers: Vec::new(),
     })
     .unwrap();
     Rig { lp, out, _inbox: inbox_tx, seen: Vec::new() }
@@ -63,10 +73,10 @@ impl Rig {
 
     /// Steps until `done` holds; panics with the events so far after `max_s` of robot time.
     fn run_until(&mut self, max_s: f64, mut done: impl FnMut(&Rig) -> bool) {
-        let t0 = self.lp.robot.time();
+        let t0 = self.lp.robot().time();
         while !done(self) {
             assert!(
-                self.lp.robot.time() - t0 < max_s,
+                self.lp.robot().time() - t0 < max_s,
                 "not reached within {max_s} s; state {:?}; events:\n{}",
                 self.state(),
                 self.event_texts().join("\n")
@@ -84,7 +94,7 @@ impl Rig {
     }
 
     fn cmd(&mut self, operator: &str, command: Command) -> ReplyResult {
-        let r = self.lp.handle(&CommandRequest::new("t1", operator, command)).result;
+        let r = self.lp.handle(&CommandRequest::new("t1", operator, command)).unwrap().result;
         self.collect();
         r
     }
@@ -101,8 +111,8 @@ impl Rig {
         self.lp.supervisor().pending_plan().map(str::to_owned).unwrap_or_default()
     }
 
-    fn leg_at_stance(&mut self, leg: LegId, model: &RobotModel) -> bool {
-        let q = self.lp.robot.joint_states().unwrap().leg_positions(leg);
+    fn leg_at_stance(&self, leg: LegId, model: &RobotModel) -> bool {
+        let q = self.lp.robot().joint_positions(leg);
         let l = model.leg(leg);
         (l.fk(&q).translation.vector - l.fk(&l.stance_joints()).translation.vector).norm() < 0.01
     }
@@ -119,7 +129,7 @@ fn error_code(r: &ReplyResult) -> String {
 fn supervised_plan_waits_for_the_lease_holder_and_runs_when_approved() {
     // A lease long enough for the whole push: lease loss has its own test.
     let mut r = rig("object2_carpet", Mode::Supervised, |c| c.supervisor.lease_ttl_s = 120.0);
-    let start_obj = r.lp.robot.object_states()[0].pose.translation;
+    let start_obj = r.lp.robot().object_states()[0].pose.translation;
     r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
     let plan = r.pending();
     assert!(plan.starts_with("t1-p"), "{plan}");
@@ -161,7 +171,7 @@ fn supervised_plan_waits_for_the_lease_holder_and_runs_when_approved() {
         .collect();
     assert!(ticks.len() > 100, "{} push ticks", ticks.len());
     assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "effort ticks are consecutive");
-    let end_obj = r.lp.robot.object_states()[0].pose.translation;
+    let end_obj = r.lp.robot().object_states()[0].pose.translation;
     let moved = ((end_obj[0] - start_obj[0]).powi(2) + (end_obj[1] - start_obj[1]).powi(2)).sqrt();
     assert!(moved > 0.02, "the box moved {moved} m");
     let m = model();
@@ -236,9 +246,9 @@ fn estop_freezes_the_legs_and_release_walks_them_back() {
     r.steps(100);
     assert_eq!(error_code(&r.cmd("dee", Command::Estop)), "ack");
     assert_eq!(r.state(), State::Stopped);
-    let before = r.lp.robot.joint_states().unwrap().leg_positions(LegId::AL);
+    let before = r.lp.robot().joint_positions(LegId::AL);
     r.steps(100);
-    let after = r.lp.robot.joint_states().unwrap().leg_positions(LegId::AL);
+    let after = r.lp.robot().joint_positions(LegId::AL);
     let drift = before.iter().zip(after).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     assert!(drift < 0.02, "joints held within {drift} rad during the stop");
     assert_eq!(error_code(&r.cmd("dee", Command::Approve { plan_id: "t1-p1".into() })), "lease_required");
@@ -292,7 +302,7 @@ fn a_requested_shutdown_mid_push_returns_to_stance_first() {
     let mut r = rig("object2_carpet", Mode::Autonomous, |_| {});
     r.run_until(3.0, |r| r.state() == State::Executing);
     r.steps(50);
-    r.lp.request_shutdown();
+    r.lp.request_shutdown().unwrap();
     r.run_until(20.0, |r| r.lp.finished());
     assert!(r.events().iter().any(|e| matches!(e.kind, EventKind::Stopping { .. })));
     let m = model();
@@ -306,7 +316,7 @@ fn a_plan_is_superseded_when_the_obstacle_moves_and_withdrawn_when_it_goes() {
     let first = r.pending();
     r.cmd("ann", Command::LeaseTake { force: false });
     // Someone slides the box 4 cm to the right: the waiting plan no longer fits it.
-    assert!(r.lp.robot.displace_object(0, [0.0, -0.04, 0.0]));
+    r.lp.robot().hand().displace_object(0, [0.0, -0.04, 0.0]);
     r.run_until(2.0, |r| r.state() == State::AwaitingApproval && r.pending() != first);
     match r.cmd("ann", Command::Approve { plan_id: first.clone() }) {
         ReplyResult::Error { error: RequestError::StalePlan { reason, .. }, .. } => {
@@ -316,7 +326,7 @@ fn a_plan_is_superseded_when_the_obstacle_moves_and_withdrawn_when_it_goes() {
     }
     // Then it is carried out of view: the plan is withdrawn and the robot is idle.
     let second = r.pending();
-    assert!(r.lp.robot.displace_object(0, [0.0, -2.0, 0.0]));
+    r.lp.robot().hand().displace_object(0, [0.0, -2.0, 0.0]);
     r.run_until(2.0, |r| r.state() == State::Idle);
     assert!(r.event_texts().iter().any(|t| t.contains("no longer in the path")), "{:?}", r.event_texts());
     assert!(matches!(
@@ -341,4 +351,156 @@ fn the_mode_switches_at_run_time_with_the_lease() {
     assert_eq!(error_code(&r.cmd("ann", Command::SetMode { mode: Mode::Supervised })), "lease_held_by");
     assert_eq!(error_code(&r.cmd("bob", Command::SetMode { mode: Mode::Supervised })), "ack");
     assert_eq!(r.state(), State::Executing);
+}
+
+impl Rig {
+    /// Steps until the loop reports the end of an attempt; returns its outcome.
+    fn until_attempt_ends(&mut self, max_s: f64) -> AttemptOutcome {
+        let before = self.lp.last_attempt().1;
+        self.run_until(max_s, |r| r.lp.last_attempt().1 > before);
+        self.lp.last_attempt().0.map(|a| a.outcome.clone()).unwrap()
+    }
+
+    fn object_y(&self) -> f64 {
+        self.lp.robot().object_states()[0].pose.translation[1]
+    }
+}
+
+#[test]
+fn every_attempt_ends_with_a_report_of_how() {
+    // Completed: the push ran and the legs came back.
+    let mut r = rig("object2_carpet", Mode::Autonomous, |_| {});
+    assert_eq!(r.until_attempt_ends(30.0), AttemptOutcome::Completed);
+    let (a, n) = r.lp.last_attempt();
+    let a = a.unwrap();
+    assert_eq!(n, 1);
+    assert!(a.push.as_ref().is_some_and(|p| p.ticks > 100) && a.recovery.is_some(), "{:?}", a.motion_ticks());
+    assert!(a.look.outcome.is_ok() && a.plan.accepted);
+    assert_eq!(r.state(), State::Idle);
+
+    // Not approved: an operator aborts the plan waiting for approval; nothing moved.
+    let mut r = rig("object2_carpet", Mode::Supervised, |_| {});
+    r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
+    assert!(r.lp.attempt_under_way());
+    r.cmd("ann", Command::Abort);
+    let (a, n) = r.lp.last_attempt();
+    assert_eq!((a.map(|a| &a.outcome), n), (Some(&AttemptOutcome::NotApproved), 1));
+    assert!(a.is_some_and(|a| a.push.is_none()));
+    assert!(!r.lp.attempt_under_way());
+
+    // Stopped: an E-Stop mid-push freezes the legs and ends the attempt at once.
+    let mut r = rig("object2_carpet", Mode::Autonomous, |_| {});
+    r.run_until(3.0, |r| r.state() == State::Executing);
+    r.steps(30);
+    r.cmd("dee", Command::Estop);
+    let (a, n) = r.lp.last_attempt();
+    assert_eq!(n, 1, "ended at once");
+    match a.map(|a| &a.outcome) {
+        Some(AttemptOutcome::Stopped { reason }) => assert!(reason.contains("emergency stop by dee"), "{reason}"),
+        other => panic!("expected stopped, got {other:?}"),
+    }
+    assert!(a.is_some_and(|a| a.push.as_ref().is_some_and(|p| p.ticks >= 30) && a.recovery.is_none()));
+}
+
+#[test]
+fn a_plan_that_fails_its_checks_ends_the_attempt_and_moves_nothing() {
+    // Object 1 with the tarsus held normal to the ground: the tibia meets the body's corner.
+    let mut r = rig("object1_carpet", Mode::Autonomous, |_| {});
+    let y0 = r.object_y();
+    match r.until_attempt_ends(3.0) {
+        AttemptOutcome::PlanRejected { failed } => {
+            assert!(failed.iter().any(|f| f.starts_with("collision_body")), "{failed:?}")
+        }
+        other => panic!("expected a rejected plan, got {other:?}"),
+    }
+    assert_eq!(r.state(), State::Idle);
+    assert!((r.object_y() - y0).abs() < 1e-4, "untouched: {y0} -> {}", r.object_y());
+    assert!(!r.events().iter().any(|e| matches!(e.kind, EventKind::MotionStarted { .. })));
+}
+
+#[test]
+fn an_obstacle_outside_the_corridor_is_left_alone() {
+    // The box 0.27 m further right: its near face 2 cm clear of the corridor (body width 0.14 m
+    // plus the 0.10 m margins each side), still in the camera's view.
+    let mut sc = legi_sim::Scenario::builtin("object2_carpet").unwrap();
+    sc.objects[0].centre_m[1] -= 0.27;
+    let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside_near").unwrap(), |_| {});
+    r.steps(50);
+    let look = r.lp.last_look().unwrap();
+    assert!(look.report.outcome.is_ok(), "the camera sees it: {:?}", look.report.outcome);
+    assert!(!look.in_path);
+    assert_eq!(look.nothing_to_do(), Some(AttemptOutcome::OutsideThePath));
+    assert!(!r.lp.attempt_under_way() && r.lp.last_attempt().1 == 0);
+    assert_eq!(r.state(), State::Idle);
+}
+
+/// A push the front-right leg can reach: round to the object's right face at its centre (key
+/// point 3), then sweep it to the left. Same format as agent/behaviours/push_aside.toml.
+const PUSH_LEFT: &str = r#"
+name = "push_left_test"
+description = "Front-right leg: to a safe pose, then a cubic sweep through key point 3 pushing the obstacle left."
+key_point = 3
+
+[[legs]]
+leg = "AR"
+safe = { frame = "body", offset = [0.35, -0.25, -0.10] }
+
+[[legs.segments]]
+name = "stance_to_safe"
+curve = "quadratic"
+through = "paper"
+points = [
+    { frame = "current" },
+    { frame = "stance_tip", offset = [0.03, 0.02, 0.12] },
+    { frame = "safe" },
+]
+duration = 1.5
+orientation = "down"
+
+[[legs.segments]]
+name = "sweep"
+curve = "cubic"
+through = "paper"
+contact = true
+points = [
+    { frame = "current" },
+    { frame = "key_point:3", offset = [-0.03, -0.05, -0.015] },
+    { frame = "key_point:3", offset = [-0.03, 0.08, -0.015] },
+    { frame = "key_point:3", offset = [-0.03, 0.18, -0.015] },
+]
+duration = 3.0
+orientation = "down"
+"#;
+
+#[test]
+fn a_behaviour_from_a_file_runs_on_the_other_leg_and_pushes_the_other_way() {
+    let mut r = rig_with("object2_carpet", Mode::Autonomous, Behaviour::from_toml_str(PUSH_LEFT).unwrap(), |_| {});
+    let y0 = r.object_y();
+    assert_eq!(r.until_attempt_ends(30.0), AttemptOutcome::Completed);
+    let moved = r.object_y() - y0;
+    assert!(moved > 0.05, "the box moved {moved} m to the left");
+    assert!(!r.lp.robot().any_shutdown() && !r.lp.robot().snapshot().fallen);
+    assert!(r.leg_at_stance(LegId::AR, model()));
+}
+
+#[test]
+fn object_1_is_pushed_aside_with_the_tarsus_free() {
+    let mut r = rig_with("object1_carpet", Mode::Autonomous, Behaviour::builtin("push_aside_free").unwrap(), |_| {});
+    let c0 = r.lp.robot().object_states()[0].pose.translation;
+    assert_eq!(r.until_attempt_ends(30.0), AttemptOutcome::Completed);
+    let c = r.lp.robot().object_states()[0].pose.translation;
+    assert!(c[1] < c0[1] - 0.015, "pushed to the right (-y): {c0:?} -> {c:?}");
+    // Still standing: its centre has not dropped (a fallen 66 x 115 mm cylinder's would).
+    assert!((c[2] - c0[2]).abs() < 0.005, "{c0:?} -> {c:?}");
+    assert!(!r.lp.robot().any_shutdown());
+}
+
+#[test]
+fn the_papers_key_point_5_sweep_stops_short_of_the_box_on_this_robot() {
+    // Documented limitation (README): key point 5 of the Table 1 box is out of the Bullet
+    // proxy leg's reach; the clamped tip never meets the box.
+    let mut r = rig_with("object2_carpet", Mode::Autonomous, Behaviour::builtin("push_aside").unwrap(), |_| {});
+    let y0 = r.object_y();
+    assert_eq!(r.until_attempt_ends(30.0), AttemptOutcome::Completed);
+    assert!((r.object_y() - y0).abs() < 0.01, "{} -> {}", y0, r.object_y());
 }

@@ -2,7 +2,7 @@
 //! medians of the pipeline on whole frames, single-threaded, and the same frame through the PCL
 //! reference (../shared/bench/pcl) when it is built, so the ratio comes from one run.
 
-use super::detect::{camera_pose, emit, load_config};
+use super::detect::{camera_pose, emit, perception_config as load_config};
 use crate::clock::{ThreadCpuClock, WallClock};
 use anyhow::Context;
 use legi_core::{Clock, Pose};

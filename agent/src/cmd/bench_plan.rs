@@ -55,7 +55,7 @@ struct Report {
 
 fn detect_once(path: &std::path::Path) -> anyhow::Result<legi_perception::Detection> {
     use anyhow::Context;
-    let config = super::detect::load_config(None)?;
+    let config = super::detect::perception_config(None)?;
     let file = legi_perception::read_path(path).with_context(|| format!("cannot load {}", path.display()))?;
     let pose = super::detect::camera_pose(&config, &file, path)?;
     let mut detector = legi_perception::Detector::new(config).context("bad perception config")?;
@@ -80,7 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     if let Some((path, d)) = &detection {
         let behaviour = Behaviour::builtin("push_aside")?;
-        let target = || super::plan::target_from_detection(black_box(d));
+        let target = || crate::control::obstacle_target(black_box(d));
         let object = format!("detection in {path}");
         plan_cases.push(time_plans(&planner, &behaviour, &object, runs, target, &clock)?.into());
     }

@@ -1,27 +1,30 @@
-//! `agent bench viz [--json]`: what Rerun logging costs the robot. The same seeded run (the
-//! Object 2 push at 100 Hz, and perception frames) with logging off, saving to a file, serving
-//! to viewers (no viewer attached), and, with --connect URL, streaming to a viewer. Reports
-//! the median control-tick time (sim step + building and queueing the tick's log; ticks paced
-//! at the 100 Hz control rate as the agent runs them, or back to back with --unpaced) and the
-//! perception frame time (camera + detection + the frame's log, frames back to back: the
-//! highest perception rate) per mode, medians over repeats run interleaved, and each mode's
-//! cost against off (paired within each repeat). Both as wall time and as the loop thread's
-//! CPU time, and the part of each spent building and queueing the log record (the hand-off).
-//! Build with --release.
+//! `bench viz [--json]`: what Rerun logging costs the robot. The control loop every run uses
+//! (supervised, Object 2 on carpet, seeded) with logging off, saving to a file, serving to
+//! viewers (no viewer attached), and, with --connect URL, streaming to a viewer. Reports the
+//! median control-tick time of the approved push and the return to stance (the loop's step:
+//! sim step, overload monitor, telemetry and the tick's log record; paced at the 100 Hz control
+//! rate as the agent runs them, or back to back with --unpaced) and the perception frame time
+//! (the loop's step while a plan waits, perceiving every tick: camera, detection, the frame's
+//! log and the sim step; the highest perception rate) per mode, medians over repeats run
+//! interleaved, and each mode's cost against off (paired within each repeat). Both as wall time
+//! and as the loop thread's CPU time, and the part of each spent building and queueing the log
+//! record (the hand-off). Build with --release.
 
 use crate::clock::ThreadCpuClock;
-use crate::runtime::adapt::{target_from_detection, trajectory_from_plan};
-use crate::runtime::run_trajectory;
-use crate::trial::{frame_viz, tick_viz};
-use crate::viz::{SinkSpec, Viz, VizMsg};
-use legi_core::Clock;
-use legi_core::{LegId, ManualClock, RobotIo};
+use crate::config::AgentConfig;
+use crate::control::{ChannelOutbox, ControlLoop, Inbound, LoopObserver, LoopParts};
+use crate::viz::{RerunObserver, SinkSpec, Viz};
+use legi_core::{Clock, DepthFrame, ManualClock, RobotIo};
 use legi_kinematics::RobotModel;
-use legi_legipulation::{Behaviour, PlanConfig, Planner, StartJoints};
-use legi_perception::{Detector, PerceptionConfig};
+use legi_legipulation::motion::TickRecord;
+use legi_legipulation::{Behaviour, Plan};
+use legi_perception::{Detector, FrameReport, PerceptionConfig};
+use legi_protocol::{Command, CommandRequest, Event, Mode, MotionPhase};
 use legi_sim::{Scenario, SimRobot};
 use serde::Serialize;
 use std::process::ExitCode;
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 #[derive(clap::Args)]
@@ -116,82 +119,133 @@ fn median(v: &mut [f64]) -> f64 {
     quantile(v, 0.5)
 }
 
+/// The hand-off to Rerun, timed: what building and queueing each frame's and tick's log
+/// record cost the loop's thread.
+struct TimedHandoff {
+    inner: RerunObserver,
+    frame_ms: Arc<Mutex<Vec<f64>>>,
+    tick_ms: Arc<Mutex<Vec<f64>>>,
+}
+
+impl LoopObserver<SimRobot> for TimedHandoff {
+    fn frame(&mut self, robot: &SimRobot, depth: &DepthFrame, detector: &Detector, report: &FrameReport) {
+        let t = Instant::now();
+        self.inner.frame(robot, depth, detector, report);
+        if let Ok(mut v) = self.frame_ms.lock() {
+            v.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+
+    fn plan(&mut self, robot: &SimRobot, plan: &Plan, plan_id: &str) {
+        self.inner.plan(robot, plan, plan_id);
+    }
+
+    fn tick(&mut self, robot: &SimRobot, phase: MotionPhase, tick: &TickRecord) {
+        let t = Instant::now();
+        self.inner.tick(robot, phase, tick);
+        if let Ok(mut v) = self.tick_ms.lock() {
+            v.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+
+    fn event(&mut self, event: &Event) {
+        self.inner.event(event);
+    }
+}
+
+/// One repeat: the control loop (supervised, perceiving every tick) takes `frames` perception
+/// frames while its plan waits, then the plan is approved and the push and the return to stance
+/// run, each control tick timed.
 fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -> anyhow::Result<Run> {
     let dir = std::env::temp_dir().join(format!("legi-bench-viz-{}", std::process::id()));
     let (process0, thread0) = (process_cpu_s(), ThreadCpuClock.now());
-    let mut viz = Viz::open(sinks, "robot1", &dir, "bench.rrd", 4096, model)?;
-    let mut robot = SimRobot::new(model.clone(), Scenario::builtin(legi_sim::DEFAULT_SCENARIO)?, 1)?;
+    let viz = Arc::new(Mutex::new(Viz::open(sinks, "robot1", &dir, "bench.rrd", 4096, model)?));
+    let mut robot = SimRobot::new(model.clone(), Scenario::builtin(Scenario::DEFAULT)?, 1)?;
     for _ in 0..50 {
         robot.wait_tick()?;
     }
-    let mut detector = Detector::new(PerceptionConfig::default())?;
-    let clock = ManualClock::default();
-    let mut frames_ms = Vec::new();
-    let mut frame_handoff_ms = Vec::new();
-    let mut tick_handoff_ms = Vec::new();
-    let mut detection = None;
+    let (frame_handoff, tick_handoff) = (Arc::new(Mutex::new(Vec::new())), Arc::new(Mutex::new(Vec::new())));
+    let mut observers: Vec<Box<dyn LoopObserver<SimRobot>>> = Vec::new();
+    if !sinks.is_empty() {
+        observers.push(Box::new(TimedHandoff {
+            inner: RerunObserver::new(Arc::clone(&viz), model),
+            frame_ms: Arc::clone(&frame_handoff),
+            tick_ms: Arc::clone(&tick_handoff),
+        }));
+    }
+    let mut config = AgentConfig { robot_id: "robot1".into(), mode: Mode::Supervised, ..AgentConfig::default() };
+    config.robot.realtime = false;
+    // A frame every control tick while the plan waits: frames back to back.
+    config.perception.rate_hz = 1.0 / robot.control_period();
+    config.supervisor.lease_ttl_s = 3600.0;
+    let (inbox_tx, inbox) = mpsc::channel();
+    let (outbox_tx, outbox) = mpsc::channel();
+    let mut lp = ControlLoop::new(LoopParts {
+        robot,
+        robot_name: "sim:bench".into(),
+        model,
+        detector: Detector::new(PerceptionConfig::default())?,
+        behaviour: Behaviour::builtin(Behaviour::DEFAULT)?,
+        alternative: None,
+        config,
+        clock: Box::new(ManualClock::default()),
+        wall_ns: Box::new(|| 0),
+        outbox: Box::new(ChannelOutbox::new(outbox_tx)),
+        inbox,
+        observers,
+    })?;
     let cpu = ThreadCpuClock;
-    let mut frames_cpu_ms = Vec::new();
-    for k in 0..frames {
-        let t = Instant::now();
-        let c = cpu.now();
-        let depth = robot.depth_frame()?;
-        let frame = detector.detect(&depth.cloud, &depth.camera_pose, &clock);
-        if viz.is_on() {
-            let h = Instant::now();
-            viz.send(VizMsg::Frame(frame_viz(&depth, &detector, &frame, k as i64, &viz.frames, viz.frame_buffer())));
-            frame_handoff_ms.push(h.elapsed().as_secs_f64() * 1e3);
-        }
+    let (mut frames_ms, mut frames_cpu_ms) = (Vec::new(), Vec::new());
+    for _ in 0..frames {
+        let (t, c) = (Instant::now(), cpu.now());
+        lp.step()?;
         frames_ms.push(t.elapsed().as_secs_f64() * 1e3);
         frames_cpu_ms.push((cpu.now() - c) * 1e3);
-        if detection.is_none() {
-            detection = frame.outcome.ok();
-        }
+        while outbox.try_recv().is_ok() {}
     }
-    let detection = detection.ok_or_else(|| anyhow::anyhow!("no detection in {frames} frames"))?;
-    let planner = Planner::new(model, PlanConfig::default())?;
-    let state = robot.joint_states()?;
-    let mut start = StartJoints::stance(model);
-    for leg in LegId::ALL {
-        start.set(leg, state.leg_positions(leg));
+    let plan_id = lp
+        .supervisor()
+        .pending_plan()
+        .map(str::to_owned)
+        .ok_or_else(|| anyhow::anyhow!("no plan waiting after {frames} frames"))?;
+    for command in [Command::LeaseTake { force: false }, Command::Approve { plan_id }] {
+        let (tx, _reply) = mpsc::channel();
+        inbox_tx
+            .send(Inbound::Command { request: CommandRequest::new("robot1", "bench", command), reply: tx })
+            .map_err(|_| anyhow::anyhow!("the loop's inbox is closed"))?;
     }
-    let behaviour = Behaviour::builtin(crate::cmd::sim::DEFAULT_BEHAVIOUR)?;
-    let plan = planner.plan_from(&behaviour, Some(&target_from_detection(&detection)), &start, &[])?;
-    let trajectory = trajectory_from_plan(&plan);
-    let mut ticks_ms = Vec::with_capacity(trajectory.rows.len());
-    let period = std::time::Duration::from_secs_f64(trajectory.dt);
-    let mut ticks_cpu_ms = Vec::with_capacity(trajectory.rows.len());
-    let mut last = Instant::now();
-    let mut last_cpu = cpu.now();
-    let mut next = last + period;
-    run_trajectory(&mut robot, &trajectory, &mut |_| None, &mut |r: &SimRobot, t| {
-        if viz.is_on() {
-            let h = Instant::now();
-            viz.send(VizMsg::Tick(Box::new(tick_viz(r, t))));
-            tick_handoff_ms.push(h.elapsed().as_secs_f64() * 1e3);
-        }
-        // The tick's work: the sim step and the hand-off to the logger (not the wait).
-        ticks_ms.push(last.elapsed().as_secs_f64() * 1e3);
-        ticks_cpu_ms.push((cpu.now() - last_cpu) * 1e3);
+    let (mut ticks_ms, mut ticks_cpu_ms) = (Vec::new(), Vec::new());
+    let period = std::time::Duration::from_secs_f64(lp.robot().control_period());
+    let mut next = Instant::now() + period;
+    let ended = lp.last_attempt().1;
+    while lp.last_attempt().1 == ended {
+        let (t, c) = (Instant::now(), cpu.now());
+        lp.step()?;
+        // The tick's work: the loop's step and the hand-off to the logger (not the wait).
+        ticks_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        ticks_cpu_ms.push((cpu.now() - c) * 1e3);
+        while outbox.try_recv().is_ok() {}
         if paced {
             if let Some(wait) = next.checked_duration_since(Instant::now()) {
                 std::thread::sleep(wait);
             }
             next += period;
         }
-        last = Instant::now();
-        last_cpu = cpu.now();
-    })?;
-    let stats = viz.close();
+    }
+    drop(lp);
+    let stats = viz.lock().map(|mut v| v.close()).map_err(|_| anyhow::anyhow!("the logger panicked"))?;
     // Everything but this thread, from opening the sinks to the last flush: the logging's own
     // CPU demand on the machine, whatever the load.
     let other_threads_cpu_ms = ((process_cpu_s() - process0) - (ThreadCpuClock.now() - thread0)) * 1e3;
-    let _ = std::fs::remove_dir_all(&dir);
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)?;
+    }
+    let take = |v: &Arc<Mutex<Vec<f64>>>| v.lock().map(|v| v.clone()).unwrap_or_default();
     Ok(Run {
         ticks_ms,
         frames_ms,
-        tick_handoff_ms,
-        frame_handoff_ms,
+        tick_handoff_ms: take(&tick_handoff),
+        frame_handoff_ms: take(&frame_handoff),
         ticks_cpu_ms,
         frames_cpu_ms,
         other_threads_cpu_ms,

@@ -31,12 +31,12 @@ pub fn emit(text: &str) -> anyhow::Result<()> {
     }
 }
 
-pub fn load_config(path: Option<&Path>) -> anyhow::Result<PerceptionConfig> {
-    let Some(path) = path else { return Ok(PerceptionConfig::default()) };
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config {}", path.display()))?;
-    let config: PerceptionConfig = toml::from_str(&text).with_context(|| format!("bad config {}", path.display()))?;
-    config.validate().with_context(|| format!("bad config {}", path.display()))?;
-    Ok(config)
+/// The config at `path`, or the defaults.
+pub fn perception_config(path: Option<&Path>) -> anyhow::Result<PerceptionConfig> {
+    Ok(match path {
+        Some(p) => PerceptionConfig::load(p)?,
+        None => PerceptionConfig::default(),
+    })
 }
 
 /// The camera pose: the config's if it has one, else the file's VIEWPOINT.
@@ -126,7 +126,7 @@ fn human(path: &Path, frame: &FrameReport) -> String {
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let config = load_config(args.config.as_deref())?;
+    let config = perception_config(args.config.as_deref())?;
     let file = read_path(&args.file).with_context(|| format!("cannot load {}", args.file.display()))?;
     let pose = camera_pose(&config, &file, &args.file)?;
     let mut detector = Detector::new(config).context("bad config")?;

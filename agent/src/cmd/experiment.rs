@@ -2,13 +2,15 @@
 //! perturbations of the object's pose, end to end in simulation; a table like the paper's,
 //! as CSV and Markdown, and figures like its Figures 9 and 12.
 
-use super::sim::load_behaviour;
+use crate::config::AgentConfig;
+use crate::control::AttemptOutcome;
+use crate::local::{run_attempt, Nobody, SimAttempt};
 use crate::report::plot::{draw_png, LinePlot, RefLine, Series};
-use crate::trial::{run_trial, TrialOptions, TrialResult};
-use crate::viz::Viz;
+use crate::trial::{judge, TrialResult};
 use legi_core::{JointId, LegId};
 use legi_kinematics::RobotModel;
-use legi_legipulation::Plan;
+use legi_legipulation::{Behaviour, Corridor};
+use legi_protocol::Mode;
 use legi_sim::Scenario;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -42,7 +44,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3.0)]
     jitter_deg: f64,
     /// Behaviour: a built-in name or a behaviour TOML file.
-    #[arg(long, default_value = super::sim::DEFAULT_BEHAVIOUR)]
+    #[arg(long, default_value = Behaviour::DEFAULT)]
     behaviour: String,
     /// Print the summary as JSON.
     #[arg(long)]
@@ -87,10 +89,7 @@ fn summarise(name: &str, trials: &[TrialResult]) -> ScenarioSummary {
         surface: trials.first().map(|t| t.surface.clone()).unwrap_or_default(),
         trials: trials.len(),
         successes: trials.iter().filter(|t| t.success).count(),
-        overload_aborts: trials
-            .iter()
-            .filter(|t| matches!(t.outcome, crate::runtime::MissionOutcome::OverloadAborted { .. }))
-            .count(),
+        overload_aborts: trials.iter().filter(|t| matches!(t.outcome, AttemptOutcome::OverloadAborted { .. })).count(),
         motor_shutdowns: trials.iter().map(|t| t.motor_shutdowns).sum(),
         falls: trials.iter().filter(|t| t.fallen).count(),
         path_cleared: trials.iter().filter(|t| t.path_clear).count(),
@@ -266,24 +265,41 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         anyhow::bail!("--jitter-m and --jitter-deg must be finite and not negative");
     }
     let model = RobotModel::bullet();
-    let behaviour = load_behaviour(&args.behaviour)?;
+    let behaviour = Behaviour::resolve(&args.behaviour)?;
     let names: Vec<String> = if args.scenarios.is_empty() {
         PAPER_SCENARIOS.iter().map(|s| s.to_string()).collect()
     } else {
         args.scenarios.clone()
     };
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    let clock = crate::clock::WallClock::new();
-    let viz = Viz::off();
-    let mut never = |_: &Plan, _: &str| false;
+    // Every trial is the loop `agent run` runs, autonomous, one attempt, as fast as it goes.
+    let mut config =
+        AgentConfig { robot_id: super::sim::SIM_ROBOT_ID.into(), mode: Mode::Autonomous, ..AgentConfig::default() };
+    config.robot.realtime = false;
+    config.legipulation.behaviour = args.behaviour.clone();
+    config.validate()?;
+    let never = std::sync::atomic::AtomicBool::new(false);
     let mut all = Vec::new();
     for name in &names {
-        let base = super::sim::load_scenario(name)?;
+        let base = Scenario::resolve(name)?;
+        let surface = format!("{:?}", base.surface).to_lowercase();
         let mut trials = Vec::new();
         for i in 0..args.trials {
             let scenario = perturbed(base.clone(), &mut rng, args.jitter_m, args.jitter_deg.to_radians());
-            let options = TrialOptions { seed: args.seed.wrapping_add(i as u64), ..TrialOptions::default() };
-            let t = run_trial(&model, scenario, &options, &behaviour, &viz, &clock, Default::default(), &mut never)?;
+            let seed = args.seed.wrapping_add(i as u64);
+            let mut config = config.clone();
+            config.robot.scenario = name.clone();
+            config.robot.seed = seed;
+            let setup = SimAttempt {
+                model: &model,
+                scenario,
+                seed,
+                config,
+                behaviour: behaviour.clone(),
+                settle_s: super::sim::SETTLE_S,
+            };
+            let run = run_attempt(setup, Vec::new(), &mut Nobody, &never)?;
+            let t = judge(&model, run, &base.name, &surface, seed, Corridor::MARGIN_M);
             eprintln!(
                 "{name} trial {}: {}{}",
                 i + 1,

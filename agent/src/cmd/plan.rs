@@ -4,7 +4,7 @@
 //! Exit status: 0 = plan accepted, 1 = plan made but a check failed, or no obstacle found,
 //! 2 = bad input.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use legi_core::LegId;
 use legi_kinematics::RobotModel;
 use legi_legipulation::{Behaviour, CheckStatus, ObstacleTarget, Plan, PlanConfig, Planner, StartJoints};
@@ -50,18 +50,6 @@ fn read(path: &Path, what: &str) -> anyhow::Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("cannot read {what} {}", path.display()))
 }
 
-pub fn load_behaviour(spec: &str) -> anyhow::Result<Behaviour> {
-    let path = Path::new(spec);
-    if Behaviour::builtin_names().contains(&spec) && !path.exists() {
-        return Ok(Behaviour::builtin(spec)?);
-    }
-    if !path.exists() {
-        bail!("no behaviour {spec:?}: neither a built-in ({}) nor a file", Behaviour::builtin_names().join(", "));
-    }
-    let text = read(path, "behaviour")?;
-    Behaviour::from_toml_str(&text).with_context(|| format!("bad behaviour file {}", path.display()))
-}
-
 pub fn load_target(path: &Path) -> anyhow::Result<ObstacleTarget> {
     let text = read(path, "target")?;
     let is_json =
@@ -91,19 +79,15 @@ pub fn load_plan_config(path: Option<&Path>) -> anyhow::Result<PlanConfig> {
     }
 }
 
-/// Perception's detection as the planner's input (legipulation does not depend on the
-/// perception crate). Both use the same key-point numbering and box axes.
-pub use crate::runtime::adapt::target_from_detection;
-
 fn detect(path: &Path, config: Option<&Path>) -> anyhow::Result<Option<ObstacleTarget>> {
-    let config = super::detect::load_config(config)?;
+    let config = super::detect::perception_config(config)?;
     let file = read_path(path).with_context(|| format!("cannot load {}", path.display()))?;
     let pose = super::detect::camera_pose(&config, &file, path)?;
     let mut detector = Detector::new(config).context("bad perception config")?;
     let frame = detector.detect(&file.cloud, &pose, &crate::clock::WallClock::new());
     match &frame.outcome {
         Ok(d) => {
-            let t = target_from_detection(d);
+            let t = crate::control::obstacle_target(d);
             t.validate().with_context(|| format!("{}: the detection is not a usable target", path.display()))?;
             Ok(Some(t))
         }
@@ -130,7 +114,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let model = load_model(args.model.as_deref())?;
     let config = load_plan_config(args.config.as_deref())?;
-    let behaviour = load_behaviour(&args.behaviour)?;
+    let behaviour = Behaviour::resolve(&args.behaviour)?;
     let planner = Planner::new(&model, config)?;
     let plan = planner
         .plan_from(&behaviour, target.as_ref(), &StartJoints::stance(&model), &args.legs)
@@ -310,8 +294,8 @@ mod tests {
         assert!(load_target(&toml_path).is_err());
         std::fs::write(&json, r#"{"centre": [0.5, 0.0, 0.05], "extents": [0.3, -1.0, 0.1]}"#).unwrap();
         assert!(load_target(&json).is_err());
-        assert!(load_behaviour("no_such_behaviour").is_err());
-        assert!(load_behaviour("push_aside").is_ok());
+        assert!(Behaviour::resolve("no_such_behaviour").is_err());
+        assert!(Behaviour::resolve("push_aside").is_ok());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

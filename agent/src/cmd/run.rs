@@ -3,12 +3,16 @@
 //! over Zenoh under `legi/<robot-id>/...`.
 
 use crate::clock::WallClock;
-use crate::service::{AgentConfig, ControlLoop, Link, Parts};
-use crate::supervisor::Mode;
+use crate::config::AgentConfig;
+use crate::control::{ControlLoop, LoopObserver, LoopParts};
+use crate::link::Link;
+use crate::viz::RerunObserver;
 use legi_kinematics::RobotModel;
+use legi_legipulation::Behaviour;
 use legi_link::{Role, ZenohOptions};
 use legi_perception::{Detector, PerceptionConfig};
-use legi_sim::SimRobot;
+use legi_protocol::Mode;
+use legi_sim::{Scenario, SimRobot};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -21,9 +25,9 @@ pub struct Args {
     /// This robot's id: one key segment (letters, digits, '-', '_'). Overrides the config's.
     #[arg(long)]
     robot_id: Option<String>,
-    /// Overrides the config's mode (default supervised).
-    #[arg(long, value_enum)]
-    mode: Option<CliMode>,
+    /// autonomous or supervised. Overrides the config's mode (default supervised).
+    #[arg(long)]
+    mode: Option<Mode>,
     /// The agent's TOML config (agent/config/agent.toml lists every default).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -62,13 +66,6 @@ pub struct Args {
     zenoh: ZenohOptions,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum CliMode {
-    #[value(alias = "auto")]
-    Autonomous,
-    Supervised,
-}
-
 pub fn config_from(args: &Args) -> anyhow::Result<AgentConfig> {
     let mut cfg = match &args.config {
         Some(p) => AgentConfig::from_file(p)?,
@@ -78,10 +75,7 @@ pub fn config_from(args: &Args) -> anyhow::Result<AgentConfig> {
         cfg.robot_id = id.clone();
     }
     if let Some(m) = args.mode {
-        cfg.mode = match m {
-            CliMode::Autonomous => Mode::Autonomous,
-            CliMode::Supervised => Mode::Supervised,
-        };
+        cfg.mode = m;
     }
     if let Some(s) = &args.scenario {
         cfg.robot.scenario = s.clone();
@@ -111,16 +105,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be a positive number of seconds");
     }
     let model = RobotModel::bullet();
-    let mut scenario = crate::cmd::sim::load_scenario(&cfg.robot.scenario)?;
+    let mut scenario = Scenario::resolve(&cfg.robot.scenario)?;
     if let Some(d) = cfg.robot.camera_decimation {
         scenario.camera.decimation = d;
     }
     let robot_name = format!("sim:{}", scenario.name);
     let robot = SimRobot::new(model.clone(), scenario, cfg.robot.seed)?;
-    let perception: PerceptionConfig = crate::cmd::detect::load_config(cfg.perception.config.as_deref())?;
+    let perception = match &cfg.perception.config {
+        Some(p) => PerceptionConfig::load(p)?,
+        None => PerceptionConfig::default(),
+    };
     let detector = Detector::new(perception)?;
-    let behaviour = crate::cmd::sim::load_behaviour(&cfg.legipulation.behaviour)?;
-    let alternative = cfg.legipulation.alternative.as_deref().map(crate::cmd::sim::load_behaviour).transpose()?;
+    let behaviour = Behaviour::resolve(&cfg.legipulation.behaviour)?;
+    let alternative = cfg.legipulation.alternative.as_deref().map(Behaviour::resolve).transpose()?;
 
     let zconfig = args.zenoh.to_config(Role::Peer)?;
     let session = zenoh::open(zconfig).wait().map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
@@ -148,12 +145,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     )?;
     viz.frames = crate::viz::FrameOptions { raw_every: args.rerun_raw_every as usize, depth_image: args.rerun_depth };
     let viz = Arc::new(Mutex::new(viz));
-    let observer: Option<Box<dyn crate::service::LoopObserver<SimRobot>>> = if args.rerun.is_empty() {
-        None
-    } else {
-        Some(Box::new(VizObserver { viz: Arc::clone(&viz), model: model.clone(), frame: 0 }))
-    };
-    let mut lp = ControlLoop::new(Parts {
+    let mut observers: Vec<Box<dyn LoopObserver<SimRobot>>> = Vec::new();
+    if !args.rerun.is_empty() {
+        observers.push(Box::new(RerunObserver::new(Arc::clone(&viz), &model)));
+    }
+    let mut lp = ControlLoop::new(LoopParts {
         robot,
         robot_name,
         model: &model,
@@ -165,23 +161,26 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         wall_ns: Box::new(legi_link::wall_time_ns),
         outbox: Box::new(outbox),
         inbox,
-        observer,
+        observers,
     })?;
 
-    let (wall0, t0) = (Instant::now(), legi_core::RobotIo::time(&lp.robot));
+    let (wall0, t0) = (Instant::now(), legi_core::RobotIo::time(lp.robot()));
     let mut result = Ok(());
     while !lp.finished() {
-        let t = legi_core::RobotIo::time(&lp.robot);
-        if stop.load(Ordering::SeqCst) || args.duration.is_some_and(|d| t - t0 >= d) {
-            lp.request_shutdown();
-        }
-        if let Err(e) = lp.step() {
+        let t = legi_core::RobotIo::time(lp.robot());
+        let stopping = stop.load(Ordering::SeqCst) || args.duration.is_some_and(|d| t - t0 >= d);
+        let stepped = if stopping { lp.request_shutdown() } else { Ok(()) }.and_then(|()| lp.step());
+        let served = stepped.and_then(|()| {
+            if realtime {
+                let due = Duration::from_secs_f64((legi_core::RobotIo::time(lp.robot()) - t0).max(0.0));
+                lp.serve_until(wall0 + due)
+            } else {
+                Ok(())
+            }
+        });
+        if let Err(e) = served {
             result = Err(e);
             break;
-        }
-        if realtime {
-            let due = Duration::from_secs_f64((legi_core::RobotIo::time(&lp.robot) - t0).max(0.0));
-            lp.serve_until(wall0 + due);
         }
     }
     drop(lp);
@@ -195,59 +194,5 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     match result {
         Ok(()) => Ok(ExitCode::SUCCESS),
         Err(e) => Err(anyhow::anyhow!("the control loop stopped: {e}")),
-    }
-}
-
-/// Rerun logging of the control loop, off its thread (the Viz queue).
-struct VizObserver {
-    viz: Arc<Mutex<crate::viz::Viz>>,
-    model: RobotModel,
-    frame: i64,
-}
-
-impl crate::service::LoopObserver<SimRobot> for VizObserver {
-    fn frame(
-        &mut self,
-        _robot: &SimRobot,
-        depth: &legi_core::DepthFrame,
-        detector: &Detector,
-        frame: &legi_perception::FrameReport,
-    ) {
-        self.frame += 1;
-        if let Ok(v) = self.viz.lock() {
-            v.send(crate::viz::VizMsg::Frame(crate::trial::frame_viz(
-                depth,
-                detector,
-                frame,
-                self.frame,
-                &v.frames,
-                v.frame_buffer(),
-            )));
-        }
-    }
-
-    fn plan(&mut self, robot: &SimRobot, plan: &legi_legipulation::Plan, plan_id: &str) {
-        let msg = crate::trial::plan_viz(plan, plan_id, legi_core::RobotIo::time(robot), self.model.body.clearance);
-        if let Ok(v) = self.viz.lock() {
-            v.send(crate::viz::VizMsg::Plan(Box::new(msg)));
-        }
-    }
-
-    fn tick(&mut self, robot: &SimRobot, tick: &crate::runtime::TickRecord) {
-        let msg = crate::trial::tick_viz(robot, tick);
-        if let Ok(v) = self.viz.lock() {
-            v.send(crate::viz::VizMsg::Tick(Box::new(msg)));
-        }
-    }
-
-    fn event(&mut self, event: &legi_protocol::Event) {
-        let level = match event.level {
-            legi_protocol::Level::Info => "INFO",
-            legi_protocol::Level::Warn => "WARN",
-            legi_protocol::Level::Error => "ERROR",
-        };
-        if let Ok(v) = self.viz.lock() {
-            v.send(crate::viz::VizMsg::Event { time: event.header.robot_time, level, text: event.text.clone() });
-        }
     }
 }

@@ -1,40 +1,37 @@
 //! `agent sim`: the main job. One simulated hexapod senses, detects, plans and pushes the
 //! obstacle out of its path, and says whether the path is clear.
 
-use crate::trial::{run_trial, TrialOptions, TrialResult};
-use crate::viz::{SinkSpec, Viz};
+use crate::config::AgentConfig;
+use crate::local::{run_attempt, SimAttempt, TerminalOperator};
+use crate::trial::{judge, TrialResult};
+use crate::viz::{RerunObserver, SinkSpec, Viz, VizMsg};
 use legi_kinematics::RobotModel;
-use legi_legipulation::{Behaviour, Plan};
+use legi_legipulation::{Behaviour, Corridor};
+use legi_protocol::Mode;
 use legi_sim::Scenario;
-use std::io::{BufRead, IsTerminal, Write};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Mode {
-    /// A valid plan executes at once.
-    Autonomous,
-    /// The plan is shown and waits for approval on the terminal.
-    Supervised,
-}
+use std::sync::{Arc, Mutex};
 
 #[derive(clap::Args)]
 pub struct Args {
     /// A built-in scenario name (object1_carpet, object2_carpet, object2_concrete,
     /// object2_marble, object3_carpet, immovable_box) or a scenario TOML file.
-    #[arg(long, default_value = legi_sim::DEFAULT_SCENARIO)]
+    #[arg(long, default_value = Scenario::DEFAULT)]
     scenario: String,
-    #[arg(long, value_enum, default_value_t = Mode::Autonomous)]
+    /// autonomous: a valid plan executes at once; supervised: the plan waits for approval on
+    /// the terminal.
+    #[arg(long, default_value_t = Mode::Autonomous)]
     mode: Mode,
     /// Seed for the camera noise (the run is reproducible for a seed).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Behaviour: a built-in name (push_aside_near, push_aside, dual_push) or a behaviour TOML
-    /// file. The default is the paper's push through key point 4: the paper's key point 5 is
-    /// out of the Bullet proxy leg's reach on the Table 1 box (see agent/behaviours/).
-    #[arg(long, default_value = DEFAULT_BEHAVIOUR)]
+    /// Behaviour: a built-in name (push_aside_near, push_aside, push_aside_free, dual_push) or
+    /// a behaviour TOML file. The default is the paper's push through key point 4: the paper's
+    /// key point 5 is out of the Bullet proxy leg's reach on the Table 1 box (see
+    /// agent/behaviours/).
+    #[arg(long, default_value = Behaviour::DEFAULT)]
     behaviour: String,
     /// Where the Rerun recording goes, repeatable: save, save:PATH, connect:URL, serve[:LIMIT].
     /// Default: save into recordings/.
@@ -50,7 +47,7 @@ pub struct Args {
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=1024))]
     rerun_raw_every: u64,
     /// Corridor margin on each side of the body, m.
-    #[arg(long, default_value_t = 0.10)]
+    #[arg(long, default_value_t = Corridor::MARGIN_M)]
     corridor_margin: f64,
     /// Pace the simulation to the wall clock, to watch it live (`--rerun connect:URL`).
     #[arg(long)]
@@ -60,58 +57,23 @@ pub struct Args {
     json: bool,
 }
 
-pub const DEFAULT_BEHAVIOUR: &str = "push_aside_near";
+/// Standing still before the loop starts and after the attempt before judging, s.
+pub const SETTLE_S: f64 = 0.5;
 
-pub fn load_scenario(name_or_path: &str) -> anyhow::Result<Scenario> {
-    let path = Path::new(name_or_path);
-    if path.extension().is_some_and(|e| e == "toml") || path.exists() {
-        let bytes = std::fs::read(path).map_err(|e| anyhow::anyhow!("cannot read scenario {}: {e}", path.display()))?;
-        return Scenario::from_toml_bytes(&bytes).map_err(|e| anyhow::anyhow!("scenario {}: {e}", path.display()));
-    }
-    Scenario::builtin(name_or_path).map_err(|e| anyhow::anyhow!("{e}"))
-}
-
-pub fn load_behaviour(name_or_path: &str) -> anyhow::Result<Behaviour> {
-    let path = Path::new(name_or_path);
-    if path.extension().is_some_and(|e| e == "toml") || path.exists() {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| anyhow::anyhow!("cannot read behaviour {}: {e}", path.display()))?;
-        return Behaviour::from_toml_str(&text).map_err(|e| anyhow::anyhow!("behaviour {}: {e}", path.display()));
-    }
-    Behaviour::builtin(name_or_path).map_err(|e| anyhow::anyhow!("{e}"))
-}
-
-/// Asks on the terminal, showing what the operator approves.
-fn terminal_approval(plan: &Plan, plan_id: &str) -> bool {
-    eprintln!(
-        "plan {plan_id}: behaviour {}, {:.2} s, legs {:?}",
-        plan.behaviour,
-        plan.duration,
-        plan.legs.iter().map(|l| l.leg).collect::<Vec<_>>()
-    );
-    for l in &plan.effort.legs {
-        eprintln!(
-            "  predicted peak effort {}: {:?} mA{}",
-            l.leg,
-            l.peak_effort_ma.map(|e| e.round()),
-            if l.over_threshold { "  (OVER THE THRESHOLD)" } else { "" }
-        );
-    }
-    if !std::io::stdin().is_terminal() {
-        eprintln!("no terminal to ask on: not approved (use --mode autonomous to run unattended)");
-        return false;
-    }
-    eprint!("approve plan {plan_id}? [y/N] ");
-    let _ = std::io::stderr().flush();
-    let mut line = String::new();
-    let ok = std::io::stdin().lock().read_line(&mut line).is_ok();
-    ok && matches!(line.trim(), "y" | "Y" | "yes")
-}
+/// The robot's id in `agent sim`'s recordings and plan ids.
+pub const SIM_ROBOT_ID: &str = "robot1";
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let model = RobotModel::bullet();
-    let scenario = load_scenario(&args.scenario)?;
-    let behaviour = load_behaviour(&args.behaviour)?;
+    let scenario = Scenario::resolve(&args.scenario)?;
+    let behaviour = Behaviour::resolve(&args.behaviour)?;
+    let mut config = AgentConfig { robot_id: SIM_ROBOT_ID.into(), mode: args.mode, ..AgentConfig::default() };
+    config.robot.scenario = args.scenario.clone();
+    config.robot.seed = args.seed;
+    config.robot.realtime = args.realtime;
+    config.legipulation.behaviour = args.behaviour.clone();
+    config.legipulation.corridor_margin_m = args.corridor_margin;
+    config.validate()?;
     let sinks = if args.no_rerun {
         Vec::new()
     } else if args.rerun.is_empty() {
@@ -120,17 +82,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         args.rerun.clone()
     };
     let file_name = format!("sim-{}-seed{}.rrd", scenario.name, args.seed);
-    let mut viz = Viz::open(&sinks, "robot1", &PathBuf::from("recordings"), &file_name, 4096, &model)?;
+    let mut viz = Viz::open(&sinks, SIM_ROBOT_ID, &PathBuf::from("recordings"), &file_name, 4096, &model)?;
     viz.frames = crate::viz::FrameOptions { raw_every: args.rerun_raw_every as usize, depth_image: args.rerun_depth };
-    let options = TrialOptions {
-        seed: args.seed,
-        supervised: args.mode == Mode::Supervised,
-        corridor_margin_m: args.corridor_margin,
-        behaviour: behaviour.name.clone(),
-        realtime: args.realtime,
-        ..TrialOptions::default()
-    };
-    let clock = crate::clock::WallClock::new();
+    let viz = Arc::new(Mutex::new(viz));
     // Ctrl-C or SIGTERM abandons the push, returns the leg to stance and closes the recording
     // properly; a second signal exits at once.
     let stop = Arc::new(AtomicBool::new(false));
@@ -142,14 +96,26 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         eprintln!("stopping: returning the leg to stance and closing the recording (again to quit at once)");
     })
     .map_err(|e| anyhow::anyhow!("cannot install the signal handler: {e}"))?;
-    let result =
-        run_trial(&model, scenario, &options, &behaviour, &viz, &clock, Arc::clone(&stop), &mut terminal_approval)?;
-    let stats = viz.close();
+    let (name, surface) = (scenario.name.clone(), format!("{:?}", scenario.surface).to_lowercase());
+    let setup = SimAttempt { model: &model, scenario, seed: args.seed, config, behaviour, settle_s: SETTLE_S };
+    let observers: Vec<Box<dyn crate::control::LoopObserver<legi_sim::SimRobot>>> =
+        vec![Box::new(RerunObserver::new(Arc::clone(&viz), &model))];
+    let run = run_attempt(setup, observers, &mut TerminalOperator, &stop)?;
+    let result = judge(&model, run, &name, &surface, args.seed, args.corridor_margin);
+    // The loop is gone with its observers: the recording is the command's alone to close.
+    let (stats, files) = match viz.lock() {
+        Ok(mut v) => {
+            let level = if result.success { "INFO" } else { "WARN" };
+            v.send(VizMsg::Event { time: result.sim_time_s, level, text: result.verdict() });
+            (v.close(), v.files.clone())
+        }
+        Err(_) => anyhow::bail!("the recording's logger panicked"),
+    };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&result)?);
     } else {
         print_human(&result);
-        for f in &viz.files {
+        for f in &files {
             println!("recording: {} ({} messages, {} dropped)", f.display(), stats.sent, stats.dropped);
         }
     }
@@ -158,8 +124,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 fn print_human(r: &TrialResult) {
     println!("scenario {} on {} (seed {})", r.scenario, r.surface, r.seed);
-    if let Some(rep) = &r.report {
-        match &rep.frame.outcome {
+    let frame = r.attempt.as_ref().map(|a| &a.look).or(r.look.as_ref().map(|l| &l.report));
+    if let Some(frame) = frame {
+        match &frame.outcome {
             Ok(d) => println!(
                 "detected: box centre ({:.3}, {:.3}, {:.3}) m, extents {:.3} x {:.3} x {:.3} m, yaw {:.1} deg, {} voxels; perception {:.2} ms",
                 d.obstacle_box.centre[0],
@@ -170,21 +137,22 @@ fn print_human(r: &TrialResult) {
                 d.obstacle_box.extents[2],
                 d.obstacle_box.yaw.to_degrees(),
                 d.cluster_points,
-                rep.frame.times_us.total / 1000.0
+                frame.times_us.total / 1000.0
             ),
             Err(e) => println!("detected: nothing to manipulate ({e})"),
         }
-        if let Some(p) = &rep.plan {
-            let kp = p.key_point.as_ref().map(|k| format!("key point {} ({})", k.number, k.name)).unwrap_or_default();
-            println!(
-                "plan {}: {} for {:?}, {:.2} s, {kp}, {}",
-                rep.plan_id.as_deref().unwrap_or("-"),
-                p.behaviour,
-                p.legs.iter().map(|l| l.leg).collect::<Vec<_>>(),
-                p.duration,
-                if p.accepted { "accepted" } else { "REJECTED" }
-            );
-        }
+    }
+    if let Some(a) = &r.attempt {
+        let p = &a.plan;
+        let kp = p.key_point.as_ref().map(|k| format!("key point {} ({})", k.number, k.name)).unwrap_or_default();
+        println!(
+            "plan {}: {} for {:?}, {:.2} s, {kp}, {}",
+            a.plan_id,
+            p.behaviour,
+            p.legs.iter().map(|l| l.leg).collect::<Vec<_>>(),
+            p.duration,
+            if p.accepted { "accepted" } else { "REJECTED" }
+        );
     }
     println!("outcome: {}", serde_json::to_string(&r.outcome).unwrap_or_default());
     println!(

@@ -72,6 +72,17 @@ impl LeaseTable {
         }
     }
 
+    /// Extends the lease if `operator` holds it; returns whether it did.
+    pub fn extend_if_held(&mut self, operator: &str, now: f64, ttl: f64) -> bool {
+        match &mut self.current {
+            Some(l) if l.holder == operator => {
+                l.expires_at = now + ttl;
+                true
+            }
+            _ => false,
+        }
+    }
+
     pub fn release(&mut self, operator: &str) -> Result<(), LeaseRefusal> {
         match &self.current {
             Some(l) if l.holder == operator => {

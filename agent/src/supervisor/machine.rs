@@ -202,9 +202,30 @@ impl Supervisor {
     pub fn stance_reached(&mut self, now: f64) -> Outcome {
         let mut out = Outcome::default();
         if matches!(self.state, State::ReturningToStance | State::Aborting) {
-            self.go(&mut out, State::Idle, "legs at stance", now);
+            self.go(&mut out, State::Idle, "legs back at stance", now);
         }
         out
+    }
+
+    /// The agent itself abandons what it is doing (e.g. it is shutting down), for `reason`: a
+    /// motion returns to stance, a plan waiting for approval is dropped.
+    pub fn abort(&mut self, reason: &str, now: f64) -> Outcome {
+        let mut out = Outcome::default();
+        match self.state {
+            State::Executing => self.abort_motion(&mut out, reason, now),
+            State::Sensing | State::PlanReady | State::AwaitingApproval => {
+                self.retire_pending("aborted");
+                self.go(&mut out, State::Idle, reason, now);
+            }
+            _ => {}
+        }
+        out
+    }
+
+    /// Any accepted command from the lease holder keeps its lease alive; from anyone else it
+    /// changes nothing.
+    pub fn touch_lease(&mut self, operator: &str, now: f64) {
+        self.lease.extend_if_held(operator, now, self.config.lease_ttl_s);
     }
 
     pub fn fault(&mut self, detail: &str, now: f64) -> Outcome {
@@ -264,14 +285,7 @@ impl Supervisor {
                 self.go(&mut out, State::Stopped, format!("emergency stop by {operator}"), now);
                 out.action = Some(Action::Freeze);
             }
-            Command::Abort => match self.state {
-                State::Executing => self.abort_motion(&mut out, &format!("aborted by {operator}"), now),
-                State::Sensing | State::PlanReady | State::AwaitingApproval => {
-                    self.retire_pending("aborted");
-                    self.go(&mut out, State::Idle, format!("aborted by {operator}"), now);
-                }
-                _ => {}
-            },
+            Command::Abort => out = self.abort(&format!("aborted by {operator}"), now),
             Command::ReleaseEstop => {
                 if self.state != State::Stopped {
                     return Err(RequestError::NotStopped);

@@ -35,8 +35,12 @@
 //! the per-frame entities). Ticks are sent in batches of 25 as columns (one chunk per entity),
 //! so a viewer sees them up to 0.25 s late (events at once).
 
+mod convert;
 mod log;
+mod observer;
 mod sink;
 
+pub use convert::{frame_viz, plan_viz, tick_viz};
 pub use log::{FrameViz, LegTickViz, ObstacleViz, PlanViz, SegmentViz, TickViz, VizMsg};
+pub use observer::RerunObserver;
 pub use sink::{log_thread_nice, FrameOptions, SinkSpec, Viz, VizStats, LOG_THREAD_NICE};

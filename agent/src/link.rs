@@ -3,7 +3,7 @@
 //! messages to a publisher thread through a bounded queue (telemetry that does not fit is
 //! dropped and counted; status, plans and events wait for room, so the audit log loses nothing).
 
-use super::control::{Inbound, Outbox, Outgoing};
+use crate::control::{Inbound, Outbox, Outgoing};
 use legi_protocol::command::parse_request;
 use legi_protocol::keys::Topic;
 use legi_protocol::{CommandReply, RequestError};
@@ -45,7 +45,11 @@ impl Outbox for LinkOutbox {
                 }
             }
             other => {
-                let _ = self.tx.send(other);
+                // Status, plans and events wait for room (the audit log loses nothing); only a
+                // publisher thread that has ended refuses them, and then nothing is published.
+                if self.tx.send(other).is_err() {
+                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                }
             }
         }
     }
@@ -174,11 +178,17 @@ impl Link {
     /// first), then closes the session: the liveliness token goes with it.
     pub fn close(mut self) {
         if let Some(h) = self.publisher.take() {
-            let _ = h.join();
+            if h.join().is_err() {
+                eprintln!("warning: the Zenoh publisher thread panicked; some messages may not have gone out");
+            }
         }
-        let _ = self.session.close().wait();
+        if let Err(e) = self.session.close().wait() {
+            eprintln!("warning: closing the Zenoh session: {e}");
+        }
         if let Some(h) = self.commands.take() {
-            let _ = h.join();
+            if h.join().is_err() {
+                eprintln!("warning: the Zenoh command thread panicked");
+            }
         }
     }
 }
@@ -198,10 +208,13 @@ fn serve_latest(
         .declare_queryable(topic.key(robot_id))
         .callback(move |query| {
             let bytes = latest.lock().ok().and_then(|l| pick(&l));
-            let _ = match bytes {
+            let sent = match bytes {
                 Some(b) => query.reply(key.as_str(), b).wait(),
                 None => query.reply_err(reply_bytes(&CommandReply::error(&id, None, missing()))).wait(),
             };
+            if let Err(e) = sent {
+                eprintln!("warning: answering a query on {key} failed: {e}");
+            }
         })
         .wait()
         .map_err(z)
@@ -219,7 +232,10 @@ fn serve_commands(
         let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
         let reply = match parse_request(&payload, robot_id) {
             Err((request_id, error)) => {
-                let _ = inbox.send(Inbound::Refused { request_id: request_id.clone(), error: error.clone() });
+                // A loop that has stopped logs nothing more; the requester still gets its answer.
+                if inbox.send(Inbound::Refused { request_id: request_id.clone(), error: error.clone() }).is_err() {
+                    eprintln!("warning: a refused request could not be logged: the control loop has stopped");
+                }
                 CommandReply::error(robot_id, request_id, error)
             }
             Ok(request) => {

@@ -1,4 +1,4 @@
-//! `agent run`'s configuration: one TOML file with a default for everything
+//! The agent's configuration: one TOML file with a default for everything
 //! (agent/config/agent.toml shows them all); command-line flags override it.
 
 use crate::supervisor::{Mode, SupervisorConfig};
@@ -90,7 +90,7 @@ impl Default for AgentConfig {
 
 impl Default for RobotSection {
     fn default() -> Self {
-        Self { scenario: legi_sim::DEFAULT_SCENARIO.into(), seed: 1, realtime: true, camera_decimation: None }
+        Self { scenario: legi_sim::Scenario::DEFAULT.into(), seed: 1, realtime: true, camera_decimation: None }
     }
 }
 
@@ -103,11 +103,11 @@ impl Default for PerceptionSection {
 impl Default for LegipulationSection {
     fn default() -> Self {
         Self {
-            behaviour: crate::cmd::sim::DEFAULT_BEHAVIOUR.into(),
+            behaviour: legi_legipulation::Behaviour::DEFAULT.into(),
             alternative: None,
             overload_threshold_ma: None,
             max_attempts: 2,
-            corridor_margin_m: 0.10,
+            corridor_margin_m: legi_legipulation::Corridor::MARGIN_M,
             replan_distance_m: 0.02,
             replan_yaw_deg: 5.0,
         }

@@ -1,0 +1,127 @@
+//! The plans the loop made: numbered per robot, the last few kept (an approval names one by its
+//! id), each with the detection it was made from.
+
+use super::attempt::{AttemptOutcome, AttemptUnderWay};
+use super::sensing::obstacle_target;
+use super::telemetry::{Outgoing, Stream};
+use super::{ControlError, ControlLoop};
+use legi_core::{LegId, RobotIo};
+use legi_legipulation::{ObstacleTarget, Plan, StartJoints};
+use legi_perception::{Detection, FrameReport};
+use legi_protocol::{EventKind, Level, Mode, PlanMsg};
+use std::collections::VecDeque;
+
+/// One plan and where it came from.
+pub(super) struct PlanRecord {
+    pub(super) id: String,
+    /// The perception frame it was made from, and what perception made of it.
+    pub(super) frame: u64,
+    pub(super) look: FrameReport,
+    pub(super) plan: Plan,
+    /// The obstacle it was made for (base_footprint).
+    pub(super) target: ObstacleTarget,
+    /// As published on `plans`.
+    pub(super) msg: PlanMsg,
+}
+
+/// The last [`PlanStore::KEPT`] plans, oldest first, and how many were made.
+#[derive(Default)]
+pub(super) struct PlanStore {
+    kept: VecDeque<PlanRecord>,
+    made: u64,
+}
+
+impl PlanStore {
+    /// Plans kept for approval and the return to stance: more than a plan can be superseded
+    /// while an operator looks at it.
+    const KEPT: usize = 16;
+
+    /// Plans made since start-up.
+    pub(super) fn made(&self) -> u64 {
+        self.made
+    }
+
+    /// The id the next plan gets: `<robot-id>-p<n>`, n from 1.
+    pub(super) fn next_id(&mut self, robot_id: &str) -> String {
+        self.made += 1;
+        format!("{robot_id}-p{}", self.made)
+    }
+
+    pub(super) fn keep(&mut self, record: PlanRecord) {
+        self.kept.push_back(record);
+        while self.kept.len() > Self::KEPT {
+            self.kept.pop_front();
+        }
+    }
+
+    pub(super) fn get(&self, id: &str) -> Option<&PlanRecord> {
+        self.kept.iter().find(|p| p.id == id)
+    }
+}
+
+impl<R: RobotIo> ControlLoop<'_, R> {
+    /// Plans the push on `d` (from `frame`) from where the legs are, publishes it and tells the
+    /// supervisor. A rejected plan ends the attempt it began.
+    pub(super) fn make_plan(&mut self, d: &Detection, frame: u64, look: &FrameReport) -> Result<(), ControlError> {
+        let now = self.robot.time();
+        let target = obstacle_target(d);
+        let s = self.robot.joint_states()?;
+        let mut start = StartJoints::stance(self.model);
+        for leg in LegId::ALL {
+            start.set(leg, s.leg_positions(leg));
+        }
+        let plan = self.planner.plan_from(&self.behaviour, Some(&target), &start, &[])?;
+        let id = self.plans.next_id(&self.cfg.robot_id);
+        let header = self.telemetry.header(Stream::Plan, now);
+        let msg = PlanMsg {
+            header,
+            plan_id: id.clone(),
+            frame,
+            awaiting_approval: false,
+            expires_at: None,
+            summary: legi_protocol::PlanSummary::of(&plan),
+            plan: plan.clone(),
+        };
+        let accepted = plan.accepted;
+        let mut published = msg.clone();
+        if accepted && self.sup.mode() == Mode::Supervised {
+            published.awaiting_approval = true;
+            published.expires_at = Some(now + self.cfg.supervisor.approval_timeout_s);
+        }
+        self.observers.plan(&self.robot, &plan, &id);
+        self.telemetry.send(Outgoing::Plan(Box::new(published)));
+        let text = if accepted {
+            format!(
+                "plan {id} made ({}, {:.2} s, predicted peak {:.0} mA)",
+                plan.behaviour,
+                plan.duration,
+                msg.summary.peak_ma()
+            )
+        } else {
+            format!("plan {id} rejected: {}", msg.summary.failed_checks.join("; "))
+        };
+        self.event(
+            if accepted { Level::Info } else { Level::Warn },
+            text,
+            EventKind::PlanMade { plan_id: id.clone(), accepted, behaviour: plan.behaviour.clone() },
+        );
+        let failed = msg.summary.failed_checks.clone();
+        let fresh = self.attempt.is_none();
+        if accepted || fresh {
+            // A plan superseding one that waits for approval carries the same attempt on.
+            self.attempt = Some(AttemptUnderWay::new(id.clone(), frame, look.clone(), plan.clone()));
+        }
+        self.plans.keep(PlanRecord { id: id.clone(), frame, look: look.clone(), plan, target, msg });
+        if accepted {
+            let out = self.sup.plan_ready(&id, now);
+            self.apply(out)
+        } else {
+            self.policy.plan_rejected();
+            if let Some(a) = self.attempt.as_mut().filter(|_| fresh) {
+                a.decide(AttemptOutcome::PlanRejected { failed });
+            }
+            let out = self.sup.nothing_to_do(&format!("plan {id} failed its checks"), now);
+            self.apply(out)
+        }
+    }
+}
