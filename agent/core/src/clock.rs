@@ -6,6 +6,8 @@ use std::sync::Arc;
 /// A monotonic clock in seconds. The pure cores never read a clock; the runtime passes one
 /// where it must stamp or time something.
 pub trait Clock: Send + Sync {
+    /// Seconds since the clock's own epoch; successive calls never decrease (unless a test sets a
+    /// [`ManualClock`] back).
     fn now(&self) -> f64;
 }
 
@@ -16,16 +18,22 @@ pub struct ManualClock {
 }
 
 impl ManualClock {
+    /// A clock at 0 s.
     pub fn new() -> Self {
         Self::default()
     }
 
+    /// Moves the clock forward by `seconds` (rounded to the nanosecond). A negative or non-finite
+    /// step is ignored, so the clock stays monotonic.
     pub fn advance(&self, seconds: f64) {
         if seconds.is_finite() && seconds > 0.0 {
             self.nanos.fetch_add((seconds * 1e9).round() as u64, Ordering::SeqCst);
         }
     }
 
+    /// Sets the time to `seconds` (rounded to the nanosecond); a negative or non-finite value is
+    /// ignored. Unlike [`ManualClock::advance`] this may move the clock back: for a test or a
+    /// simulation that restarts.
     pub fn set(&self, seconds: f64) {
         if seconds.is_finite() && seconds >= 0.0 {
             self.nanos.store((seconds * 1e9).round() as u64, Ordering::SeqCst);

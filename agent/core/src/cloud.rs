@@ -9,15 +9,29 @@ use thiserror::Error;
 /// librealsense writes for no depth) so the layout is kept; consumers drop them.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PointCloud {
+    /// Columns (pixels per row) of an organised cloud; the number of points when unorganised.
     pub width: u32,
+    /// Rows of an organised cloud; 1 when unorganised.
     pub height: u32,
+    /// x, y, z of every point, m, row-major; invalid returns kept in place.
     pub points: Vec<[f32; 3]>,
 }
 
+/// Why points cannot be made into a [`PointCloud`].
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum CloudError {
+    /// An organised cloud's `width * height` differs from the number of points given.
     #[error("cloud layout {width}x{height} needs {expected} points but has {actual}")]
-    LayoutMismatch { width: u32, height: u32, expected: u64, actual: usize },
+    LayoutMismatch {
+        /// Columns asked for.
+        width: u32,
+        /// Rows asked for.
+        height: u32,
+        /// `width * height`, the points that layout needs.
+        expected: u64,
+        /// Points given.
+        actual: usize,
+    },
 }
 
 impl PointCloud {
@@ -36,14 +50,17 @@ impl PointCloud {
         Ok(Self { width, height, points })
     }
 
+    /// Number of points, invalid returns included.
     pub fn len(&self) -> usize {
         self.points.len()
     }
 
+    /// True when the cloud holds no points at all (valid or not).
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
     }
 
+    /// True for a cloud laid out as an image (`height > 1`), where a point's index says its pixel.
     pub fn is_organised(&self) -> bool {
         self.height > 1
     }
@@ -54,6 +71,7 @@ impl PointCloud {
         p[0].is_finite() && p[1].is_finite() && p[2].is_finite() && (p[0] != 0.0 || p[1] != 0.0 || p[2] != 0.0)
     }
 
+    /// Number of points a sensor really measured (see [`PointCloud::is_valid_point`]).
     pub fn valid_count(&self) -> usize {
         self.points.iter().filter(|p| Self::is_valid_point(p)).count()
     }

@@ -5,6 +5,8 @@
 //! z = 0 under the robot's centre. Units are SI; motor effort is in mA, as CSIRO's Dynamixel
 //! driver reports it.
 
+#![warn(missing_docs)]
+
 pub mod clock;
 pub mod cloud;
 pub mod key_point;

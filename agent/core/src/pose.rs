@@ -23,8 +23,11 @@ impl Default for Pose {
 }
 
 impl Pose {
+    /// Child frame coincides with the parent: no translation, no rotation.
     pub const IDENTITY: Pose = Pose { translation: [0.0; 3], rotation: [1.0, 0.0, 0.0, 0.0] };
 
+    /// A pose from a translation (m) and a quaternion `[w, x, y, z]`, stored as given (not
+    /// normalised, not checked; see [`Pose::is_valid`]).
     pub fn new(translation: [f64; 3], rotation_wxyz: [f64; 4]) -> Self {
         Self { translation, rotation: rotation_wxyz }
     }
@@ -46,12 +49,14 @@ impl Pose {
         Isometry3::from_parts(Translation3::new(tx, ty, tz), rot)
     }
 
+    /// The pose of an nalgebra isometry (its quaternion is already unit).
     pub fn from_isometry(iso: &Isometry3<f64>) -> Self {
         let t = iso.translation.vector;
         let q = iso.rotation.into_inner();
         Self { translation: [t.x, t.y, t.z], rotation: [q.w, q.i, q.j, q.k] }
     }
 
+    /// The translation as a vector, m, in the parent frame.
     pub fn translation_vector(&self) -> Vector3<f64> {
         Vector3::from(self.translation)
     }

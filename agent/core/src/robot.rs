@@ -18,6 +18,7 @@ pub struct JointState {
     pub velocity: f64,
     /// Dynamixel effort in mA (present current), signed by direction.
     pub effort_ma: f64,
+    /// Driving, or shut down after passing its protective limit.
     pub status: MotorStatus,
 }
 
@@ -26,8 +27,10 @@ pub struct JointState {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum MotorStatus {
+    /// Driving: follows its position target.
     #[default]
     Ok,
+    /// Passed its protective limit: no longer follows targets until power-cycled.
     Shutdown,
 }
 
@@ -36,22 +39,27 @@ pub enum MotorStatus {
 pub struct RobotState {
     /// Robot clock, s.
     pub time: f64,
+    /// Every joint, `[leg.index()][joint.index()]`.
     pub joints: [[JointState; JOINTS_PER_LEG]; LEG_COUNT],
 }
 
 impl RobotState {
+    /// The five joints of `leg`, body to tip.
     pub fn leg(&self, leg: LegId) -> &[JointState; JOINTS_PER_LEG] {
         &self.joints[leg.index()]
     }
 
+    /// Joint angles of `leg`, body to tip, rad.
     pub fn leg_positions(&self, leg: LegId) -> [f64; JOINTS_PER_LEG] {
         self.joints[leg.index()].map(|j| j.position)
     }
 
+    /// Signed efforts of `leg`'s motors, body to tip, mA.
     pub fn leg_efforts(&self, leg: LegId) -> [f64; JOINTS_PER_LEG] {
         self.joints[leg.index()].map(|j| j.effort_ma)
     }
 
+    /// True when any of the 30 motors has shut down.
     pub fn any_shutdown(&self) -> bool {
         self.joints.iter().flatten().any(|j| j.status == MotorStatus::Shutdown)
     }
@@ -60,7 +68,9 @@ impl RobotState {
 /// Joint position targets for one leg, rad.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LegJointCommand {
+    /// The leg to move.
     pub leg: LegId,
+    /// Target angle of each joint, body to tip, rad (DH zero).
     pub positions: [f64; JOINTS_PER_LEG],
 }
 
@@ -68,7 +78,10 @@ pub struct LegJointCommand {
 /// kinematics (as OpenSHC does for a leg in MANUAL mode).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LegTipCommand {
+    /// The leg to move.
     pub leg: LegId,
+    /// Target tip pose in base_link (the body frame), m. An implementation may use only the
+    /// position, as OpenSHC's MANUAL mode and the simulator do (tarsus pointing down).
     pub tip: Pose,
 }
 
@@ -84,14 +97,20 @@ pub struct DepthFrame {
     pub camera_pose: Pose,
 }
 
+/// Why the robot could not do what the agent asked. Each carries a human-readable detail.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum RobotError {
+    /// The agent cannot reach the robot (or its driver) any more.
     #[error("robot connection lost: {0}")]
     Disconnected(String),
+    /// The robot refused a command it cannot carry out (a non-finite target, a tip pose it
+    /// cannot solve); a refused batch changes nothing.
     #[error("command refused: {0}")]
     InvalidCommand(String),
+    /// The camera had no frame to give.
     #[error("no depth frame available: {0}")]
     NoFrame(String),
+    /// The robot reported a fault of its own, e.g. a driver error.
     #[error("robot fault: {0}")]
     Fault(String),
 }
@@ -106,8 +125,14 @@ pub trait RobotIo: Send {
     fn time(&self) -> f64;
     /// Let one control period pass; returns the new robot time.
     fn wait_tick(&mut self) -> Result<f64, RobotError>;
+    /// All 30 joints as the motors report them now.
     fn joint_states(&mut self) -> Result<RobotState, RobotError>;
+    /// Sets joint position targets for the legs named; the motors move towards them over the
+    /// following ticks. Legs not named keep their targets.
     fn command_joints(&mut self, commands: &[LegJointCommand]) -> Result<(), RobotError>;
+    /// Sets tip pose targets for the legs named; the robot solves the joints. Legs not named keep
+    /// their targets.
     fn command_tips(&mut self, commands: &[LegTipCommand]) -> Result<(), RobotError>;
+    /// The latest depth frame with the camera's pose in base_footprint.
     fn depth_frame(&mut self) -> Result<DepthFrame, RobotError>;
 }
