@@ -59,10 +59,12 @@ impl Chain {
         }
     }
 
+    /// Joint axes and origins at these joints, for link shapes and static torques.
     pub fn frames(&self) -> &JointFrames {
         &self.frames
     }
 
+    /// The leg whose chain this is.
     pub fn leg(&self) -> LegId {
         self.leg
     }
@@ -72,6 +74,7 @@ impl Chain {
         self.q
     }
 
+    /// Tip position in base_link, m.
     pub fn tip(&self) -> Vector3<f64> {
         self.frames.origin[N]
     }

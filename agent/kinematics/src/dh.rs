@@ -7,13 +7,19 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DhRow {
+    /// Offset along the previous frame's z axis, m.
     pub d: f64,
+    /// Angle about the previous frame's z axis added to the joint angle, rad (the joint's zero).
     pub theta: f64,
+    /// Offset along the new x axis (the classical `a`), m.
     pub r: f64,
+    /// Twist about the new x axis, rad.
     pub alpha: f64,
 }
 
 impl DhRow {
+    /// The row's transform with joint angle `q` (rad): from the frame before the row to the frame
+    /// after it.
     pub fn transform(&self, q: f64) -> Isometry3<f64> {
         let th = self.theta + q;
         let (s, c) = th.sin_cos();

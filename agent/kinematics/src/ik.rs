@@ -28,11 +28,14 @@ pub enum OrientationTarget {
 /// A desired tip pose in base_link.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TipTarget {
+    /// Tip position, base_link, m.
     pub position: Vector3<f64>,
+    /// What the tip's orientation should be.
     pub orientation: OrientationTarget,
 }
 
 impl TipTarget {
+    /// Tip at `position` (base_link, m), orientation free.
     pub fn position(position: Vector3<f64>) -> Self {
         Self { position, orientation: OrientationTarget::Free }
     }
@@ -43,6 +46,10 @@ impl TipTarget {
     }
 }
 
+/// How [`LegModel::ik`] and its warm-started forms solve: iteration budget, damping schedule,
+/// tolerances, stopping rules and restarts. The default counts a target reached within 1e-6 m
+/// and 1e-6 rad and retries from other starting joints when the seed misses; a planner tunes it for
+/// speed and smooth paths.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IkOptions {
     /// Upper bound on iterations per start.
@@ -122,6 +129,8 @@ impl IkOptions {
     }
 }
 
+/// The joint angles the solver found for a target and how well they meet it (with the chain
+/// and tip there). An unreachable target gives the nearest pose found, not an error.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IkSolution {
     /// Joint angles, always within the joint limits.
@@ -175,12 +184,19 @@ enum Start {
 /// stay in the [`IkWarm`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IkOutcome {
+    /// Joint angles, rad, always within the joint limits.
     pub q: [f64; N],
+    /// Both residuals are within the tolerances.
     pub reachable: bool,
+    /// |target - tip|, m.
     pub position_residual: f64,
+    /// Orientation (or tip-axis) error, rad; 0 when free.
     pub orientation_residual: f64,
+    /// The target was out of reach: `q` is the nearest pose found instead.
     pub clamped: bool,
+    /// Joints that ended on a limit.
     pub at_limit: [bool; N],
+    /// Iterations used (all starts).
     pub iterations: usize,
 }
 

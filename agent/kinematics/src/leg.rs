@@ -21,22 +21,29 @@ pub struct JointLimit {
 }
 
 impl JointLimit {
+    /// True when `q` (rad) lies within `[min, max]`, ends included.
     pub fn contains(&self, q: f64) -> bool {
         q >= self.min && q <= self.max
     }
 
+    /// `q` (rad) moved to the nearest angle within `[min, max]`.
     pub fn clamp(&self, q: f64) -> f64 {
         q.clamp(self.min, self.max)
     }
 }
 
+/// One leg of the robot model: its DH chain in base_link, joint limits, link masses and
+/// capsule radii, and its stance; built and checked by [`RobotModel`](crate::RobotModel) at
+/// load.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LegModel {
+    /// Which leg this is.
     pub id: LegId,
     /// Fixed transform base_link -> joint-1 frame.
     pub base: DhRow,
     /// Rows for coxa..tarsus; row i carries joint i's angle.
     pub links: [DhRow; N],
+    /// Limits of each joint, coxa..tarsus.
     pub limits: [JointLimit; N],
     /// kg of the link moved by each joint (link i = DH row i).
     pub link_masses: [f64; N],
@@ -135,10 +142,12 @@ impl LegModel {
         self.limits.map(|l| l.max_vel)
     }
 
+    /// True when every joint angle of `q` (rad) lies within its limits.
     pub fn within_limits(&self, q: &[f64; N]) -> bool {
         self.limits.iter().zip(q).all(|(l, &v)| l.contains(v))
     }
 
+    /// `q` (rad) with each joint moved to the nearest angle within its limits.
     pub fn clamp_to_limits(&self, q: &[f64; N]) -> [f64; N] {
         std::array::from_fn(|i| self.limits[i].clamp(q[i]))
     }

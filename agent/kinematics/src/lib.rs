@@ -6,6 +6,7 @@
 //! Pure library: the model is parsed from a string; nothing here reads files or clocks.
 //! Everything is in `base_link` (OpenSHC's body frame, REP-103: x forward, y left, z up).
 
+#![warn(missing_docs)]
 // Loops over joint numbers index several per-joint arrays at once, as the maths reads.
 #![allow(clippy::needless_range_loop)]
 

@@ -35,12 +35,17 @@ pub struct BodyModel {
     pub mount_mass: f64,
 }
 
+/// The whole robot as the model file describes it, checked at load: body, six legs (each with
+/// its stance solved), camera mount and motor model. All geometry is in base_link.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotModel {
+    /// The model's name in the file, e.g. "bullet_insectoid".
     pub name: String,
+    /// The body box, its mass and the stance clearance.
     pub body: BodyModel,
     /// The depth camera's optical frame (x right, y down, z forward) in base_link.
     pub camera_mount: Pose,
+    /// The motor every joint uses (all 30 are the same model).
     pub motor: MotorModel,
     /// Control period, s (OpenSHC time_delta).
     pub time_delta: f64,
@@ -172,6 +177,9 @@ impl RobotModel {
         }
     }
 
+    /// Parses and checks a model file's text: every number finite and in range, six legs, joint
+    /// limits ordered, each leg's stance tip reachable (solved here, so a model that loads can
+    /// stand).
     pub fn from_toml_str(text: &str) -> Result<RobotModel, ModelError> {
         let file: ModelFile = toml::from_str(text).map_err(|e| ModelError::Parse(e.to_string()))?;
         if file.schema_version != SCHEMA_VERSION {
@@ -253,10 +261,12 @@ impl RobotModel {
         })
     }
 
+    /// The model of leg `id`.
     pub fn leg(&self, id: LegId) -> &LegModel {
         &self.legs[id.index()]
     }
 
+    /// All six legs, in [`LegId::ALL`] order.
     pub fn legs(&self) -> &[LegModel; LEG_COUNT] {
         &self.legs
     }

@@ -3,12 +3,17 @@
 
 use serde::Deserialize;
 
+/// A joint motor: its datasheet numbers, the linear torque <-> current model built from them
+/// and the paper's effort limits, in mA as the driver reports effort.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MotorModel {
     /// e.g. "MX-106(2.0)".
     pub model: String,
+    /// Torque at stall, N*m (8.4 for the MX-106(2.0) at 12 V).
     pub stall_torque_nm: f64,
+    /// Current at stall, A.
     pub stall_current_a: f64,
+    /// Supply voltage the stall numbers hold at, V.
     pub voltage_v: f64,
     /// Torque constant, N*m/A: stall torque / stall current (a linear model through the
     /// stall point, which ignores the no-load current).
