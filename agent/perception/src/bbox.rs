@@ -14,11 +14,14 @@ use serde::{Deserialize, Serialize};
 /// Axis-aligned box in the robot frame, m.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Aabb {
+    /// Lowest x, y, z, m.
     pub min: [f64; 3],
+    /// Highest x, y, z, m.
     pub max: [f64; 3],
 }
 
 impl Aabb {
+    /// The smallest box holding every point (robot frame, m), or `None` for no points.
     pub fn of(points: impl IntoIterator<Item = [f32; 3]>) -> Option<Aabb> {
         let mut min = [f64::INFINITY; 3];
         let mut max = [f64::NEG_INFINITY; 3];
@@ -31,10 +34,12 @@ impl Aabb {
         (min[0] <= max[0]).then_some(Aabb { min, max })
     }
 
+    /// Size along x, y, z, m.
     pub fn extents(&self) -> [f64; 3] {
         [0, 1, 2].map(|a| self.max[a] - self.min[a])
     }
 
+    /// Centre of the box, m.
     pub fn centre(&self) -> [f64; 3] {
         [0, 1, 2].map(|a| 0.5 * (self.max[a] + self.min[a]))
     }
@@ -144,6 +149,7 @@ fn normalise_yaw(angle: f64, len: [f64; 2]) -> (f64, [f64; 2]) {
 }
 
 impl BoxFitter {
+    /// A fitter with empty buffers (they grow on the first fit and are kept).
     pub fn new() -> Self {
         Self::default()
     }
@@ -233,6 +239,8 @@ impl OrientedBox {
         [p.x, p.y, p.z]
     }
 
+    /// The key contact points named by `specs` (box fractions, see [`KeyPointSpec`]) in the robot
+    /// frame, in the order given.
     pub fn key_points(&self, specs: &[KeyPointSpec]) -> Vec<KeyPoint> {
         specs
             .iter()

@@ -15,6 +15,8 @@ pub struct Clusterer {
     /// Point indices grouped by component: component k of the kept ones is
     /// `members[spans[k].0 .. spans[k].1]`.
     pub members: Vec<u32>,
+    /// Per kept cluster, its `[start, end)` range in `members`; the cluster index is the position
+    /// here.
     pub spans: Vec<(u32, u32)>,
     /// The points not labelled yet, grouped by occupied grid cell and by index within a cell:
     /// cell c's are `pending[block[c]..block[c] + unseen[c]]`, in a block as long as the cell's
@@ -80,6 +82,7 @@ impl Flood<'_> {
 }
 
 impl Clusterer {
+    /// A clusterer with empty buffers (kept and reused from frame to frame).
     pub fn new() -> Self {
         Self::default()
     }
@@ -212,15 +215,18 @@ impl Clusterer {
         }
     }
 
+    /// Point indices of kept cluster `k`, in flood-fill order. Panics if `k >= len()`.
     pub fn cluster(&self, k: usize) -> &[u32] {
         let (s, e) = self.spans[k];
         &self.members[s as usize..e as usize]
     }
 
+    /// Number of kept clusters (at least `min_points` each) from the last extraction.
     pub fn len(&self) -> usize {
         self.spans.len()
     }
 
+    /// True when the last extraction kept no cluster.
     pub fn is_empty(&self) -> bool {
         self.spans.is_empty()
     }

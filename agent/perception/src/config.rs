@@ -46,6 +46,8 @@ pub struct Passthrough {
     pub z: Option<[f64; 2]>,
 }
 
+/// The RANSAC search for the ground plane among the voxel centroids: a plane tilted at most
+/// `max_tilt_deg` from level, with enough inliers spread wide enough.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct GroundConfig {
@@ -66,6 +68,8 @@ pub struct GroundConfig {
     pub rng_seed: u64,
 }
 
+/// Euclidean cluster extraction of the points above the ground (PCL's
+/// EuclideanClusterExtraction parameters).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ClusterConfig {
@@ -77,6 +81,7 @@ pub struct ClusterConfig {
     pub max_points: u32,
 }
 
+/// Which clusters are obstacles a leg should move, and how their box is fitted.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ObstacleConfig {
@@ -107,6 +112,8 @@ pub enum SeedPoint {
     OpticalAxisOnPlane,
 }
 
+/// The widening radius search from a seed point for the closest obstacle (the paper's octree
+/// search): radii `initial_radius`, `initial_radius + radius_step`, ... up to `max_radius`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SearchConfig {
@@ -126,6 +133,7 @@ pub struct SearchConfig {
 pub struct KeyPointSpec {
     /// The paper's number (Figure 4) or the user's.
     pub number: u32,
+    /// What the point is, e.g. "front_centre"; copied into the [`KeyPoint`](legi_core::KeyPoint).
     pub name: String,
     /// Depth from the front face (0, facing the robot) to the back face (1).
     pub depth: f64,
@@ -136,6 +144,8 @@ pub struct KeyPointSpec {
 }
 
 impl KeyPointSpec {
+    /// A key point `number` called `name` at the box fractions `depth`, `width`, `height` (each in
+    /// [0, 1], checked by [`PerceptionConfig::validate`]).
     pub fn new(number: u32, name: &str, depth: f64, width: f64, height: f64) -> Self {
         Self { number, name: name.to_string(), depth, width, height }
     }
@@ -211,16 +221,22 @@ impl Default for PerceptionConfig {
     }
 }
 
+/// A configuration value [`PerceptionConfig::validate`] rejects (and so [`Detector::new`](crate::Detector::new)).
 #[derive(Debug, Clone, Error, PartialEq)]
 pub enum ConfigError {
+    /// A number outside its allowed range (or not finite).
     #[error("{field} = {value} is out of range: {why}")]
     OutOfRange { field: &'static str, value: f64, why: &'static str },
+    /// A passthrough axis whose limits are not finite, not ordered or beyond [`MAX_COORDINATE`].
     #[error("passthrough {axis} limits [{low}, {high}] must be finite, low <= high, within ±{MAX_COORDINATE} m")]
     BadLimits { axis: char, low: f64, high: f64 },
+    /// `camera_pose` has a non-finite number or a zero quaternion.
     #[error("camera_pose must be finite with a non-zero quaternion")]
     BadCameraPose,
+    /// A key point with a fraction that is not finite or not within [0, 1].
     #[error("key point {name:?}: fractions must be finite and within [0, 1]")]
     BadKeyPoint { name: String },
+    /// `cluster.min_points` exceeds `cluster.max_points`.
     #[error("cluster min_points {min} exceeds max_points {max}")]
     ClusterSizes { min: u32, max: u32 },
 }

@@ -26,30 +26,53 @@ pub enum NoTarget {
     NoValidPoints,
     /// Valid points, but none inside the front legs' workspace.
     #[error("nothing in the workspace ({valid} valid points, none inside the passthrough box)")]
-    NothingInWorkspace { valid: usize },
+    NothingInWorkspace {
+        /// Valid points in the cloud, all outside the passthrough box.
+        valid: usize,
+    },
     /// No near-horizontal plane with enough inliers.
     #[error("no ground plane within the allowed tilt among {voxels} voxels")]
-    NoPlane { voxels: usize },
+    NoPlane {
+        /// Voxel centroids the fit searched.
+        voxels: usize,
+    },
     /// The ground is clear: nothing stands on it (or only noise below the minimum cluster size).
     #[error("no obstacle on the ground")]
     NoObstacle,
     /// Every cluster is low enough to step over.
     #[error("only steppable clutter: {clusters} clusters, the tallest {tallest:.3} m")]
-    OnlySteppableClutter { clusters: usize, tallest: f64 },
+    OnlySteppableClutter {
+        /// Clusters found, all steppable.
+        clusters: usize,
+        /// Top of the tallest above the ground plane, m.
+        tallest: f64,
+    },
     /// Obstacles exist but none is within the search's maximum radius of the seed.
     #[error("no obstacle within {max_radius} m of the search seed")]
-    OutOfReach { max_radius: f64 },
+    OutOfReach {
+        /// The search's last radius (config `search.max_radius`), m.
+        max_radius: f64,
+    },
     /// The closest obstacle is too large (or has too many points) to move with a leg.
     #[error("the closest obstacle is too large to move: {extents:?} m, {points} points")]
-    ObstacleTooLarge { extents: [f64; 3], points: usize, obstacle_box: OrientedBox },
+    ObstacleTooLarge {
+        /// The obstacle box's `[depth, width, height]`, m.
+        extents: [f64; 3],
+        /// Voxels in its cluster.
+        points: usize,
+        /// The grounded oriented box, robot frame.
+        obstacle_box: OrientedBox,
+    },
 }
 
 /// The ground plane found in a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct GroundPlane {
+    /// The plane, robot frame, normal up.
     pub plane: Plane,
     /// Voxels within the RANSAC distance of the plane.
     pub inliers: usize,
+    /// RANSAC iterations run (PCL's adaptive count, capped at `ground.max_iterations`).
     pub iterations: u32,
     /// Normal's angle to the robot's z axis, degrees.
     pub tilt_deg: f64,
@@ -60,6 +83,7 @@ pub struct GroundPlane {
 pub struct ClusterSummary {
     /// Voxels in the cluster.
     pub points: usize,
+    /// Axis-aligned box of the cluster's voxels, robot frame, m.
     pub aabb: Aabb,
     /// Highest point above the ground plane, m.
     pub top_height: f64,
@@ -76,17 +100,20 @@ pub struct SearchInfo {
     pub radius: f64,
     /// Distance from the seed to the nearest obstacle point, m.
     pub nearest_distance: f64,
+    /// Radius queries made, the hit included (1 when the first radius hit).
     pub queries: u32,
 }
 
 /// The obstacle a leg should touch.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Detection {
+    /// The ground plane the obstacle stands on.
     pub ground: GroundPlane,
     /// Index into `FrameReport::clusters`.
     pub cluster: usize,
     /// Voxels in the chosen cluster.
     pub cluster_points: usize,
+    /// How the widening search found the obstacle.
     pub search: SearchInfo,
     /// Raw cluster box (PCL's getMinMax3D), robot frame.
     pub aabb: Aabb,
@@ -94,19 +121,25 @@ pub struct Detection {
     pub obstacle_box: OrientedBox,
     /// Axis-aligned box of `obstacle_box` in the robot frame.
     pub grounded_aabb: Aabb,
+    /// The key contact points on `obstacle_box` (config `key_points`), robot frame, in the
+    /// configured order.
     pub key_points: Vec<KeyPoint>,
 }
 
 /// Point counts after each stage.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
 pub struct StageCounts {
+    /// Points in the cloud, invalid returns included.
     pub input: usize,
     /// NaN, inf, exactly (0, 0, 0), or beyond 1 km.
     pub invalid: usize,
     /// Valid points inside the passthrough box.
     pub in_workspace: usize,
+    /// Voxel centroids after the voxel grid.
     pub voxels: usize,
+    /// Voxels within `ground.distance_threshold` of the ground plane (removed as ground).
     pub plane_inliers: usize,
+    /// Voxels left above or below the ground, which are clustered.
     pub non_plane: usize,
     /// Clusters of at least `min_points`.
     pub clusters: usize,
@@ -120,16 +153,26 @@ pub struct StageTimes {
     pub transform_crop: f64,
     /// Voxel centroids (fused case: only writing them out; else the whole voxel grid).
     pub voxel_grid: f64,
+    /// RANSAC ground fit, refit and marking the inliers.
     pub ground_plane: f64,
+    /// Copying out the voxels that are not ground.
     pub extract_nonplane: f64,
+    /// Grid index, cluster extraction and per-cluster summaries.
     pub euclidean_cluster: f64,
+    /// Seed point and widening radius search.
     pub radius_search: f64,
+    /// Raw AABB and grounded oriented box of the chosen cluster.
     pub boxes: f64,
+    /// Key points and the grounded AABB.
     pub key_points: f64,
+    /// From the start of the frame to the end of the last stage it ran (stages a frame stopped
+    /// before count 0).
     pub total: f64,
 }
 
 impl StageTimes {
+    /// The stages' names, in the order of [`StageTimes::stages`] (`total` not included), for
+    /// tables and benchmark reports.
     pub const NAMES: [&'static str; 8] = [
         "transform_crop",
         "voxel_grid",
@@ -141,6 +184,7 @@ impl StageTimes {
         "key_points",
     ];
 
+    /// The per-stage times, µs, in the order of [`StageTimes::NAMES`].
     pub fn stages(&self) -> [f64; 8] {
         [
             self.transform_crop,
@@ -158,10 +202,15 @@ impl StageTimes {
 /// Everything one frame produced.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FrameReport {
+    /// The obstacle to manipulate, or why there is none.
     pub outcome: Result<Detection, NoTarget>,
+    /// Points left after each stage (as far as the frame got).
     pub counts: StageCounts,
+    /// Time per stage, µs.
     pub times_us: StageTimes,
+    /// The ground plane, when one was found, also when there is no target.
     pub ground: Option<GroundPlane>,
+    /// Every kept cluster (steppable ones included), indexed as [`Detection::cluster`].
     pub clusters: Vec<ClusterSummary>,
 }
 
@@ -219,6 +268,8 @@ impl<'a> Stopwatch<'a> {
 }
 
 impl Detector {
+    /// A detector for `config`, checked first (see [`PerceptionConfig::validate`]); its buffers
+    /// start empty and grow on the first frames.
     pub fn new(config: PerceptionConfig) -> Result<Detector, ConfigError> {
         config.validate()?;
         Ok(Detector {
@@ -239,6 +290,7 @@ impl Detector {
         })
     }
 
+    /// The configuration it runs with.
     pub fn config(&self) -> &PerceptionConfig {
         &self.config
     }
@@ -277,6 +329,8 @@ impl Detector {
         self.seed
     }
 
+    /// Last frame: the radius at which the widening search stopped (the hit, or the last tried
+    /// when it gave up), m; `None` when the frame stopped before the search.
     pub fn search_radius(&self) -> Option<f64> {
         self.radius
     }

@@ -12,6 +12,9 @@ use crate::voxel::{to_cell, Bounds};
 /// Cap on cells; beyond it cells grow (still correct for neighbour queries, just coarser).
 const MAX_CELLS: usize = 1 << 21;
 
+/// A uniform grid over a point set for radius queries (see the module docs): which points lie
+/// in which cell, and which occupied cells neighbour each other. Rebuilt per frame by
+/// [`GridIndex::build`], in buffers kept across frames.
 #[derive(Debug, Default)]
 pub struct GridIndex {
     origin: [f32; 3],
@@ -40,10 +43,13 @@ pub struct GridIndex {
 }
 
 impl GridIndex {
+    /// An empty index; [`GridIndex::build`] fills it.
     pub fn new() -> Self {
         Self::default()
     }
 
+    /// Edge of a cell, m: at least the `min_cell` asked for, larger when the point set's box would
+    /// need more than 2^21 cells.
     pub fn cell_size(&self) -> f32 {
         self.cell
     }
@@ -318,6 +324,8 @@ fn counting_sort(
     }
 }
 
+/// Squared distance between two points, m^2, summed x, y, z in that order (the order the
+/// clustering's bounds test relies on).
 #[inline]
 pub fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
     let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];

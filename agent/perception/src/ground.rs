@@ -21,6 +21,7 @@ pub struct Plane {
 }
 
 impl Plane {
+    /// The unit normal as a vector.
     pub fn normal_vector(&self) -> Vector3<f64> {
         Vector3::from(self.normal)
     }
@@ -40,8 +41,11 @@ impl Plane {
 /// The fitted plane and how it was found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlaneFit {
+    /// The plane after the least-squares refit on the inliers.
     pub plane: Plane,
+    /// Points within `distance_threshold` of the refitted plane.
     pub inliers: usize,
+    /// RANSAC iterations run.
     pub iterations: u32,
 }
 
@@ -72,6 +76,7 @@ pub struct GroundFitter {
 }
 
 impl GroundFitter {
+    /// A fitter with an empty inlier buffer (kept and reused from frame to frame).
     pub fn new() -> Self {
         Self::default()
     }
@@ -86,9 +91,13 @@ impl GroundFitter {
     /// the same plane bit for bit at every level.
     fn fit_at(&mut self, level: Level, points: &[[f32; 3]], cfg: &GroundConfig) -> Option<PlaneFit> {
         match level {
-            // SAFETY: `Level::detect` found the CPU runs these (callers pass it or a lower level).
+            // SAFETY: `level` is `Level::detect()` or below it (`fit` passes `detect()`, the tests
+            // a level from `Level::available`), so `Avx512` means this CPU has every feature
+            // `fit_avx512` enables (detect checks exactly those).
             #[cfg(target_arch = "x86_64")]
             Level::Avx512 => unsafe { self.fit_avx512(points, cfg) },
+            // SAFETY: as above, `Avx2` is passed only when `Level::detect` found AVX2, the one
+            // feature `fit_avx2` enables.
             #[cfg(target_arch = "x86_64")]
             Level::Avx2 => unsafe { self.fit_avx2(points, cfg) },
             _ => self.fit_any(points, cfg),

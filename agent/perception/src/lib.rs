@@ -11,6 +11,7 @@
 //! No I/O, clock or globals: time is injected ([`legi_core::Clock`]); file readers in
 //! [`formats`] parse bytes.
 
+#![warn(missing_docs)]
 // `!(x > 0.0)` is how this crate says "not a positive number, NaN included".
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 

@@ -11,6 +11,7 @@ use thiserror::Error;
 /// A cloud read from a file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CloudFile {
+    /// The points, organised when the file says so (PCD `HEIGHT > 1`), in the file's frame, m.
     pub cloud: PointCloud,
     /// Per point colour, when the file has one (PCD rgb/rgba, PLY red/green/blue).
     pub colours: Option<Vec<[u8; 3]>>,
@@ -18,28 +19,61 @@ pub struct CloudFile {
     pub viewpoint: Option<Pose>,
 }
 
+/// Why a point-cloud file cannot be read.
 #[derive(Debug, Clone, Error, PartialEq)]
 pub enum FormatError {
+    /// Neither a PLY magic line nor a PCD header.
     #[error("not a PCD or PLY file")]
     UnknownFormat,
+    /// A header line that cannot be read.
     #[error("bad header line {line}: {why}")]
-    BadHeader { line: usize, why: String },
+    BadHeader {
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// A header entry the format requires is absent (e.g. `WIDTH`, `DATA`, `end_header`).
     #[error("header field {0} is missing")]
     MissingHeader(&'static str),
+    /// The points lack a field the reader needs (`x`, `y`, `z`, or PLY's `vertex` element).
     #[error("the file has no {0} field")]
     MissingField(&'static str),
+    /// A valid file in a variant this reader does not handle (data encoding, field type, PLY
+    /// format); the text says which.
     #[error("unsupported: {0}")]
     Unsupported(String),
+    /// Header entries contradict each other (e.g. `POINTS` is not `WIDTH x HEIGHT`).
     #[error("inconsistent header: {0}")]
     Inconsistent(String),
+    /// The data ends before the header's points do: `needed` and `have` count bytes of binary
+    /// data, points of ASCII data.
     #[error("truncated data: need {needed} bytes, have {have}")]
-    Truncated { needed: u64, have: u64 },
+    Truncated {
+        /// What the header asks for.
+        needed: u64,
+        /// What the file holds.
+        have: u64,
+    },
+    /// A value of a point cannot be read.
     #[error("bad data at point {point}: {why}")]
-    BadData { point: usize, why: String },
+    BadData {
+        /// 0-based index of the point (PLY: of the element) being read.
+        point: usize,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// PCD `binary_compressed` data that does not decompress (LZF) to the size the header says.
     #[error("compressed data is corrupt: {0}")]
     Compression(String),
+    /// [`read_path`] could not read the file.
     #[error("cannot read {path}: {why}")]
-    Io { path: String, why: String },
+    Io {
+        /// The path asked for.
+        path: String,
+        /// The operating system's error.
+        why: String,
+    },
 }
 
 /// Parses PCD or PLY, chosen by the content.

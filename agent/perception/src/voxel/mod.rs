@@ -74,13 +74,17 @@ pub struct VoxelGrid {
 /// Inclusive bounds of a point set.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bounds {
+    /// Lowest x, y, z, m.
     pub min: [f32; 3],
+    /// Highest x, y, z, m.
     pub max: [f32; 3],
 }
 
 impl Bounds {
+    /// Bounds of no point (min +inf, max -inf), to [`Bounds::grow`] from.
     pub const EMPTY: Bounds = Bounds { min: [f32::INFINITY; 3], max: [f32::NEG_INFINITY; 3] };
 
+    /// Extends the bounds to take in `p`.
     #[inline]
     pub fn grow(&mut self, p: &[f32; 3]) {
         for (a, v) in p.iter().enumerate() {
@@ -89,6 +93,7 @@ impl Bounds {
         }
     }
 
+    /// True when the bounds hold no point, as [`Bounds::EMPTY`].
     pub fn is_empty(&self) -> bool {
         !(self.min[0] <= self.max[0])
     }
@@ -114,6 +119,7 @@ pub(crate) fn to_cell(v: f32, max: f32) -> u32 {
 }
 
 impl VoxelGrid {
+    /// A voxel grid with empty tables (they grow on the first frames and are kept).
     pub fn new() -> Self {
         Self::default()
     }
@@ -203,9 +209,13 @@ impl VoxelGrid {
         max_abs: f32,
     ) -> (usize, usize) {
         match level {
-            // SAFETY: `Level::detect` found the CPU runs these (callers pass it or a lower level).
+            // SAFETY: `level` is `Level::detect()` or below it (`crop_accumulate` passes
+            // `detect()`, the tests a level from `Level::available`), so `Avx512` means this CPU
+            // has every feature `crop_accumulate_avx512` enables (detect checks exactly those).
             #[cfg(target_arch = "x86_64")]
             Level::Avx512 => unsafe { self.crop_accumulate_avx512(points, r, t, lim, max_abs) },
+            // SAFETY: as above, `Avx2` is passed only when `Level::detect` found AVX2, the one
+            // feature `crop_accumulate_avx2` enables.
             #[cfg(target_arch = "x86_64")]
             Level::Avx2 => unsafe { self.crop_accumulate_avx2(points, r, t, lim, max_abs) },
             _ => self.crop_accumulate_any(points, r, t, lim, max_abs),
