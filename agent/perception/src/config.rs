@@ -226,19 +226,41 @@ impl Default for PerceptionConfig {
 pub enum ConfigError {
     /// A number outside its allowed range (or not finite).
     #[error("{field} = {value} is out of range: {why}")]
-    OutOfRange { field: &'static str, value: f64, why: &'static str },
+    OutOfRange {
+        /// The key's path, e.g. `ground.max_tilt_deg`.
+        field: &'static str,
+        /// The value given (an integer setting converted to f64).
+        value: f64,
+        /// The rule it breaks, e.g. "must be in [0, 89] degrees".
+        why: &'static str,
+    },
     /// A passthrough axis whose limits are not finite, not ordered or beyond [`MAX_COORDINATE`].
     #[error("passthrough {axis} limits [{low}, {high}] must be finite, low <= high, within ±{MAX_COORDINATE} m")]
-    BadLimits { axis: char, low: f64, high: f64 },
+    BadLimits {
+        /// `'x'`, `'y'` or `'z'`.
+        axis: char,
+        /// The lower limit given, m.
+        low: f64,
+        /// The upper limit given, m.
+        high: f64,
+    },
     /// `camera_pose` has a non-finite number or a zero quaternion.
     #[error("camera_pose must be finite with a non-zero quaternion")]
     BadCameraPose,
     /// A key point with a fraction that is not finite or not within [0, 1].
     #[error("key point {name:?}: fractions must be finite and within [0, 1]")]
-    BadKeyPoint { name: String },
+    BadKeyPoint {
+        /// The key point's name.
+        name: String,
+    },
     /// `cluster.min_points` exceeds `cluster.max_points`.
     #[error("cluster min_points {min} exceeds max_points {max}")]
-    ClusterSizes { min: u32, max: u32 },
+    ClusterSizes {
+        /// `cluster.min_points`.
+        min: u32,
+        /// `cluster.max_points`.
+        max: u32,
+    },
 }
 
 fn check(field: &'static str, value: f64, ok: bool, why: &'static str) -> Result<(), ConfigError> {
