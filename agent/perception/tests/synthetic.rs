@@ -1,5 +1,9 @@
 //! Ray-cast D435 scenes with known truth through the whole pipeline.
 
+// Test helpers (not `#[test]` functions, so clippy.toml's test allowance misses them) may
+// unwrap: a failure there is the test failing.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 mod common;
 
 use common::*;
