@@ -10,15 +10,23 @@ use rand::{Rng, RngCore};
 /// D435 depth stream at 640x480 with its 87 x 58 degree field of view.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Intrinsics {
+    /// Image columns, pixels.
     pub width: u32,
+    /// Image rows, pixels.
     pub height: u32,
+    /// Focal length along u, pixels.
     pub fx: f64,
+    /// Focal length along v, pixels.
     pub fy: f64,
+    /// Principal point u, pixels.
     pub cx: f64,
+    /// Principal point v, pixels.
     pub cy: f64,
 }
 
 impl Intrinsics {
+    /// The D435 depth stream: 640x480, focal lengths from its 87 x 58 degree field of view,
+    /// principal point at the image centre.
     pub fn d435() -> Self {
         Self {
             width: 640,
@@ -34,6 +42,8 @@ impl Intrinsics {
 /// Something rays can be cast into. `dir` is not normalised: the returned parameter `t`
 /// gives the hit at `origin + t * dir`, so with a camera ray of optical z = 1 it is the depth.
 pub trait RayScene {
+    /// The nearest hit along `origin + t * dir` no further than `t = max_t`, as `t`; `None` on a
+    /// miss.
     fn cast(&self, origin: &Point3<f64>, dir: &Vector3<f64>, max_t: f64) -> Option<f64>;
 
     /// World boxes (min, max) that hold everything [`RayScene::cast`] can hit besides what
@@ -58,7 +68,9 @@ pub trait RayScene {
 /// Depth camera: geometry plus noise settings. Pure: the scene and the RNG are passed in.
 #[derive(Debug, Clone)]
 pub struct DepthCamera {
+    /// The pinhole geometry (before decimation).
     pub intrinsics: Intrinsics,
+    /// Noise, invalid pixels, range and decimation, from the scenario.
     pub settings: CameraSettings,
     /// Unit-depth ray per kept pixel, optical frame, row-major.
     rays: Vec<Vector3<f64>>,
@@ -67,6 +79,8 @@ pub struct DepthCamera {
 }
 
 impl DepthCamera {
+    /// A camera with its unit-depth ray per kept pixel computed once (every `decimation`-th pixel
+    /// in u and v).
     pub fn new(intrinsics: Intrinsics, settings: CameraSettings) -> Self {
         let d = settings.decimation.max(1);
         let width = intrinsics.width.div_ceil(d);
@@ -224,6 +238,7 @@ pub struct NormalPairs {
 }
 
 impl NormalPairs {
+    /// One N(0, 1) sample: the spare of the last pair if there is one, else a new pair's first.
     pub fn sample(&mut self, rng: &mut impl RngCore) -> f64 {
         if let Some(v) = self.spare.take() {
             return v;

@@ -6,6 +6,8 @@
 //! efforts from the torques the joints must exert, protective shutdown, a ray-cast D435 and
 //! the static stability margin. [`SimRobot`] implements [`legi_core::RobotIo`].
 
+#![warn(missing_docs)]
+
 pub mod bench;
 pub mod camera;
 pub mod robot;

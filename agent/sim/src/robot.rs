@@ -40,10 +40,13 @@ const IK_POSITION_SLACK_M: f64 = 1e-3;
 /// Below this height the tip of a leg that returned to its stance counts as standing, m.
 const STANDING_TOLERANCE_M: f64 = 0.005;
 
+/// Why a [`SimRobot`] cannot be built.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum SimError {
+    /// The scenario fails its checks.
     #[error(transparent)]
     Scenario(#[from] crate::scenario::ScenarioError),
+    /// The robot model cannot be simulated (e.g. a control period that is not > 0).
     #[error("robot model: {0}")]
     Model(String),
 }
@@ -51,8 +54,11 @@ pub enum SimError {
 /// A motor that passed its protective limit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ShutdownEvent {
+    /// Robot clock at the tick it tripped, s.
     pub time: f64,
+    /// The leg of the motor.
     pub leg: LegId,
+    /// The joint the motor drives.
     pub joint: JointId,
     /// The effort that tripped it, mA.
     pub effort_ma: f64,
@@ -61,11 +67,14 @@ pub struct ShutdownEvent {
 /// A leg touching an object (not the floor) during one control period.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ContactEvent {
+    /// Robot clock at the end of the control period, s.
     pub time: f64,
+    /// The leg touching.
     pub leg: LegId,
     /// "tip", or the name of the joint that moves the link (a link overlapping an object:
     /// links do not push, see `world::World::add_link`; force 0, point = the tip anchor).
     pub part: String,
+    /// The object's name in the scenario.
     pub object: String,
     /// Force on the object from the leg, N, base_footprint (mean over the period).
     pub force: [f64; 3],
@@ -76,6 +85,7 @@ pub struct ContactEvent {
 /// One tip as the experiments judge it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct TipReport {
+    /// The leg.
     pub leg: LegId,
     /// FK of the commanded (goal) joint angles: where the leg was told to be, base_link.
     pub desired: [f64; 3],
@@ -94,16 +104,23 @@ pub struct TipReport {
 /// What the experiments inspect after (or during) a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct SimReport {
+    /// Robot clock, s.
     pub time: f64,
+    /// The scenario's name.
     pub scenario: String,
+    /// Seed of the camera noise.
     pub seed: u64,
+    /// Every object's pose and velocity, base_footprint.
     pub objects: Vec<ObjectState>,
+    /// One per leg, in [`LegId::ALL`] order.
     pub tips: Vec<TipReport>,
+    /// Centre of mass, support polygon and margin now.
     pub stability: StabilityReport,
     /// Smallest stability margin so far, m.
     pub min_margin_m: f64,
     /// The margin went negative at some tick: the robot fell over.
     pub fallen: bool,
+    /// Every motor that has shut down since the start, in order.
     pub shutdowns: Vec<ShutdownEvent>,
     /// Largest |effort| each joint has reported, mA, `[leg][joint]`.
     pub peak_effort_ma: [[f64; N]; LEG_COUNT],
@@ -121,6 +138,9 @@ struct SimLeg {
     force: Vector3<f64>,
 }
 
+/// One simulated hexapod in its rapier world: servos, compliant tips, camera and the records
+/// the experiments judge a run by. Implements [`RobotIo`]; each
+/// [`wait_tick`](RobotIo::wait_tick) is one control period of simulated time.
 pub struct SimRobot {
     model: RobotModel,
     scenario: Scenario,
@@ -203,6 +223,7 @@ impl SimRobot {
         Ok(robot)
     }
 
+    /// The robot model it simulates.
     pub fn model(&self) -> &RobotModel {
         &self.model
     }
@@ -212,6 +233,7 @@ impl SimRobot {
         &self.world
     }
 
+    /// The scenario it was built from.
     pub fn scenario(&self) -> &Scenario {
         &self.scenario
     }
@@ -238,6 +260,8 @@ impl SimRobot {
         &self.contact_log
     }
 
+    /// Static stability at the last tick: centre of mass, support polygon of the standing tips,
+    /// margin.
     pub fn stability(&self) -> &StabilityReport {
         &self.stability
     }
@@ -248,6 +272,7 @@ impl SimRobot {
         self.world.displace_object(index, &nalgebra::Vector3::from(delta))
     }
 
+    /// Every object's pose and velocity now, base_footprint.
     pub fn object_states(&self) -> Vec<ObjectState> {
         self.world.object_states()
     }
@@ -257,6 +282,7 @@ impl SimRobot {
         self.world.footprints()
     }
 
+    /// Leg `id`'s tip now: desired, servoed and actual positions, tracking error and force.
     pub fn tip_report(&self, id: LegId) -> TipReport {
         let leg = &self.legs[id.index()];
         let lm = self.model.leg(id);
@@ -634,6 +660,7 @@ impl SimRobot {
         &self.shutdowns
     }
 
+    /// True when any motor has shut down.
     pub fn any_shutdown(&self) -> bool {
         self.legs.iter().any(|l| l.servos.iter().any(|s| s.status == MotorStatus::Shutdown))
     }

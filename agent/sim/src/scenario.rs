@@ -11,16 +11,22 @@ use thiserror::Error;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// The scenario's name, e.g. "object2_carpet".
     pub name: String,
     /// Default seed for the camera noise (callers may pass their own).
     pub seed: u64,
+    /// The floor (sets each object's friction).
     pub surface: Surface,
+    /// The physics step and gravity.
     pub physics: PhysicsSettings,
+    /// The simulated D435's noise and invalid pixels.
     pub camera: CameraSettings,
+    /// The objects on the floor (none: an empty floor).
     #[serde(default)]
     pub objects: Vec<ObjectSpec>,
 }
 
+/// How the rapier world steps: substeps per control period, and gravity.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PhysicsSettings {
@@ -43,9 +49,13 @@ fn default_gravity() -> f64 {
 pub struct CameraSettings {
     /// false gives exact depths (for analytic tests).
     pub noise: bool,
+    /// Constant term of the depth noise's sigma, m.
     pub sigma_base_m: f64,
+    /// Coefficient of z^2 in the depth noise's sigma, 1/m (sigma in m for z in m).
     pub sigma_quadratic_per_m: f64,
+    /// Smallest depth noise sigma, m.
     pub sigma_min_m: f64,
+    /// Largest depth noise sigma, m.
     pub sigma_max_m: f64,
     /// Depth quantum, m (0 = none).
     pub quantum_m: f64,
@@ -81,6 +91,7 @@ impl Default for CameraSettings {
     }
 }
 
+/// An object's shape, centred on its footprint, standing on the floor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ObjectShape {
@@ -91,6 +102,7 @@ pub enum ObjectShape {
 }
 
 impl ObjectShape {
+    /// Height above the floor, m.
     pub fn height(&self) -> f64 {
         match *self {
             ObjectShape::Box { height_m, .. } | ObjectShape::Cylinder { height_m, .. } => height_m,
@@ -113,9 +125,13 @@ impl ObjectShape {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ObjectSpec {
+    /// Unique within the scenario; reports and contacts name the object by it.
     pub name: String,
+    /// Shape and size.
     pub shape: ObjectShape,
+    /// Mass, kg.
     pub mass_kg: f64,
+    /// What its underside is made of (with the surface, sets its friction); default cardboard.
     #[serde(default)]
     pub material: Material,
     /// Centre of the footprint on the floor, [x, y], m.
@@ -128,22 +144,31 @@ pub struct ObjectSpec {
     pub fixed: bool,
 }
 
+/// Why a scenario cannot be read or is not usable.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ScenarioError {
+    /// The file could not be read.
     #[error("cannot read scenario file {path}: {reason}")]
     Io { path: String, reason: String },
+    /// The bytes are not UTF-8 text.
     #[error("scenario is not valid UTF-8")]
     NotUtf8,
+    /// Not TOML, or not a scenario's keys and types; the parser's message.
     #[error("scenario TOML: {0}")]
     Toml(String),
+    /// A number that is NaN or infinite.
     #[error("scenario {field}: {value} is not a finite number")]
     NotFinite { field: String, value: f64 },
+    /// A number outside its allowed range.
     #[error("scenario {field}: {value} must be {rule}")]
     OutOfRange { field: String, value: f64, rule: &'static str },
+    /// Two objects have the same name (both fields hold it).
     #[error("scenario objects {0:?} and {1:?} share a name")]
     DuplicateObject(String, String),
+    /// An object stands inside the robot body's footprint (it would start interpenetrating).
     #[error("scenario object {0:?} overlaps the robot's footprint")]
     InsideRobot(String),
+    /// No built-in scenario of that name; the second field lists the built-ins.
     #[error("no built-in scenario {0:?}; built-ins are {1}")]
     UnknownBuiltin(String, String),
 }
@@ -186,6 +211,7 @@ impl Scenario {
         }
     }
 
+    /// The built-in scenario `name` (see [`BUILTIN`]), parsed and checked.
     pub fn builtin(name: &str) -> Result<Self, ScenarioError> {
         let (_, text) = BUILTIN.iter().find(|(n, _)| *n == name).ok_or_else(|| {
             let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
@@ -194,6 +220,8 @@ impl Scenario {
         Self::from_toml_bytes(text.as_bytes())
     }
 
+    /// Checks every number is finite and in range, object names are unique and no object stands
+    /// inside the robot's footprint.
     pub fn validate(&self) -> Result<(), ScenarioError> {
         let p = &self.physics;
         range("physics.substeps", p.substeps as f64, |v| (1.0..=100.0).contains(&v), "in 1..=100")?;

@@ -20,23 +20,34 @@ pub const JOINT_STIFFNESS_NM_PER_RAD: f64 = 41.0;
 /// A limp (shut-down) motor keeps only this share of the position stiffness (gearbox drag).
 pub const LIMP_STIFFNESS_FRACTION: f64 = 0.02;
 
+/// One simulated Dynamixel: its joint's state, goal and limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Servo {
+    /// Joint angle, rad.
     pub position: f64,
+    /// Joint velocity over the last control period, rad/s.
     pub velocity: f64,
+    /// Target angle, rad, clamped to `[min, max]`.
     pub goal: f64,
+    /// Effort the driver reports, mA (0 when shut down).
     pub effort_ma: f64,
+    /// Driving or shut down.
     pub status: MotorStatus,
+    /// Lower angle limit, rad.
     pub min: f64,
+    /// Upper angle limit, rad.
     pub max: f64,
+    /// Velocity limit, rad/s.
     pub max_vel: f64,
 }
 
 impl Servo {
+    /// A driving servo at rest at `position` (rad), with that as its goal.
     pub fn new(position: f64, min: f64, max: f64, max_vel: f64) -> Self {
         Self { position, velocity: 0.0, goal: position, effort_ma: 0.0, status: MotorStatus::Ok, min, max, max_vel }
     }
 
+    /// Sets the target angle (rad), clamped to the limits; a non-finite goal is ignored.
     pub fn set_goal(&mut self, goal: f64) {
         if goal.is_finite() {
             // A Dynamixel clamps goals to its angle limits.
@@ -73,6 +84,8 @@ impl Servo {
         false
     }
 
+    /// Position-loop stiffness now, N*m/rad: [`JOINT_STIFFNESS_NM_PER_RAD`] when driving, that
+    /// times [`LIMP_STIFFNESS_FRACTION`] when shut down.
     pub fn stiffness(&self) -> f64 {
         match self.status {
             MotorStatus::Ok => JOINT_STIFFNESS_NM_PER_RAD,
@@ -80,6 +93,7 @@ impl Servo {
         }
     }
 
+    /// The joint as the driver reports it.
     pub fn state(&self) -> JointState {
         JointState { position: self.position, velocity: self.velocity, effort_ma: self.effort_ma, status: self.status }
     }

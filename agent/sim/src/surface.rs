@@ -21,8 +21,11 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Surface {
+    /// Carpet: the most friction.
     Carpet,
+    /// Concrete.
     Concrete,
+    /// Polished marble: the least friction.
     Marble,
 }
 
@@ -38,8 +41,10 @@ pub enum Material {
 }
 
 impl Surface {
+    /// Every surface, in the paper's order of decreasing friction.
     pub const ALL: [Surface; 3] = [Surface::Carpet, Surface::Concrete, Surface::Marble];
 
+    /// The lower-case name, as scenario files write it.
     pub fn name(self) -> &'static str {
         match self {
             Surface::Carpet => "carpet",

@@ -55,14 +55,18 @@ pub(crate) fn npose(p: &RPose) -> Isometry3<f64> {
 /// One object as the world holds it.
 #[derive(Debug, Clone)]
 pub struct WorldObject {
+    /// What the scenario says of it.
     pub spec: ObjectSpec,
+    /// Its rapier rigid body (dynamic, or fixed for an immovable object).
     pub body: RigidBodyHandle,
+    /// Its rapier collider.
     pub collider: ColliderHandle,
 }
 
 /// An object's outline on the floor (convex, CCW), for judging whether the path is clear.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Footprint {
+    /// The object's name.
     pub name: String,
     /// xy in base_footprint, m.
     pub polygon: Vec<[f64; 2]>,
@@ -73,11 +77,13 @@ pub struct Footprint {
 /// Where an object is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ObjectState {
+    /// The object's name.
     pub name: String,
     /// Body pose in base_footprint (centre of the object).
     pub pose: Pose,
     /// Linear velocity, m/s.
     pub velocity: [f64; 3],
+    /// It cannot move (the scenario's immovable obstacle).
     pub fixed: bool,
 }
 
@@ -92,6 +98,8 @@ pub struct RawContact {
     pub force: Vector3<f64>,
 }
 
+/// The rapier physics world of one scenario: floor, objects and the robot's colliders, with
+/// the physics step.
 pub struct World {
     pub(crate) pw: PhysicsWorld,
     pub(crate) floor: ColliderHandle,
@@ -101,6 +109,8 @@ pub struct World {
 }
 
 impl World {
+    /// The floor and the scenario's objects, stepping `dt` s; the robot's colliders are added
+    /// after.
     pub fn new(scenario: &Scenario, dt: f64) -> Self {
         let mut pw = PhysicsWorld::new();
         pw.gravity = RVec::new(0.0, 0.0, -(scenario.physics.gravity as f32));
@@ -243,10 +253,14 @@ impl World {
         (body, collider)
     }
 
+    /// Position (m) and linear velocity (m/s) of body `h` in the world, or `None` for no such
+    /// body.
     pub fn body_position(&self, h: RigidBodyHandle) -> Option<(Point3<f64>, Vector3<f64>)> {
         self.pw.bodies.get(h).map(|b| (Point3::from(nv(b.translation())), nv(b.linvel())))
     }
 
+    /// Replaces the force (N, world) applied to body `h`; it stays until replaced. No such body:
+    /// nothing.
     pub fn set_body_force(&mut self, h: RigidBodyHandle, f: &Vector3<f64>) {
         if let Some(b) = self.pw.bodies.get_mut(h) {
             b.reset_forces(false);
@@ -254,6 +268,7 @@ impl World {
         }
     }
 
+    /// Puts body `h` at `p` (m, world) at rest; no such body: nothing.
     pub fn teleport_body(&mut self, h: RigidBodyHandle, p: &Point3<f64>) {
         if let Some(b) = self.pw.bodies.get_mut(h) {
             b.set_translation(rv(&p.coords), true);
@@ -261,6 +276,7 @@ impl World {
         }
     }
 
+    /// One physics step of `dt`.
     pub fn step(&mut self) {
         self.pw.step();
     }
@@ -316,6 +332,8 @@ impl World {
             .collect()
     }
 
+    /// The name of the object `collider` belongs to ("floor" for the floor), or `None` for the
+    /// robot's colliders.
     pub fn object_name(&self, collider: ColliderHandle) -> Option<&str> {
         if collider == self.floor {
             return Some("floor");
@@ -337,6 +355,7 @@ impl World {
         true
     }
 
+    /// Every object's pose and velocity now, base_footprint, in scenario order.
     pub fn object_states(&self) -> Vec<ObjectState> {
         self.objects
             .iter()
@@ -352,6 +371,8 @@ impl World {
             .collect()
     }
 
+    /// Every object's outline on the floor now (the convex hull of its corners, a cylinder's as
+    /// 24 points round each end), with its top height.
     pub fn footprints(&self) -> Vec<Footprint> {
         self.objects
             .iter()
@@ -404,6 +425,8 @@ impl World {
     }
 }
 
+/// The scene as the camera sees it ([`RayScene`]): the floor analytically, the objects, links
+/// and tips through rapier's ray casts; the body is not seen.
 pub struct WorldRays<'a> {
     world: &'a World,
     /// What the camera can see (everything but the floor and the body), in [`RayScene::bounds`] order.
