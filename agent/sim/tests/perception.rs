@@ -1,6 +1,10 @@
 //! The simulated camera's frames through the agent's perception pipeline: the detection the
 //! pipeline expects for a known scene, and for the scene after a push.
 
+// Test helpers (not `#[test]` functions, so clippy.toml's test allowance misses them) may
+// unwrap: a failure there is the test failing.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use legi_core::{LegId, LegTipCommand, ManualClock, Pose, RobotIo};
 use legi_kinematics::RobotModel;
 use legi_perception::{Detection, Detector, PerceptionConfig};

@@ -1,6 +1,10 @@
 //! The simulated robot through legi_core::RobotIo: pushes move objects by physics, efforts
 //! follow from forces, motors shut down, stability is judged, runs are reproducible.
 
+// Test helpers (not `#[test]` functions, so clippy.toml's test allowance misses them) may
+// unwrap: a failure there is the test failing.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use legi_core::{LegId, LegJointCommand, LegTipCommand, MotorStatus, PointCloud, Pose, RobotError, RobotIo};
 use legi_kinematics::RobotModel;
 use legi_legipulation::OverloadMonitor;
