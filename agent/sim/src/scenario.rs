@@ -96,9 +96,21 @@ impl Default for CameraSettings {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ObjectShape {
     /// Length along x, width along y, height along z (before yaw), m.
-    Box { length_m: f64, width_m: f64, height_m: f64 },
+    Box {
+        /// Along x before yaw, m.
+        length_m: f64,
+        /// Along y before yaw, m.
+        width_m: f64,
+        /// Along z, m.
+        height_m: f64,
+    },
     /// Upright cylinder.
-    Cylinder { diameter_m: f64, height_m: f64 },
+    Cylinder {
+        /// Diameter, m.
+        diameter_m: f64,
+        /// Along z, m.
+        height_m: f64,
+    },
 }
 
 impl ObjectShape {
@@ -149,7 +161,12 @@ pub struct ObjectSpec {
 pub enum ScenarioError {
     /// The file could not be read.
     #[error("cannot read scenario file {path}: {reason}")]
-    Io { path: String, reason: String },
+    Io {
+        /// The path asked for.
+        path: String,
+        /// The operating system's error.
+        reason: String,
+    },
     /// The bytes are not UTF-8 text.
     #[error("scenario is not valid UTF-8")]
     NotUtf8,
@@ -158,10 +175,22 @@ pub enum ScenarioError {
     Toml(String),
     /// A number that is NaN or infinite.
     #[error("scenario {field}: {value} is not a finite number")]
-    NotFinite { field: String, value: f64 },
+    NotFinite {
+        /// The key's path, e.g. `objects[0] (box).mass_kg`.
+        field: String,
+        /// The value found.
+        value: f64,
+    },
     /// A number outside its allowed range.
     #[error("scenario {field}: {value} must be {rule}")]
-    OutOfRange { field: String, value: f64, rule: &'static str },
+    OutOfRange {
+        /// The key's path, e.g. `camera.decimation`.
+        field: String,
+        /// The value found.
+        value: f64,
+        /// What it must be, e.g. "in 1..=64".
+        rule: &'static str,
+    },
     /// Two objects have the same name (both fields hold it).
     #[error("scenario objects {0:?} and {1:?} share a name")]
     DuplicateObject(String, String),
