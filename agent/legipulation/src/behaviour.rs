@@ -10,10 +10,19 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
 use std::fmt;
 
+/// The built-in `push_aside` (agent/behaviours/push_aside.toml): the paper's push-aside, AL
+/// to a safe pose in front, then a cubic sweep through key point 5.
 pub const PUSH_ASIDE_TOML: &str = include_str!("../../behaviours/push_aside.toml");
+/// The built-in `return_to_stance` (leg "any"): lift, travel above the stance tip, set down;
+/// the recovery after an overload.
 pub const RETURN_TO_STANCE_TOML: &str = include_str!("../../behaviours/return_to_stance.toml");
+/// The built-in `dual_push`: both front legs push the obstacle's front face forward together.
 pub const DUAL_PUSH_TOML: &str = include_str!("../../behaviours/dual_push.toml");
+/// The built-in `push_aside_near`: `push_aside` through key point 4, within the Bullet proxy
+/// leg's reach.
 pub const PUSH_ASIDE_NEAR_TOML: &str = include_str!("../../behaviours/push_aside_near.toml");
+/// The built-in `push_aside_free`: `push_aside_near` with the tarsus orientation free, for
+/// small objects close in front.
 pub const PUSH_ASIDE_FREE_TOML: &str = include_str!("../../behaviours/push_aside_free.toml");
 
 /// Where a control point is measured from. Offsets are in base_link axes, except for
@@ -82,6 +91,7 @@ impl From<PointFrame> for String {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PointSpec {
+    /// The frame the offset is measured from.
     pub frame: PointFrame,
     /// m
     #[serde(default)]
@@ -94,7 +104,9 @@ pub struct PointSpec {
 #[serde(try_from = "String", into = "String")]
 #[schemars(with = "String")]
 pub enum LegSelector {
+    /// This leg.
     Leg(LegId),
+    /// The legs the caller names (e.g. the ones to recover after an overload).
     Any,
 }
 
@@ -117,6 +129,7 @@ impl From<LegSelector> for String {
     }
 }
 
+/// A segment's kind of Bezier curve, which fixes how many points it lists.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum CurveKind {
@@ -147,6 +160,7 @@ pub enum OrientationSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Join {
+    /// Position continuity only: the segment starts where the last ended.
     #[default]
     Position,
     /// Also match the velocity: P1 is set from the previous segment's end velocity and the
@@ -154,10 +168,14 @@ pub enum Join {
     Velocity,
 }
 
+/// One Bezier segment of a leg's motion as the behaviour file gives it: its points in their
+/// frames, how the curve uses them, its timing and the tip orientation along it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentSpec {
+    /// The segment's name, reported in the plan and in errors.
     pub name: String,
+    /// The kind of curve, which fixes the number of `points`.
     pub curve: CurveKind,
     /// How inner points are used: as desired points the curve passes through (paper or
     /// exact) or as raw control points (none).
@@ -174,8 +192,10 @@ pub struct SegmentSpec {
     /// Mean tip speed along the curve, m/s.
     #[serde(default)]
     pub speed: Option<f64>,
+    /// What the tip's orientation does along the segment; default down.
     #[serde(default)]
     pub orientation: OrientationSpec,
+    /// How it joins the previous segment; default position only.
     #[serde(default)]
     pub join: Join,
     /// This segment is meant to touch the obstacle: from its first key-point-relative inner
@@ -189,29 +209,38 @@ fn default_through() -> ThroughMethod {
     ThroughMethod::Exact
 }
 
+/// One leg's part of a behaviour: which leg, its safe pose and its segments in order.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LegBehaviour {
+    /// The leg it moves, or "any".
     pub leg: LegSelector,
     /// The leg's safe pose: away from body and object, tested. Used by frame "safe".
     #[serde(default)]
     pub safe: Option<PointSpec>,
+    /// The segments, run one after another from the leg's start pose.
     pub segments: Vec<SegmentSpec>,
 }
 
+/// A behaviour: named per-leg sequences of Bezier segments whose control points are relative
+/// to frames (stance, body, the obstacle's key points), so one file adapts to the obstacle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Behaviour {
+    /// The behaviour's name (the built-ins': see [`Behaviour::builtin_names`]).
     pub name: String,
+    /// What it does, for people.
     #[serde(default)]
     pub description: String,
     /// The key point this behaviour is built around (reported in the plan).
     #[serde(default)]
     pub key_point: Option<u32>,
+    /// The legs it moves, each at most once.
     pub legs: Vec<LegBehaviour>,
 }
 
 impl Behaviour {
+    /// Parses and checks a behaviour file's text (see [`Behaviour::validate`]).
     pub fn from_toml_str(text: &str) -> Result<Behaviour, BehaviourError> {
         let b: Behaviour = toml::from_str(text).map_err(|e| BehaviourError::Parse(e.to_string()))?;
         b.validate()?;
@@ -231,6 +260,7 @@ impl Behaviour {
         Self::from_toml_str(text)
     }
 
+    /// The names [`Behaviour::builtin`] accepts.
     pub fn builtin_names() -> [&'static str; 5] {
         ["push_aside", "return_to_stance", "dual_push", "push_aside_near", "push_aside_free"]
     }
@@ -245,6 +275,9 @@ impl Behaviour {
         })
     }
 
+    /// Checks what the schema cannot: at least one leg, none twice, each with segments; point
+    /// counts match the curve kind; every segment starts at `current`; offsets finite; exactly one
+    /// of duration or speed; params rising inside (0, 1); a safe pose wherever `safe` is used.
     pub fn validate(&self) -> Result<(), BehaviourError> {
         if self.legs.is_empty() {
             return Err(BehaviourError::NoLegs(self.name.clone()));

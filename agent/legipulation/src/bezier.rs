@@ -6,18 +6,33 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+/// Why a Bezier curve cannot be built or fitted through its desired points.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum CurveError {
+    /// No control points.
     #[error("a Bezier curve needs at least one control point")]
     Empty,
+    /// The point at this index has a NaN or infinite coordinate.
     #[error("control or desired point {0} is not finite")]
     NonFinite(usize),
+    /// The number of desired points does not match the curve's order (one per inner control
+    /// point).
     #[error("curve order {order} needs {expected} desired points, got {got}")]
-    DesiredCount { order: usize, expected: usize, got: usize },
+    DesiredCount {
+        /// The curve's order.
+        order: usize,
+        /// Desired points it needs.
+        expected: usize,
+        /// Desired points given.
+        got: usize,
+    },
+    /// A desired point's curve parameter is not strictly inside (0, 1).
     #[error("desired point parameter t = {0} must lie strictly between 0 and 1")]
     BadParameter(f64),
+    /// The paper's modified control points asked for a curve that is not quadratic or cubic.
     #[error("the paper's modified control points are defined for quadratic and cubic curves only, not order {0}")]
     PaperOrder(usize),
+    /// The exact fit has no unique solution.
     #[error("desired points cannot all be met (parameters repeat or the system is singular)")]
     Singular,
 }
@@ -56,6 +71,7 @@ pub fn bernstein(n: usize, i: usize, t: f64) -> f64 {
 }
 
 impl Bezier {
+    /// A curve through control points P0..Pn (m); at least one, all finite.
     pub fn new(points: Vec<Vector3<f64>>) -> Result<Self, CurveError> {
         if points.is_empty() {
             return Err(CurveError::Empty);
@@ -76,18 +92,22 @@ impl Bezier {
         Self { points: vec![p0, p1, p2, p3] }
     }
 
+    /// The curve's order n: control points less one.
     pub fn order(&self) -> usize {
         self.points.len() - 1
     }
 
+    /// The control points P0..Pn.
     pub fn points(&self) -> &[Vector3<f64>] {
         &self.points
     }
 
+    /// P0, where the curve starts (t = 0).
     pub fn start(&self) -> Vector3<f64> {
         self.points[0]
     }
 
+    /// Pn, where the curve ends (t = 1).
     pub fn end(&self) -> Vector3<f64> {
         self.points[self.points.len() - 1]
     }

@@ -4,6 +4,8 @@ use crate::error::PlanError;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+/// How the planner samples, checks and predicts: the obstacle's expected mass and friction,
+/// check margins, the per-sample IK settings, retiming and the effort threshold.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlanConfig {
@@ -57,12 +59,15 @@ impl Default for PlanConfig {
 }
 
 impl PlanConfig {
+    /// Parses and checks a planner config file's text; keys left out take their defaults.
     pub fn from_toml_str(text: &str) -> Result<PlanConfig, PlanError> {
         let c: PlanConfig = toml::from_str(text).map_err(|e| PlanError::BadConfig(e.to_string()))?;
         c.validate()?;
         Ok(c)
     }
 
+    /// Rejects values the planner cannot work with (negative or non-finite masses, margins and
+    /// tolerances, zero iterations, a finish fraction outside (0, 1], a threshold that is not > 0).
     pub fn validate(&self) -> Result<(), PlanError> {
         let bad = |what: &str| Err(PlanError::BadConfig(what.to_string()));
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;

@@ -12,6 +12,7 @@
 //! Frames: targets come in base_footprint; the plan is in base_link
 //! (= base_footprint + (0, 0, body_clearance) on flat ground).
 
+#![warn(missing_docs)]
 // Loops over joint numbers index several per-joint arrays at once, as the maths reads.
 #![allow(clippy::needless_range_loop)]
 

@@ -10,12 +10,14 @@ use legi_core::{LegId, LegJointCommand, RobotError, RobotIo, RobotState, JOINTS_
 pub struct JointTrajectory {
     /// Control period the rows are sampled at, s.
     pub dt: f64,
+    /// The legs it moves, in the order of each row's entries.
     pub legs: Vec<LegId>,
     /// `rows[k][i]` = angles of `legs[i]` at tick k.
     pub rows: Vec<Vec<[f64; JOINTS_PER_LEG]>>,
 }
 
 impl JointTrajectory {
+    /// Time to follow every row, s: rows times `dt`.
     pub fn duration(&self) -> f64 {
         self.rows.len() as f64 * self.dt
     }
@@ -47,24 +49,34 @@ pub enum StopReason {
     MotorShutdown { leg: LegId, joint: usize },
 }
 
+/// How a motion ended.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ExecOutcome {
+    /// Every row was followed.
     Completed,
+    /// Stopped before the end.
     Stopped { reason: StopReason, at_tick: usize },
 }
 
 /// What the loop saw at one tick, for telemetry and plots.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TickRecord {
+    /// 0-based tick of the motion.
     pub tick: usize,
+    /// Robot clock after the tick, s.
     pub time: f64,
+    /// Joint targets commanded this tick, rad, per leg in use.
     pub commanded: Vec<[f64; JOINTS_PER_LEG]>,
+    /// The robot's joints as read after the tick.
     pub state: RobotState,
 }
 
+/// What a finished motion did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExecReport {
+    /// Completed, or why and when it stopped.
     pub outcome: ExecOutcome,
+    /// Ticks run.
     pub ticks: usize,
     /// Peak |effort| per leg in use and joint over the motion, mA.
     pub peak_effort_ma: Vec<[f64; JOINTS_PER_LEG]>,
@@ -92,6 +104,8 @@ pub enum Step {
 }
 
 impl Motion {
+    /// A motion at its first row, with the legs' present angles as "reached". Refuses a
+    /// trajectory whose rows do not each hold one entry per leg.
     pub fn start<R: RobotIo + ?Sized>(robot: &mut R, trajectory: JointTrajectory) -> Result<Self, RobotError> {
         let n = trajectory.legs.len();
         if let Some((k, row)) = trajectory.rows.iter().enumerate().find(|(_, r)| r.len() != n) {
@@ -102,6 +116,7 @@ impl Motion {
         Ok(Self { peak: vec![[0.0; JOINTS_PER_LEG]; n], reached, trajectory, next: 0 })
     }
 
+    /// The legs it moves.
     pub fn legs(&self) -> &[LegId] {
         &self.trajectory.legs
     }

@@ -9,9 +9,12 @@ use serde::{Deserialize, Serialize};
 /// The paper's threshold: motors shut down at +-3500, so stop at +-3200.
 pub const DEFAULT_THRESHOLD_MA: f64 = 3200.0;
 
+/// The first effort over the threshold: where, how much and when.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Overload {
+    /// The leg whose motor tripped.
     pub leg: LegId,
+    /// The joint whose motor tripped.
     pub joint: JointId,
     /// The effort that tripped it, mA (NaN if the driver reported a non-number).
     pub effort_ma: f64,
@@ -19,6 +22,8 @@ pub struct Overload {
     pub tick: u64,
 }
 
+/// Watches every tick's efforts of the legs in use and trips, once, when one passes the
+/// threshold (the paper's overload detection); the caller then abandons the motion.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OverloadMonitor {
     threshold_ma: f64,
@@ -34,6 +39,7 @@ impl OverloadMonitor {
         Self { threshold_ma: t, ticks: 0, tripped: None }
     }
 
+    /// The |effort| it trips above, mA (0 when it was given a non-finite threshold).
     pub fn threshold_ma(&self) -> f64 {
         self.threshold_ma
     }
@@ -59,14 +65,17 @@ impl OverloadMonitor {
         None
     }
 
+    /// The overload it tripped on, if it has.
     pub fn tripped(&self) -> Option<Overload> {
         self.tripped
     }
 
+    /// Ticks fed since it was made or reset.
     pub fn ticks(&self) -> u64 {
         self.ticks
     }
 
+    /// Untrips it and restarts the tick count, for the next motion.
     pub fn reset(&mut self) {
         self.tripped = None;
         self.ticks = 0;

@@ -30,15 +30,19 @@ impl StartJoints {
         Self { q: LegId::ALL.map(|l| model.leg(l).stance_joints()) }
     }
 
+    /// Sets leg `leg`'s joint angles, rad.
     pub fn set(&mut self, leg: LegId, q: [f64; 5]) {
         self.q[leg.index()] = q;
     }
 
+    /// Leg `leg`'s joint angles, rad.
     pub fn get(&self, leg: LegId) -> [f64; 5] {
         self.q[leg.index()]
     }
 }
 
+/// Makes checked plans for one robot model and config: sampled, IK-solved, checked and with
+/// predicted effort. Keeps scratch buffers from plan to plan.
 pub struct Planner<'m> {
     model: &'m RobotModel,
     config: PlanConfig,
@@ -58,6 +62,8 @@ pub(crate) struct Scratch {
 }
 
 impl<'m> Planner<'m> {
+    /// A planner for `model`, with `config` checked first; per-sample IK is warm-started with no
+    /// restarts (one branch, smooth joint paths).
     pub fn new(model: &'m RobotModel, config: PlanConfig) -> Result<Self, PlanError> {
         config.validate()?;
         let ik = IkOptions {
@@ -76,10 +82,12 @@ impl<'m> Planner<'m> {
         Ok(Self { model, config, ik, scratch: Mutex::new(Scratch::default()) })
     }
 
+    /// The robot model it plans for.
     pub fn model(&self) -> &RobotModel {
         self.model
     }
 
+    /// The config it plans with.
     pub fn config(&self) -> &PlanConfig {
         &self.config
     }

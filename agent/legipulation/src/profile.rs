@@ -13,18 +13,22 @@ pub struct PlanProfile {
     pub checks_us: f64,
     /// Static torques per sample and the effort check.
     pub effort_us: f64,
+    /// The whole plan, µs.
     pub total_us: f64,
     /// IK solves over every pass (more than the plan's samples when a segment was retimed).
     pub ik_solves: usize,
     /// Second solves from the stance pose, for samples the first solve missed (included in
     /// `ik_solves`).
     pub ik_retries: usize,
+    /// IK iterations over every solve.
     pub ik_iterations: usize,
 }
 
 impl PlanProfile {
+    /// The stages' names, in the order of [`PlanProfile::stages_us`].
     pub const STAGES: [&'static str; 3] = ["sampling", "checks", "effort"];
 
+    /// The stage times, µs, in the order of [`PlanProfile::STAGES`].
     pub fn stages_us(&self) -> [f64; 3] {
         [self.sampling_us, self.checks_us, self.effort_us]
     }

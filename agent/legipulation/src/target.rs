@@ -74,10 +74,12 @@ impl ObstacleTarget {
         Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw)
     }
 
+    /// Key point `number`, if the target has it.
     pub fn key_point(&self, number: u32) -> Option<&KeyPoint> {
         self.key_points.iter().find(|k| k.number == number)
     }
 
+    /// Rejects a target with a non-finite number or an extent that is not > 0.
     pub fn validate(&self) -> Result<(), PlanError> {
         let finite =
             self.centre.iter().chain(self.extents.iter()).chain(std::iter::once(&self.yaw)).all(|v| v.is_finite())
