@@ -1,3 +1,5 @@
+//! Why a behaviour file or a plan cannot be used: typed errors with the offending name.
+
 use crate::bezier::CurveError;
 use legi_core::LegId;
 use legi_kinematics::KinematicsError;
@@ -14,22 +16,52 @@ pub enum BehaviourError {
     NoLegs(String),
     /// A leg appears twice in one behaviour.
     #[error("behaviour {behaviour:?}: leg {leg} is listed twice")]
-    DuplicateLeg { behaviour: String, leg: String },
+    DuplicateLeg {
+        /// The behaviour's name.
+        behaviour: String,
+        /// The leg, as the file names it.
+        leg: String,
+    },
     /// A leg has no segments.
     #[error("behaviour {behaviour:?}: leg {leg} has no segments")]
-    NoSegments { behaviour: String, leg: String },
+    NoSegments {
+        /// The behaviour's name.
+        behaviour: String,
+        /// The leg, as the file names it.
+        leg: String,
+    },
     /// A segment lists the wrong number of points for its curve kind.
     #[error("segment {segment:?}: a {kind} curve needs {expected} points, got {got}")]
-    PointCount { segment: String, kind: &'static str, expected: usize, got: usize },
+    PointCount {
+        /// The segment's name.
+        segment: String,
+        /// The curve kind, e.g. "cubic".
+        kind: &'static str,
+        /// Points that kind needs (the least, for any order).
+        expected: usize,
+        /// Points listed.
+        got: usize,
+    },
     /// A segment's first point is not `{ frame = "current" }` without offset.
     #[error("segment {segment:?}: the first point must be {{ frame = \"current\" }} with no offset, so the segment starts where the leg is")]
-    MustStartAtCurrent { segment: String },
+    MustStartAtCurrent {
+        /// The segment's name.
+        segment: String,
+    },
     /// A segment gives neither or both of duration and speed, or one that is not finite and > 0.
     #[error("segment {segment:?}: give exactly one of duration (s) or speed (m/s), finite and > 0")]
-    Timing { segment: String },
+    Timing {
+        /// The segment's name.
+        segment: String,
+    },
     /// Another rule a segment (or safe pose) breaks; the detail says which.
     #[error("segment {segment:?}: {detail}")]
-    BadSegment { segment: String, detail: String },
+    BadSegment {
+        /// The segment's name (or "LEG safe pose").
+        segment: String,
+        /// The rule it breaks.
+        detail: String,
+    },
     /// A frame name that is not one of the known frames.
     #[error("unknown frame {0:?}: frames are stance_tip, body, key_point:N, current, safe")]
     BadFrame(String),
@@ -38,7 +70,10 @@ pub enum BehaviourError {
     BadLeg(String),
     /// A point uses frame `safe` on a leg that defines no safe pose.
     #[error("leg {leg}: a point uses frame \"safe\" but the leg defines no safe pose")]
-    NoSafePose { leg: String },
+    NoSafePose {
+        /// The leg, as the file names it.
+        leg: String,
+    },
     /// No built-in behaviour of that name.
     #[error("no built-in behaviour {0:?}: built-ins are push_aside, push_aside_near, return_to_stance, dual_push")]
     UnknownBuiltin(String),
@@ -61,7 +96,12 @@ pub enum PlanError {
     NoLegsGiven,
     /// A start joint angle is not finite.
     #[error("bad start joints for leg {leg}: {source}")]
-    BadStart { leg: LegId, source: KinematicsError },
+    BadStart {
+        /// The leg.
+        leg: LegId,
+        /// The joints' error.
+        source: KinematicsError,
+    },
     /// The planner config is not valid TOML or breaks a rule; the text says which.
     #[error("plan configuration: {0}")]
     BadConfig(String),
@@ -70,8 +110,20 @@ pub enum PlanError {
     Behaviour(#[from] BehaviourError),
     /// A segment's curve cannot be built.
     #[error("segment {segment:?}: {source}")]
-    Curve { segment: String, source: CurveError },
+    Curve {
+        /// The segment's name.
+        segment: String,
+        /// Why its curve fails.
+        source: CurveError,
+    },
     /// IK failed on a sample of a segment (bad input, not an unreachable pose, which is clamped).
     #[error("leg {leg}, segment {segment:?}: {source}")]
-    Kinematics { leg: LegId, segment: String, source: KinematicsError },
+    Kinematics {
+        /// The leg.
+        leg: LegId,
+        /// The segment's name.
+        segment: String,
+        /// The IK's error.
+        source: KinematicsError,
+    },
 }

@@ -42,11 +42,23 @@ impl JointTrajectory {
 #[derive(Debug, Clone, PartialEq)]
 pub enum StopReason {
     /// The overload monitor saw a joint over its threshold.
-    Overload { leg: LegId, joint: usize, effort_ma: f64 },
+    Overload {
+        /// The leg.
+        leg: LegId,
+        /// Joint index, 0 = coxa .. 4 = tarsus.
+        joint: usize,
+        /// The effort that tripped the monitor, mA.
+        effort_ma: f64,
+    },
     /// Someone asked to stop (operator abort, lease loss, E-Stop).
     Requested(String),
     /// A motor shut itself down.
-    MotorShutdown { leg: LegId, joint: usize },
+    MotorShutdown {
+        /// The leg.
+        leg: LegId,
+        /// Joint index, 0 = coxa .. 4 = tarsus.
+        joint: usize,
+    },
 }
 
 /// How a motion ended.
@@ -55,7 +67,12 @@ pub enum ExecOutcome {
     /// Every row was followed.
     Completed,
     /// Stopped before the end.
-    Stopped { reason: StopReason, at_tick: usize },
+    Stopped {
+        /// Why.
+        reason: StopReason,
+        /// The 0-based tick it stopped at (the last tick run).
+        at_tick: usize,
+    },
 }
 
 /// What the loop saw at one tick, for telemetry and plots.
