@@ -1,5 +1,9 @@
 //! Behaviour files: the built-ins load; bad files give clear typed errors.
 
+// Test helpers (not `#[test]` functions, so clippy.toml's test allowance misses them) may
+// unwrap: a failure there is the test failing.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use legi_legipulation::*;
 
 #[test]

@@ -1,5 +1,9 @@
 //! Plans for the paper's objects: sampling, joint limits, continuity, Slerp, checks, effort.
 
+// Test helpers (not `#[test]` functions, so clippy.toml's test allowance misses them) may
+// unwrap: a failure there is the test failing.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use legi_core::LegId;
 use legi_kinematics::RobotModel;
 use legi_legipulation::*;
