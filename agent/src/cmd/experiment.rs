@@ -15,7 +15,6 @@ use legi_sim::Scenario;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -101,18 +100,16 @@ fn summarise(name: &str, trials: &[TrialResult]) -> ScenarioSummary {
 
 fn markdown(rows: &[ScenarioSummary], args: &Args) -> String {
     let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "Simulated trials of `{}` ({} per scenario, seed {}, object pose jitter +-{} m / +-{} deg).\n",
+    s += &format!(
+        "Simulated trials of `{}` ({} per scenario, seed {}, object pose jitter +-{} m / +-{} deg).\n\n",
         args.behaviour, args.trials, args.seed, args.jitter_m, args.jitter_deg
     );
-    let _ = writeln!(s, "| scenario | surface | trials | successes | overload aborts | motor shutdowns | falls | path cleared | peak effort coxa / coxat / femur / tibia / tarsus (mA) | tip error max (m) | tip error mean (m) |");
-    let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---|---:|---:|");
+    s += "| scenario | surface | trials | successes | overload aborts | motor shutdowns | falls | path cleared | peak effort coxa / coxat / femur / tibia / tarsus (mA) | tip error max (m) | tip error mean (m) |\n";
+    s += "|---|---|---:|---:|---:|---:|---:|---:|---|---:|---:|\n";
     for r in rows {
         let e = r.peak_effort_ma.map(|v| format!("{v:.0}")).join(" / ");
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.4} | {:.4} |",
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.4} | {:.4} |\n",
             r.scenario,
             r.surface,
             r.trials,
@@ -133,9 +130,8 @@ fn csv_summary(rows: &[ScenarioSummary]) -> String {
     let mut s = String::from("scenario,surface,trials,successes,overload_aborts,motor_shutdowns,falls,path_cleared,peak_coxa_ma,peak_coxat_ma,peak_femur_ma,peak_tibia_ma,peak_tarsus_ma,tip_error_max_m,tip_error_mean_m\n");
     for r in rows {
         let e = r.peak_effort_ma.map(|v| format!("{v:.1}")).join(",");
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{},{},{:.5},{:.5}",
+        s += &format!(
+            "{},{},{},{},{},{},{},{},{},{:.5},{:.5}\n",
             r.scenario,
             r.surface,
             r.trials,
@@ -162,9 +158,8 @@ fn csv_trials(all: &[(String, Vec<TrialResult>)]) -> String {
                 .unwrap_or_default();
             let e = t.peak_effort_ma.map(|v| format!("{v:.1}")).join(",");
             let failure = t.failure.clone().unwrap_or_default().replace('"', "'");
-            let _ = writeln!(
-                s,
-                "{name},{},{},{},{outcome},{},{},{},{},{},{},{:.4},{e},{:.5},{:.5},\"{failure}\"",
+            s += &format!(
+                "{name},{},{},{},{outcome},{},{},{},{},{},{},{:.4},{e},{:.5},{:.5},\"{failure}\"\n",
                 i + 1,
                 t.seed,
                 t.success,

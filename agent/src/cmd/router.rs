@@ -22,9 +22,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     eprintln!("router {} listening on {}", session.zid(), args.zenoh.listen.join(", "));
     let (tx, rx) = mpsc::channel();
     ctrlc::set_handler(move || {
-        let _ = tx.send(());
+        // Only a second signal, after the router began closing, finds nobody listening.
+        if tx.send(()).is_err() {
+            eprintln!("still closing the router");
+        }
     })?;
-    let _ = rx.recv();
-    let _ = session.close().wait();
+    // Returns on the first Ctrl-C or SIGTERM (or if the handler is gone, which cannot happen
+    // while this function holds the receiver).
+    if rx.recv().is_err() {
+        eprintln!("warning: the signal handler went away; closing the router");
+    }
+    session.close().wait().map_err(|e| anyhow::anyhow!("closing the router: {e}"))?;
     Ok(ExitCode::SUCCESS)
 }

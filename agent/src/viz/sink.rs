@@ -155,12 +155,15 @@ impl Viz {
             // for a core.
             lower_thread_priority();
             let rec = match open_stream(&specs) {
-                Ok(rec) => {
-                    let _ = ready_tx.send(Ok(()));
-                    rec
-                }
+                // `open` waits for this answer before it returns, so its receiver is there.
+                Ok(rec) => match ready_tx.send(Ok(())) {
+                    Ok(()) => rec,
+                    Err(_) => return,
+                },
                 Err(e) => {
-                    let _ = ready_tx.send(Err(e));
+                    if ready_tx.send(Err(e)).is_err() {
+                        eprintln!("warning: a rerun sink failed to open and nobody waited to hear it");
+                    }
                     return;
                 }
             };
@@ -172,9 +175,12 @@ impl Viz {
                     match rx.try_recv() {
                         Ok(msg) => {
                             if let Some(f) = logger.log(msg) {
-                                // Freed here otherwise; handing it back also keeps the
-                                // loop's buffers out of this thread's allocator.
-                                let _ = spare_tx.try_send(f);
+                                // Handing a frame record back keeps the loop's buffers out of
+                                // this thread's allocator. With enough spares already, or the
+                                // loop gone, it is freed here: both are fine.
+                                match spare_tx.try_send(f) {
+                                    Ok(()) | Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {}
+                                }
                             }
                         }
                         Err(TryRecvError::Empty) => break,
@@ -190,7 +196,9 @@ impl Viz {
         match ready_rx.recv() {
             Ok(Ok(())) => {}
             Ok(Err(e)) => {
-                let _ = worker.join();
+                if worker.join().is_err() {
+                    eprintln!("warning: the rerun logging thread panicked");
+                }
                 return Err(e);
             }
             Err(_) => anyhow::bail!("the rerun logging thread ended before opening its sinks"),
@@ -235,7 +243,9 @@ impl Viz {
     pub fn close(&mut self) -> VizStats {
         self.tx = None;
         if let Some(w) = self.worker.take() {
-            let _ = w.join();
+            if w.join().is_err() {
+                eprintln!("warning: the rerun logging thread panicked; the recording may be incomplete");
+            }
         }
         self.stats()
     }
