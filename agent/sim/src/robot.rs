@@ -7,7 +7,7 @@
 //! servos' position-loop compliance seen at the tip, K = (J_v diag(1/k_q) J_v^T)^-1, so the
 //! ball's lag behind the anchor is the leg's real deflection and the spring force is the push
 //! force (rapier under-reads forces at kinematic bodies). Joint efforts are the motor model of
-//! the static torques: gravity on the leg's links, the tip force through J^T and any contact
+//! the static torques: gravity on the leg's links and the tip force through J^T.
 //! Only the tip transmits force: links are sensors whose overlaps with objects are logged
 //! (see `World::add_link` for why).
 
