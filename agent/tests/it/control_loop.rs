@@ -504,3 +504,48 @@ fn the_papers_key_point_5_sweep_stops_short_of_the_box_on_this_robot() {
     assert_eq!(r.until_attempt_ends(30.0), AttemptOutcome::Completed);
     assert!((r.object_y() - y0).abs() < 0.01, "{} -> {}", y0, r.object_y());
 }
+
+/// Approves every plan, counting what it was shown.
+struct Approver(Vec<String>);
+
+impl legi_agent::local::LocalOperator for Approver {
+    fn approve(&mut self, plan: &legi_legipulation::Plan, plan_id: &str) -> bool {
+        assert!(plan.accepted, "only an accepted plan is put to the operator");
+        self.0.push(plan_id.to_string());
+        true
+    }
+}
+
+#[test]
+fn a_local_operators_approval_is_a_command_like_any_other() {
+    use legi_agent::local::{run_attempt, Nobody, SimAttempt};
+    let model = model();
+    let mut config = AgentConfig { robot_id: "t1".into(), mode: Mode::Supervised, ..Default::default() };
+    config.robot.realtime = false;
+    let setup = |config: AgentConfig| {
+        let mut scenario = legi_sim::Scenario::builtin("object2_carpet").unwrap();
+        scenario.camera.decimation = 2;
+        SimAttempt {
+            model,
+            scenario,
+            seed: 7,
+            config,
+            behaviour: Behaviour::builtin("push_aside_near").unwrap(),
+            settle_s: 0.2,
+        }
+    };
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let mut yes = Approver(Vec::new());
+    let run = run_attempt(setup(config.clone()), Vec::new(), &mut yes, &stop).unwrap();
+    assert_eq!(yes.0, ["t1-p1"], "asked once, about the one plan");
+    assert_eq!(run.outcome, AttemptOutcome::Completed);
+    assert!(run.attempt.is_some_and(|a| a.motion_ticks() > 100));
+    assert!(!run.interrupted && !run.traces.effort.is_empty());
+
+    // Nobody to ask: the plan is declined (an abort, through the same inbox) and nothing moves.
+    let run = run_attempt(setup(config), Vec::new(), &mut Nobody, &stop).unwrap();
+    assert_eq!(run.outcome, AttemptOutcome::NotApproved);
+    assert!(run.traces.effort.is_empty());
+    let moved = run.robot.object_states()[0].pose.translation[1] - run.start_objects[0].pose.translation[1];
+    assert!(moved.abs() < 1e-3, "{moved}");
+}
