@@ -2,11 +2,14 @@
 
 use std::time::Instant;
 
+/// Monotonic wall time (`Instant`) since the clock was made, s: what a stage took by the
+/// clock on the wall, other threads' and processes' turns on the core included.
 pub struct WallClock {
     start: Instant,
 }
 
 impl WallClock {
+    /// A clock reading 0 now.
     pub fn new() -> Self {
         Self { start: Instant::now() }
     }

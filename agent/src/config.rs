@@ -5,21 +5,29 @@ use crate::supervisor::{Mode, SupervisorConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// The whole agent config file. A missing key takes its default; an unknown key is an error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AgentConfig {
     /// One key segment: letters, digits, '-' and '_'.
     pub robot_id: String,
+    /// The mode the agent starts in (an operator holding the lease may change it).
     pub mode: Mode,
+    /// `[robot]`: the simulated robot.
     pub robot: RobotSection,
+    /// `[perception]`: how often and how the robot looks for obstacles.
     pub perception: PerceptionSection,
+    /// `[legipulation]`: what the robot does about an obstacle in its path.
     pub legipulation: LegipulationSection,
+    /// `[supervisor]`: approval and lease timing.
     pub supervisor: SupervisorConfig,
+    /// `[link]`: what goes out over Zenoh, and how fast.
     pub link: LinkSection,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+/// `[robot]`: the simulated robot the agent drives.
 pub struct RobotSection {
     /// The simulated robot's scenario: a built-in name or a scenario TOML file.
     pub scenario: String,
@@ -34,6 +42,7 @@ pub struct RobotSection {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+/// `[perception]`: the obstacle search's rate and settings.
 pub struct PerceptionSection {
     /// Frames per second of robot time while the robot looks for obstacles.
     pub rate_hz: f64,
@@ -43,6 +52,8 @@ pub struct PerceptionSection {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+/// `[legipulation]`: the behaviour, its fallback, the overload threshold and when an obstacle
+/// counts as in the path or as moved.
 pub struct LegipulationSection {
     /// A built-in behaviour name or a behaviour TOML file.
     pub behaviour: String,
@@ -63,6 +74,7 @@ pub struct LegipulationSection {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
+/// `[link]`: status rate, telemetry batching and the queue between the loop and Zenoh.
 pub struct LinkSection {
     /// Status is published at least this often (and on every transition), s of robot time.
     pub status_period_s: f64,
@@ -120,17 +132,41 @@ impl Default for LinkSection {
     }
 }
 
+/// Why a config cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// The file cannot be read.
     #[error("cannot read {path}: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        /// The file named.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The file is not TOML, or has an unknown key or a value of the wrong type.
     #[error("{path}: {detail}")]
-    Parse { path: PathBuf, detail: String },
+    Parse {
+        /// The file named.
+        path: PathBuf,
+        /// The TOML parser's message, with the line.
+        detail: String,
+    },
+    /// A value breaks its rule (see [`AgentConfig::validate`]).
     #[error("{field} = {value}: {rule}")]
-    Invalid { field: &'static str, value: String, rule: String },
+    Invalid {
+        /// The key's path in the file, e.g. `perception.rate_hz` (or a group of keys, e.g.
+        /// `supervisor timeouts`).
+        field: &'static str,
+        /// The value found, as text (the whole section when `field` names a group).
+        value: String,
+        /// What the value must be.
+        rule: String,
+    },
 }
 
 impl AgentConfig {
+    /// Reads and parses the TOML file at `path`; keys it leaves out take their defaults. Does
+    /// not validate: call [`AgentConfig::validate`] after any command-line overrides.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
         let c: Self =
@@ -138,6 +174,11 @@ impl AgentConfig {
         Ok(c)
     }
 
+    /// Checks every rule a file or a flag can break: the robot id is one key segment, rates,
+    /// periods and timeouts are > 0, batch and queue sizes >= 1, the overload threshold (when
+    /// set) is below the 3500 mA motor shutdown, the tolerances are finite and positive (the
+    /// corridor margin may be 0), the camera decimation is in 1..=64. The first broken rule is
+    /// the error.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |field, value: String, rule: &str| Err(ConfigError::Invalid { field, value, rule: rule.to_string() });
         if let Err(e) = legi_protocol::keys::validate_robot_id(&self.robot_id) {

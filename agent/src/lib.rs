@@ -3,6 +3,8 @@
 //! Zenoh link, the local runs that `agent sim` and `agent experiment` judge, and the observers
 //! (Rerun). The binary `agent` is a thin clap front end over this.
 
+#![warn(missing_docs)]
+
 pub mod clock;
 pub mod cmd;
 pub mod config;

@@ -14,8 +14,11 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 use zenoh::Wait;
 
+/// Why the link could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
+    /// Declaring a publisher, queryable or liveliness token, or starting one of the link's
+    /// threads, failed; the detail is Zenoh's (or the OS's).
     #[error("Zenoh: {0}")]
     Zenoh(String),
 }
@@ -31,6 +34,10 @@ struct Latest {
     plan: Option<Vec<u8>>,
 }
 
+/// The control loop's end of the bounded queue to the publisher thread. Never blocks on
+/// telemetry (detections, efforts): when the queue is full it is dropped and counted. Status,
+/// plans and events wait for room; they are counted as dropped only once the publisher thread
+/// has ended.
 pub struct LinkOutbox {
     tx: SyncSender<Outgoing>,
     dropped: Arc<AtomicU64>,
@@ -59,6 +66,9 @@ impl Outbox for LinkOutbox {
     }
 }
 
+/// One robot's presence on Zenoh: the session, the publisher and command threads, the status
+/// and plan queryables and the liveliness token. Made by [`Link::start`]; [`Link::close`]
+/// takes it down.
 pub struct Link {
     session: zenoh::Session,
     publisher: Option<JoinHandle<()>>,
