@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 /// The right of one operator to command one robot, kept alive by heartbeats.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Lease {
+    /// The operator's name, as its commands carry it.
     pub holder: String,
     /// Increases every time the lease changes hands, so a command sent under an old lease can
     /// be told apart from one sent under the current one.
@@ -27,6 +28,7 @@ pub enum LeaseRefusal {
 }
 
 impl LeaseTable {
+    /// The lease as it stands, if anyone holds it (a lapsed one is held until [`LeaseTable::expire`]).
     pub fn current(&self) -> Option<&Lease> {
         self.current.as_ref()
     }
@@ -39,6 +41,7 @@ impl LeaseTable {
         }
     }
 
+    /// Whether `operator` holds the lease now.
     pub fn is_held_by(&self, operator: &str) -> bool {
         self.current.as_ref().is_some_and(|l| l.holder == operator)
     }
@@ -61,6 +64,8 @@ impl LeaseTable {
         self.current.as_ref().ok_or(LeaseRefusal::NotHeld)
     }
 
+    /// Keeps the holder's lease alive until `now + ttl` (robot clock, s); refused to anyone
+    /// else, and when nobody holds it.
     pub fn heartbeat(&mut self, operator: &str, now: f64, ttl: f64) -> Result<(), LeaseRefusal> {
         match &mut self.current {
             Some(l) if l.holder == operator => {
@@ -83,6 +88,8 @@ impl LeaseTable {
         }
     }
 
+    /// The holder gives the lease up; refused to anyone else, and when nobody holds it. The
+    /// epoch is kept, so the next holder's is higher.
     pub fn release(&mut self, operator: &str) -> Result<(), LeaseRefusal> {
         match &self.current {
             Some(l) if l.holder == operator => {

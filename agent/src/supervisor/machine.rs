@@ -5,6 +5,7 @@ pub use legi_protocol::{Command, Mode, RequestError, State, Transition};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
+/// The supervisor's timings: the agent config's `[supervisor]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SupervisorConfig {
@@ -26,7 +27,9 @@ impl Default for SupervisorConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "action", rename_all = "snake_case")]
 pub enum Action {
+    /// Run the plan with this id: the one just made (autonomous) or just approved (supervised).
     Execute {
+        /// The plan's id, as published on the link.
         plan_id: String,
     },
     /// Abandon the motion and return the legs in use to stance from where they are.
@@ -35,9 +38,14 @@ pub enum Action {
     Freeze,
 }
 
+/// What one event or command did: the transitions, in the order made, for the shell to publish
+/// as events, and the action the loop must take. Empty when the event does not apply in the
+/// current state.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Outcome {
+    /// State changes, oldest first (none when the state stayed the same).
     pub transitions: Vec<Transition>,
+    /// What the loop must do now, if anything.
     pub action: Option<Action>,
 }
 
@@ -50,6 +58,9 @@ struct Pending {
 /// Plans that can no longer be approved are remembered, so that a late approval gets told why.
 const RETIRED_PLANS_KEPT: usize = 64;
 
+/// One robot's state machine: its state and mode, the lease, the plan waiting for approval,
+/// the plan executing, and the plans retired recently (so a late approval is told why it is
+/// refused).
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     config: SupervisorConfig,
@@ -62,6 +73,7 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
+    /// Idle in `mode`, nobody holding the lease, no plan.
     pub fn new(config: SupervisorConfig, mode: Mode) -> Self {
         Self {
             config,
@@ -74,18 +86,22 @@ impl Supervisor {
         }
     }
 
+    /// The current state.
     pub fn state(&self) -> State {
         self.state
     }
 
+    /// Autonomous or supervised, as it stands.
     pub fn mode(&self) -> Mode {
         self.mode
     }
 
+    /// The lease, if anyone holds it (one that lapsed is dropped on the next [`Supervisor::tick`]).
     pub fn lease(&self) -> Option<&super::Lease> {
         self.lease.current()
     }
 
+    /// The id of the plan waiting for approval, if any.
     pub fn pending_plan(&self) -> Option<&str> {
         self.pending.as_ref().map(|p| p.plan_id.as_str())
     }
@@ -95,6 +111,8 @@ impl Supervisor {
         self.pending.as_ref().map(|p| p.expires_at)
     }
 
+    /// The id of the plan being executed, if any (cleared when the motion finishes or is
+    /// abandoned, before the legs are back at stance).
     pub fn executing_plan(&self) -> Option<&str> {
         self.executing.as_deref()
     }
@@ -199,6 +217,8 @@ impl Supervisor {
         out
     }
 
+    /// The legs are back at stance after a motion or an abort: idle again. Only from returning
+    /// to stance or aborting.
     pub fn stance_reached(&mut self, now: f64) -> Outcome {
         let mut out = Outcome::default();
         if matches!(self.state, State::ReturningToStance | State::Aborting) {
@@ -228,6 +248,9 @@ impl Supervisor {
         self.lease.extend_if_held(operator, now, self.config.lease_ttl_s);
     }
 
+    /// The robot failed (a motor shut down, or the robot returned an error): from any state to
+    /// fault, for `detail`; a waiting plan is retired, the executing one dropped, and every
+    /// joint holds where it is.
     pub fn fault(&mut self, detail: &str, now: f64) -> Outcome {
         let mut out = Outcome::default();
         self.retire_pending("robot fault");
