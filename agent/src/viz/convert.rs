@@ -100,6 +100,11 @@ pub fn frame_viz(
     buf
 }
 
+/// A plan for Rerun, logged at robot clock `time` (s): each segment's samples, control and
+/// desired points and, every 10th sample, the direction the tip points; and each failed check at
+/// the tip where it first fails (a check that names no leg, at every leg's). The plan is in
+/// base_link; everything is moved to base_footprint by raising it `clearance` (the body
+/// clearance, m).
 pub fn plan_viz(plan: &Plan, plan_id: &str, time: f64, clearance: f64) -> PlanViz {
     let up = |p: &[f64; 3]| [p[0], p[1], p[2] + clearance];
     let mut segments = Vec::new();

@@ -5,18 +5,24 @@ use legi_core::Pose;
 /// One camera frame and what perception made of it. Points in base_footprint.
 #[derive(Debug, Clone, Default)]
 pub struct FrameViz {
+    /// Robot clock at capture, s.
     pub time: f64,
+    /// The frame's number on the `frame` timeline (the observer counts from 1).
     pub seq: i64,
+    /// The camera's optical frame in base_footprint, as the robot reported it with the frame.
     pub camera_pose: Pose,
     /// fx, fy, cx, cy and the image size, when the camera is a known pinhole.
     pub pinhole: Option<([f32; 4], [u32; 2])>,
     /// Every n-th valid raw point, in the camera's optical frame (moved to base_footprint here,
     /// on the logging thread).
     pub raw: Vec<[f32; 3]>,
+    /// Voxel-grid centroids, m.
     pub voxels: Vec<[f32; 3]>,
+    /// The voxel centroids that are ground-plane inliers, m.
     pub ground: Vec<[f32; 3]>,
     /// Points with their cluster number.
     pub clusters: Vec<(u16, [f32; 3])>,
+    /// The obstacle to manipulate, when perception found one.
     pub obstacle: Option<ObstacleViz>,
     /// Why there is nothing to manipulate, when there is not.
     pub no_target: Option<String>,
@@ -24,31 +30,50 @@ pub struct FrameViz {
     pub depth_mm: Option<(Vec<u16>, [u32; 2])>,
 }
 
+/// The detected obstacle as drawn: the raw cluster's box, the obstacle box and the key
+/// points. base_footprint, m.
 #[derive(Debug, Clone, Default)]
 pub struct ObstacleViz {
+    /// The raw cluster box's low corner (smallest x, y, z).
     pub aabb_min: [f64; 3],
+    /// Its high corner (largest x, y, z).
     pub aabb_max: [f64; 3],
+    /// Centre of the obstacle box (the cluster extended down to the ground plane, yawed to
+    /// its footprint).
     pub obb_centre: [f64; 3],
+    /// Half its extents: depth (along the box's forward axis), width, height.
     pub obb_half: [f64; 3],
+    /// Its yaw, rad: perception's, about the ground plane's normal from the robot's x axis;
+    /// drawn as a turn about z.
     pub obb_yaw: f64,
+    /// Text on both boxes, e.g. `obstacle (412 voxels)`.
     pub label: String,
+    /// The key contact points: "NUMBER NAME" and position.
     pub key_points: Vec<(String, [f64; 3])>,
 }
 
+/// One Bezier segment of a leg's plan as drawn, base_footprint, m.
 #[derive(Debug, Clone, Default)]
 pub struct SegmentViz {
     /// The sampled curve.
     pub points: Vec<[f64; 3]>,
+    /// The segment's control points.
     pub control: Vec<[f64; 3]>,
+    /// The points the behaviour asked the curve to pass through (for a segment without
+    /// through-points, its raw control points).
     pub desired: Vec<[f64; 3]>,
     /// Tip position and the unit direction the tip points along.
     pub orientation: Vec<([f64; 3], [f64; 3])>,
 }
 
+/// One plan as drawn: every leg's segments and where its failed checks fail. base_footprint, m.
 #[derive(Debug, Clone, Default)]
 pub struct PlanViz {
+    /// Robot clock when the plan was logged, s.
     pub time: f64,
+    /// The plan's id, as the loop published it; labels the segments.
     pub plan_id: String,
+    /// Every segment of every leg, leg after leg, each leg's in order.
     pub segments: Vec<SegmentViz>,
     /// Failed checks: name and where along the plan.
     pub failed: Vec<(String, [f64; 3])>,
@@ -58,6 +83,7 @@ pub struct PlanViz {
 /// Forward kinematics, the body outline and entity names are made on the logging thread.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct TickViz {
+    /// Robot clock at the tick, s.
     pub time: f64,
     /// Joint angles of every leg (LegId order), coxa..tarsus, rad.
     pub joints: [[f64; 5]; 6],
@@ -68,8 +94,11 @@ pub struct TickViz {
 /// A manipulating leg's tick: tips in base_link (as the robot reports them), efforts in mA.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LegTickViz {
+    /// Forward kinematics of the commanded joint angles: where the tip was told to be, m.
     pub tip_commanded: [f64; 3],
+    /// Where the tip really is, m.
     pub tip_actual: [f64; 3],
+    /// Joint efforts, coxa..tarsus, mA (signed).
     pub efforts: [f64; 5],
 }
 
@@ -95,12 +124,25 @@ impl Scene {
     }
 }
 
+/// What the loop hands the logging thread, one message at a time (boxed, so a message is a
+/// pointer's size in the queue).
 #[derive(Debug, Clone)]
 pub enum VizMsg {
+    /// A camera frame and what perception made of it; the record goes back for reuse.
     Frame(Box<FrameViz>),
+    /// A plan, when it is made (clears the previous plan's entities).
     Plan(Box<PlanViz>),
+    /// A control tick; logged in a batch of 25, or sooner once the oldest has waited 0.25 s.
     Tick(Box<TickViz>),
-    Event { time: f64, level: &'static str, text: String },
+    /// A line for the event log, logged at once.
+    Event {
+        /// Robot clock, s.
+        time: f64,
+        /// Rerun's text-log level: "INFO", "WARN" or "ERROR".
+        level: &'static str,
+        /// The event's text.
+        text: String,
+    },
 }
 
 fn p32(p: &[f64; 3]) -> [f32; 3] {

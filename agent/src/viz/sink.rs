@@ -18,7 +18,13 @@ pub enum SinkSpec {
     /// Let viewers attach to the agent: `serve`, `serve:PORT`, `serve:MEMORY_LIMIT` (e.g.
     /// 256MB) or `serve:PORT,MEMORY_LIMIT`. Default port 9876, limit 256MB: the server keeps at
     /// most that much for late viewers and drops the oldest beyond it.
-    Serve { port: u16, memory_limit: String },
+    Serve {
+        /// TCP port the gRPC server listens on, on every interface.
+        port: u16,
+        /// How much the server keeps for viewers that attach later, as rerun parses it
+        /// (e.g. "256MB").
+        memory_limit: String,
+    },
 }
 
 const DEFAULT_SERVE_LIMIT: &str = "256MB";
@@ -68,9 +74,12 @@ impl FromStr for SinkSpec {
     }
 }
 
+/// Messages the loop handed to [`Viz::send`] since the sinks opened.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct VizStats {
+    /// Queued for the logging thread.
     pub sent: u64,
+    /// Not queued: the queue was full, or the logging thread had ended.
     pub dropped: u64,
 }
 
@@ -214,10 +223,14 @@ impl Viz {
         })
     }
 
+    /// Whether there is a sink to log to (false after [`Viz::off`] and [`Viz::close`]), so a
+    /// caller can skip making messages nobody logs.
     pub fn is_on(&self) -> bool {
         self.tx.is_some()
     }
 
+    /// Queues `msg` for the logging thread without waiting: a full queue drops it and counts
+    /// it. Without a sink nothing is queued or counted.
     pub fn send(&self, msg: VizMsg) {
         let Some(tx) = &self.tx else { return };
         match tx.try_send(msg) {
@@ -235,6 +248,7 @@ impl Viz {
         self.spare_frames.as_ref().and_then(|r| r.try_recv().ok()).unwrap_or_default()
     }
 
+    /// Messages queued and dropped so far.
     pub fn stats(&self) -> VizStats {
         VizStats { sent: self.sent.load(Ordering::Relaxed), dropped: self.dropped.load(Ordering::Relaxed) }
     }
