@@ -28,7 +28,8 @@ pub enum LeaseRefusal {
 }
 
 impl LeaseTable {
-    /// The lease as it stands, if anyone holds it (a lapsed one is held until [`LeaseTable::expire`]).
+    /// The lease as it stands, if anyone holds it (a lapsed one is held until
+    /// [`LeaseTable::expire`] drops it).
     pub fn current(&self) -> Option<&Lease> {
         self.current.as_ref()
     }
