@@ -8,21 +8,32 @@ use std::sync::Once;
 
 /// One curve: a legend label and (x, y) points.
 pub struct Series {
+    /// The legend's text.
     pub label: String,
+    /// (x, y) in the axes' units, joined in this order.
     pub points: Vec<(f64, f64)>,
 }
 
 /// A horizontal reference line, e.g. the effort threshold.
 pub struct RefLine {
+    /// The legend's text.
     pub label: String,
+    /// Its height, in the y axis' units (the y range always takes it in).
     pub y: f64,
 }
 
+/// One figure: curves, dashed red reference lines across the whole x range, a legend. The axes
+/// fit the data.
 pub struct LinePlot<'a> {
+    /// The caption above the chart.
     pub title: &'a str,
+    /// The x axis' name, with its unit, e.g. "time (s)".
     pub x_label: &'a str,
+    /// The y axis' name, with its unit, e.g. "effort (mA)".
     pub y_label: &'a str,
+    /// The curves, coloured in turn from a six-colour palette.
     pub series: &'a [Series],
+    /// The reference lines; may be empty.
     pub ref_lines: &'a [RefLine],
 }
 
