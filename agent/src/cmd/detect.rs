@@ -9,6 +9,7 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+/// `agent detect`'s arguments.
 #[derive(clap::Args)]
 pub struct Args {
     /// Point cloud: PCD (ascii, binary, binary_compressed) or PLY.
@@ -125,6 +126,11 @@ fn human(path: &Path, frame: &FrameReport) -> String {
     s
 }
 
+/// Runs Obstacle Identification once on the cloud file, with the camera pose from the config
+/// or the file's VIEWPOINT, and prints the frame: stage counts, ground plane, clusters and
+/// the obstacle box with its key points (the whole report with `--json`). Exit status 0 when
+/// there is an obstacle to manipulate, 1 when there is none (the reason is printed); an
+/// unreadable file or config, or no camera pose, is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let config = perception_config(args.config.as_deref())?;
     let file = read_path(&args.file).with_context(|| format!("cannot load {}", args.file.display()))?;

@@ -22,6 +22,7 @@ use std::process::ExitCode;
 pub const PAPER_SCENARIOS: [&str; 5] =
     ["object1_carpet", "object2_carpet", "object2_concrete", "object2_marble", "object3_carpet"];
 
+/// `agent experiment`'s arguments.
 #[derive(clap::Args)]
 pub struct Args {
     /// Trials per scenario.
@@ -50,19 +51,31 @@ pub struct Args {
     json: bool,
 }
 
+/// One scenario's row of the table: its trials counted and their extremes. The JSON of
+/// `agent experiment --json` is a list of these.
 #[derive(Debug, Clone, Serialize)]
 pub struct ScenarioSummary {
+    /// The scenario's name as given (built-in name or file).
     pub scenario: String,
+    /// The floor, e.g. "carpet" (from the first trial).
     pub surface: String,
+    /// Trials run.
     pub trials: usize,
+    /// Trials the paper's verdict calls a success.
     pub successes: usize,
+    /// Trials whose push the overload monitor abandoned.
     pub overload_aborts: usize,
+    /// Motors that shut themselves down, summed over the trials (not a count of trials).
     pub motor_shutdowns: usize,
+    /// Trials in which the stability margin went negative.
     pub falls: usize,
+    /// Trials that ended with no object's footprint in the corridor.
     pub path_cleared: usize,
     /// Largest |effort| per joint over every trial, mA (coxa, coxat, femur, tibia, tarsus).
     pub peak_effort_ma: [f64; 5],
+    /// Largest tip tracking error |desired - actual| in any trial, m.
     pub tip_error_max_m: f64,
+    /// Mean over the trials of each trial's mean tip tracking error, m.
     pub tip_error_mean_m: f64,
 }
 
@@ -252,6 +265,13 @@ fn figures(out: &Path, all: &[(String, Vec<TrialResult>)], model: &RobotModel) -
     Ok(written)
 }
 
+/// Runs `--trials` autonomous attempts per scenario (each object's position and yaw jittered
+/// uniformly, trial `i` with camera seed `--seed + i`, as fast as the simulator goes), judges
+/// each as `agent sim` does, and writes `table.md`, `table.csv`, `trials.csv` and the figures
+/// (`figure9_effort.png`, `figure12_tip_error.png`, when their scenarios ran) into `--out`;
+/// prints the Markdown table (the rows as JSON with `--json`). Exit status 0 whatever the
+/// trials' outcomes (they are the results); no trials, a bad jitter, scenario or behaviour, or
+/// a file that cannot be written is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.trials == 0 {
         anyhow::bail!("--trials must be at least 1");

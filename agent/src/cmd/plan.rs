@@ -12,6 +12,7 @@ use legi_perception::{read_path, Detector};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+/// `agent plan`'s arguments.
 #[derive(clap::Args)]
 pub struct Args {
     /// Point cloud (PCD or PLY) to detect the obstacle in. Its frame must be base_footprint
@@ -50,6 +51,9 @@ fn read(path: &Path, what: &str) -> anyhow::Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("cannot read {what} {}", path.display()))
 }
 
+/// The obstacle target in the file at `path` (base_footprint, m): JSON when the name ends in
+/// `.json` or the text starts with `{`, else TOML. Validated; a target without key points gets
+/// the paper's five on its box.
 pub fn load_target(path: &Path) -> anyhow::Result<ObstacleTarget> {
     let text = read(path, "target")?;
     let is_json =
@@ -63,6 +67,7 @@ pub fn load_target(path: &Path) -> anyhow::Result<ObstacleTarget> {
     Ok(target.with_standard_key_points())
 }
 
+/// The robot model in the TOML file at `path`, or the built-in Bullet model.
 pub fn load_model(path: Option<&Path>) -> anyhow::Result<RobotModel> {
     match path {
         None => Ok(RobotModel::bullet()),
@@ -71,6 +76,7 @@ pub fn load_model(path: Option<&Path>) -> anyhow::Result<RobotModel> {
     }
 }
 
+/// The planner config in the TOML file at `path`, or the defaults.
 pub fn load_plan_config(path: Option<&Path>) -> anyhow::Result<PlanConfig> {
     match path {
         None => Ok(PlanConfig::default()),
@@ -98,6 +104,12 @@ fn detect(path: &Path, config: Option<&Path>) -> anyhow::Result<Option<ObstacleT
     }
 }
 
+/// Takes the obstacle from `--target` (the cloud file is then not read), or detects it in the
+/// cloud file, or plans without one (for a behaviour that needs none); plans the behaviour from
+/// the stance and prints the plan: segments, samples, checks and predicted peak efforts (the
+/// whole plan with `--json`). Exit status 0 when every check passes, 1 when a check fails or the
+/// cloud shows nothing to manipulate; a file that cannot be read or used, or a behaviour that
+/// cannot be planned, is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let target = match (&args.target, &args.file) {
         (Some(t), file) => {

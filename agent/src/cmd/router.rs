@@ -6,12 +6,17 @@ use std::process::ExitCode;
 use std::sync::mpsc;
 use zenoh::Wait;
 
+/// `agent router`'s arguments.
 #[derive(clap::Args)]
 pub struct Args {
     #[command(flatten)]
     zenoh: ZenohOptions,
 }
 
+/// Opens a Zenoh session in router mode, listening on the `--listen` endpoints and those of a
+/// `--zenoh-config`, and routes until the first Ctrl-C or SIGTERM, then closes it. Exit status 0 after a clean
+/// close; no endpoint to listen on, or a router that cannot start or close, is an error (the
+/// binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(
         !args.zenoh.listen.is_empty() || args.zenoh.zenoh_config.is_some(),

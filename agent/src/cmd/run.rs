@@ -20,6 +20,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
+/// `agent run`'s arguments.
 #[derive(clap::Args)]
 pub struct Args {
     /// This robot's id: one key segment (letters, digits, '-', '_'). Overrides the config's.
@@ -66,6 +67,8 @@ pub struct Args {
     zenoh: ZenohOptions,
 }
 
+/// The agent config: the `--config` file (or the defaults) with the command-line overrides
+/// applied, then validated.
 pub fn config_from(args: &Args) -> anyhow::Result<AgentConfig> {
     let mut cfg = match &args.config {
         Some(p) => AgentConfig::from_file(p)?,
@@ -99,6 +102,13 @@ pub fn config_from(args: &Args) -> anyhow::Result<AgentConfig> {
     Ok(cfg)
 }
 
+/// Builds the simulated robot (the Bullet model in the config's scenario), the detector and
+/// the behaviours, opens the Zenoh session and the link under `legi/<robot-id>/`, and runs the
+/// control loop until a Ctrl-C, SIGTERM or `--duration` has been carried out (a push under way
+/// returns to stance first); then closes the link and any recording. At wall-clock pace unless
+/// `--no-realtime`, serving commands while it waits. Exit status 0 after such a stop; a bad
+/// config, scenario or behaviour, a Zenoh session that will not open, or a control loop that
+/// stops on an error, is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let cfg = config_from(&args)?;
     if let Some(d) = args.duration {

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// `agent schemas`' arguments.
 #[derive(clap::Args)]
 pub struct Args {
     /// The folder to write into or check.
@@ -13,6 +14,10 @@ pub struct Args {
     write: bool,
 }
 
+/// Renders every message schema `legi_protocol` defines and compares it with its file in
+/// `--dir`, printing `ok`, `differs` or (with `--write`) `written` for each. Exit status 0 when
+/// every file matches or was written, 1 when a file differs (or is missing) and `--write` was
+/// not given; a file that cannot be written is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut differ = 0;
     for f in legi_protocol::schema::all() {

@@ -14,6 +14,7 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
+/// `agent sim`'s arguments.
 #[derive(clap::Args)]
 pub struct Args {
     /// A built-in scenario name (object1_carpet, object2_carpet, object2_concrete,
@@ -63,6 +64,14 @@ pub const SETTLE_S: f64 = 0.5;
 /// The robot's id in `agent sim`'s recordings and plan ids.
 pub const SIM_ROBOT_ID: &str = "robot1";
 
+/// Runs one attempt on the simulated Bullet hexapod in the scenario (settle, look, plan, push
+/// with the overload monitor, return to stance, settle), judges it as the paper's Section 3.2
+/// does and prints the verdict (the whole result with `--json`), recording to
+/// `recordings/sim-<scenario>-seed<N>.rrd` unless told otherwise. A first Ctrl-C or SIGTERM
+/// abandons the push and still judges and closes the recording; a second exits at once with
+/// status 130. Exit status 0 when the run succeeded (the path is clear, or an overload was
+/// handled with the leg back at stance; no motor shut down and the robot did not tip over), 1
+/// when it did not; a bad scenario, behaviour, flag or sink is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let model = RobotModel::bullet();
     let scenario = Scenario::resolve(&args.scenario)?;
