@@ -265,13 +265,13 @@ fn figures(out: &Path, all: &[(String, Vec<TrialResult>)], model: &RobotModel) -
     Ok(written)
 }
 
-/// Runs `--trials` autonomous attempts per scenario (each object's position and yaw jittered
-/// uniformly, trial `i` with camera seed `--seed + i`, as fast as the simulator goes), judges
-/// each as `agent sim` does, and writes `table.md`, `table.csv`, `trials.csv` and the figures
-/// (`figure9_effort.png`, `figure12_tip_error.png`, when their scenarios ran) into `--out`;
-/// prints the Markdown table (the rows as JSON with `--json`). Exit status 0 whatever the
-/// trials' outcomes (they are the results); no trials, a bad jitter, scenario or behaviour, or
-/// a file that cannot be written is an error (the binary exits 2).
+/// Runs `--trials` autonomous attempts per scenario (each movable object's x, y and yaw jittered
+/// uniformly within the `--jitter-*` bounds, trial `i` with camera seed `--seed + i`, as fast as
+/// the simulator goes), judges each as `agent sim` does, and writes `table.md`, `table.csv`,
+/// `trials.csv` and the figures (`figure9_effort.png`, `figure12_tip_error.png`, when their
+/// scenarios ran) into `--out`; prints the Markdown table (the rows as JSON with `--json`). Exit
+/// status 0 whatever the trials' outcomes (they are the results); `--trials 0`, a bad jitter,
+/// scenario or behaviour, or a file that cannot be written is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.trials == 0 {
         anyhow::bail!("--trials must be at least 1");

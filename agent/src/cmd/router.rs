@@ -14,9 +14,9 @@ pub struct Args {
 }
 
 /// Opens a Zenoh session in router mode, listening on the `--listen` endpoints and those of a
-/// `--zenoh-config`, and routes until the first Ctrl-C or SIGTERM, then closes it. Exit status 0 after a clean
-/// close; no endpoint to listen on, or a router that cannot start or close, is an error (the
-/// binary exits 2).
+/// `--zenoh-config`, and routes until the first Ctrl-C or SIGTERM, then closes it. Exit status
+/// 0 after a clean close; no endpoint to listen on, or a router that cannot start or close, is
+/// an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(
         !args.zenoh.listen.is_empty() || args.zenoh.zenoh_config.is_some(),

@@ -102,12 +102,12 @@ pub fn config_from(args: &Args) -> anyhow::Result<AgentConfig> {
     Ok(cfg)
 }
 
-/// Builds the simulated robot (the Bullet model in the config's scenario), the detector and
-/// the behaviours, opens the Zenoh session and the link under `legi/<robot-id>/`, and runs the
-/// control loop until a Ctrl-C, SIGTERM or `--duration` has been carried out (a push under way
-/// returns to stance first); then closes the link and any recording. At wall-clock pace unless
-/// `--no-realtime`, serving commands while it waits. Exit status 0 after such a stop; a bad
-/// config, scenario or behaviour, a Zenoh session that will not open, or a control loop that
+/// Builds the simulated robot (the Bullet model in the config's scenario), the detector and the
+/// behaviours, opens the Zenoh session and the link under `legi/<robot-id>/`, and runs the control
+/// loop until a stop (Ctrl-C, SIGTERM, or `--duration` s of robot time) has been carried out (a
+/// push under way returns to stance first); then closes the link and any recording. At wall-clock
+/// pace unless `--no-realtime`, serving commands while it waits. Exit status 0 after such a stop; a
+/// bad config, scenario or behaviour, a Zenoh session that will not open, or a control loop that
 /// stops on an error, is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let cfg = config_from(&args)?;
