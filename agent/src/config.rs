@@ -202,12 +202,16 @@ impl AgentConfig {
         }
         if let Some(t) = self.legipulation.overload_threshold_ma {
             if !pos(t) || t >= legi_protocol::MOTOR_SHUTDOWN_MA {
+                let shutdown = legi_protocol::MOTOR_SHUTDOWN_MA;
                 return bad(
                     "legipulation.overload_threshold_ma",
                     t.to_string(),
-                    "must be in (0, 3500): the motors shut down at 3500 mA",
+                    &format!("must be in (0, {shutdown}): the motors shut down at {shutdown} mA"),
                 );
             }
+        }
+        if self.legipulation.max_attempts == 0 {
+            return bad("legipulation.max_attempts", "0".into(), "must be >= 1: with none the robot never pushes");
         }
         let l = &self.legipulation;
         let margin_ok = l.corridor_margin_m.is_finite() && l.corridor_margin_m >= 0.0;

@@ -232,10 +232,12 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
     /// One control tick: commands, timers, then either a motion tick or (when looking for
     /// obstacles) perception at its rate; the robot advances exactly one tick.
     pub fn step(&mut self) -> Result<(), ControlError> {
-        self.drain_inbox()?;
+        // Timers first: a lease or an approval that lapsed by now is gone before any command
+        // of this tick is served.
         let now = self.robot.time();
         let out = self.sup.tick(now);
         self.apply(out)?;
+        self.drain_inbox()?;
 
         if self.motion.is_some() {
             if let Err(e) = self.motion_tick() {
