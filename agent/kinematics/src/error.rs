@@ -18,6 +18,10 @@ pub enum ModelError {
     BadJointLimits { leg: LegId, joint: &'static str, min: f64, max: f64 },
     #[error("robot model: leg {leg}: the stance tip {tip:?} is not reachable within the joint limits (residual {residual:.4} m)")]
     StanceUnreachable { leg: LegId, tip: [f64; 3], residual: f64 },
+    #[error("cannot read robot model {path}: {reason}")]
+    Read { path: String, reason: String },
+    #[error("robot model {path}: {source}")]
+    File { path: String, source: Box<ModelError> },
 }
 
 /// A kinematics request that cannot be answered.

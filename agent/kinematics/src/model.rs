@@ -172,6 +172,14 @@ impl RobotModel {
         }
     }
 
+    /// Reads, parses and validates the model file at `path`.
+    pub fn load(path: &std::path::Path) -> Result<RobotModel, ModelError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ModelError::Read { path: path.display().to_string(), reason: e.to_string() })?;
+        Self::from_toml_str(&text)
+            .map_err(|source| ModelError::File { path: path.display().to_string(), source: Box::new(source) })
+    }
+
     pub fn from_toml_str(text: &str) -> Result<RobotModel, ModelError> {
         let file: ModelFile = toml::from_str(text).map_err(|e| ModelError::Parse(e.to_string()))?;
         if file.schema_version != SCHEMA_VERSION {

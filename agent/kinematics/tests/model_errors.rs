@@ -61,3 +61,20 @@ fn a_stance_out_of_reach_is_rejected() {
     let text = edited("stance_xy = [0.3, -0.35]", "stance_xy = [0.3, -3.5]");
     assert!(matches!(RobotModel::from_toml_str(&text), Err(ModelError::StanceUnreachable { leg: LegId::AR, .. })));
 }
+
+#[test]
+fn a_model_file_names_itself_in_its_errors() {
+    let dir = std::env::temp_dir().join(format!("legi-model-errors-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let missing = dir.join("missing.toml");
+    assert!(matches!(RobotModel::load(&missing), Err(ModelError::Read { path, .. }) if path.ends_with("missing.toml")));
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "this is = = not toml").unwrap();
+    let err = RobotModel::load(&bad).unwrap_err();
+    assert!(matches!(&err, ModelError::File { source, .. } if matches!(**source, ModelError::Parse(_))), "{err}");
+    assert!(err.to_string().contains("bad.toml"), "{err}");
+    let good = dir.join("bullet.toml");
+    std::fs::write(&good, BULLET_MODEL_TOML).unwrap();
+    assert_eq!(RobotModel::load(&good), Ok(RobotModel::bullet()));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -32,5 +32,5 @@ pub use config::{
 pub use detector::{
     ClusterSummary, Detection, Detector, FrameReport, GroundPlane, NoTarget, SearchInfo, StageCounts, StageTimes,
 };
-pub use formats::{parse_cloud, read_path, CloudFile, FormatError};
+pub use formats::{parse_cloud, read_path, CloudFile, FormatError, NoCameraPose};
 pub use ground::Plane;

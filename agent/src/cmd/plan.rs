@@ -64,11 +64,10 @@ pub fn load_target(path: &Path) -> anyhow::Result<ObstacleTarget> {
 }
 
 pub fn load_model(path: Option<&Path>) -> anyhow::Result<RobotModel> {
-    match path {
-        None => Ok(RobotModel::bullet()),
-        Some(p) => RobotModel::from_toml_str(&read(p, "robot model")?)
-            .with_context(|| format!("bad robot model {}", p.display())),
-    }
+    Ok(match path {
+        None => RobotModel::bullet(),
+        Some(p) => RobotModel::load(p)?,
+    })
 }
 
 pub fn load_plan_config(path: Option<&Path>) -> anyhow::Result<PlanConfig> {

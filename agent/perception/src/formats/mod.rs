@@ -5,6 +5,7 @@ pub mod lzf;
 pub mod pcd;
 pub mod ply;
 
+use crate::config::PerceptionConfig;
 use legi_core::{PointCloud, Pose};
 use thiserror::Error;
 
@@ -16,6 +17,19 @@ pub struct CloudFile {
     pub colours: Option<Vec<[u8; 3]>>,
     /// The PCD `VIEWPOINT`, unless absent or the identity PCD writes by default.
     pub viewpoint: Option<Pose>,
+}
+
+/// A cloud that cannot be placed in the robot frame.
+#[derive(Debug, Clone, Copy, Error, PartialEq, Eq)]
+#[error("no camera pose: the file has no VIEWPOINT and the config no camera_pose")]
+pub struct NoCameraPose;
+
+impl CloudFile {
+    /// Where the camera was in the robot frame: the config's `camera_pose` when it has one (a
+    /// fixed mount), else the file's VIEWPOINT (the synthetic frames record it there).
+    pub fn camera_pose(&self, config: &PerceptionConfig) -> Result<Pose, NoCameraPose> {
+        config.camera_pose.or(self.viewpoint).ok_or(NoCameraPose)
+    }
 }
 
 #[derive(Debug, Clone, Error, PartialEq)]
@@ -103,4 +117,20 @@ pub(crate) fn split_header<'a>(bytes: &'a [u8], last_key: &str, max_lines: usize
         }
     }
     Err(FormatError::MissingHeader(if last_key == "DATA" { "DATA" } else { "end_header" }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_configs_camera_pose_wins_over_the_files_viewpoint() {
+        let viewpoint = Pose::camera_pitched_down([0.15, 0.0, 0.25], 0.7);
+        let file = CloudFile { cloud: PointCloud::unorganised(Vec::new()), colours: None, viewpoint: Some(viewpoint) };
+        assert_eq!(file.camera_pose(&PerceptionConfig::default()), Ok(viewpoint));
+        let sensor = PerceptionConfig::sensor_frame();
+        assert_eq!(file.camera_pose(&sensor).ok(), sensor.camera_pose);
+        let bare = CloudFile { viewpoint: None, ..file };
+        assert_eq!(bare.camera_pose(&PerceptionConfig::default()), Err(NoCameraPose));
+    }
 }
