@@ -89,6 +89,7 @@ impl GroundFitter {
             // SAFETY: `Level::detect` found the CPU runs these (callers pass it or a lower level).
             #[cfg(target_arch = "x86_64")]
             Level::Avx512 => unsafe { self.fit_avx512(points, cfg) },
+            // SAFETY: as above, for AVX2.
             #[cfg(target_arch = "x86_64")]
             Level::Avx2 => unsafe { self.fit_avx2(points, cfg) },
             _ => self.fit_any(points, cfg),

@@ -146,7 +146,10 @@ pub struct SimRobot {
 /// test's disturbance) while the control loop owns the robot. A move takes effect at the
 /// robot's next control tick.
 #[derive(Debug, Clone, Default)]
-pub struct WorldHand(Arc<Mutex<Vec<(usize, [f64; 3])>>>);
+pub struct WorldHand(Arc<Mutex<Vec<ObjectMove>>>);
+
+/// A movable object's index (in the scenario's order) and how far to move it, m.
+type ObjectMove = (usize, [f64; 3]);
 
 impl WorldHand {
     /// Moves movable object `index` (in the scenario's order) by `delta`, m, at the next tick;
@@ -157,7 +160,7 @@ impl WorldHand {
         }
     }
 
-    fn take(&self) -> Vec<(usize, [f64; 3])> {
+    fn take(&self) -> Vec<ObjectMove> {
         self.0.lock().map(|mut m| std::mem::take(&mut *m)).unwrap_or_default()
     }
 }

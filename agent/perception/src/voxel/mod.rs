@@ -206,6 +206,7 @@ impl VoxelGrid {
             // SAFETY: `Level::detect` found the CPU runs these (callers pass it or a lower level).
             #[cfg(target_arch = "x86_64")]
             Level::Avx512 => unsafe { self.crop_accumulate_avx512(points, r, t, lim, max_abs) },
+            // SAFETY: as above, for AVX2.
             #[cfg(target_arch = "x86_64")]
             Level::Avx2 => unsafe { self.crop_accumulate_avx2(points, r, t, lim, max_abs) },
             _ => self.crop_accumulate_any(points, r, t, lim, max_abs),
