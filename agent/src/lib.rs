@@ -9,6 +9,7 @@ pub mod config;
 pub mod control;
 pub mod link;
 pub mod local;
+pub mod output;
 pub mod report;
 pub mod supervisor;
 pub mod trial;

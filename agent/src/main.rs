@@ -28,8 +28,6 @@ enum Command {
     Router(cmd::router::Args),
     /// Write or check the JSON Schemas in schemas/.
     Schemas(cmd::schemas::Args),
-    /// Benchmarks that print per-stage medians (JSON with --json).
-    Bench(cmd::bench::Args),
 }
 
 fn main() -> ExitCode {
@@ -42,7 +40,6 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd::run::run(args),
         Command::Router(args) => cmd::router::run(args),
         Command::Schemas(args) => cmd::schemas::run(args),
-        Command::Bench(args) => cmd::bench::run(args),
     };
     match result {
         Ok(code) => code,

@@ -1,5 +1,11 @@
-//! Starting and stopping the real binaries for the multi-process tests. Every process talks
-//! Zenoh on 127.0.0.1 only, on ports picked free for each test, with multicast scouting off.
+//! Starting and stopping the real binaries for the multi-process tests (and for `legi-bench
+//! fleet`, which runs the same processes: the `try_` functions report instead of panicking).
+//! Every process talks Zenoh on 127.0.0.1 only, on ports picked free for each test, with
+//! multicast scouting off.
+
+// Test support: a failed expect here is the test failing, as clippy.toml allows in tests;
+// legi-bench calls only the functions that return errors.
+#![allow(clippy::expect_used)]
 
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
@@ -22,8 +28,12 @@ pub fn workspace_root() -> PathBuf {
 
 /// A port nobody listens on right now.
 pub fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind an ephemeral port");
-    l.local_addr().expect("local addr").port()
+    try_free_port().expect("bind an ephemeral port")
+}
+
+/// As [`free_port`], for callers that report errors rather than fail (`legi-bench fleet`).
+pub fn try_free_port() -> std::io::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
 pub fn endpoint(port: u16) -> String {
@@ -38,15 +48,24 @@ pub struct Proc {
 }
 
 impl Proc {
-    pub fn spawn(name: &str, mut cmd: Command) -> Proc {
+    pub fn spawn(name: &str, cmd: Command) -> Proc {
+        Self::try_spawn(name, cmd).unwrap_or_else(|e| panic!("cannot start {name}: {e}"))
+    }
+
+    /// As [`Proc::spawn`], for callers that report errors rather than fail.
+    pub fn try_spawn(name: &str, mut cmd: Command) -> std::io::Result<Proc> {
         cmd.stdout(Stdio::null());
-        Self::spawn_keeping_stdout(name, cmd)
+        Self::try_spawn_keeping_stdout(name, cmd)
     }
 
     /// As [`Proc::spawn`], but stdout stays as the command set it (e.g. piped, to read).
-    pub fn spawn_keeping_stdout(name: &str, mut cmd: Command) -> Proc {
+    pub fn spawn_keeping_stdout(name: &str, cmd: Command) -> Proc {
+        Self::try_spawn_keeping_stdout(name, cmd).unwrap_or_else(|e| panic!("cannot start {name}: {e}"))
+    }
+
+    fn try_spawn_keeping_stdout(name: &str, mut cmd: Command) -> std::io::Result<Proc> {
         cmd.stderr(Stdio::piped()).stdin(Stdio::null());
-        let mut child = cmd.spawn().unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        let mut child = cmd.spawn()?;
         let stderr = Arc::new(Mutex::new(Vec::new()));
         if let Some(err) = child.stderr.take() {
             let keep = Arc::clone(&stderr);
@@ -58,7 +77,7 @@ impl Proc {
                 }
             });
         }
-        Proc { name: name.to_string(), child, stderr }
+        Ok(Proc { name: name.to_string(), child, stderr })
     }
 
     pub fn log(&self) -> String {
@@ -73,14 +92,32 @@ impl Proc {
     /// SIGTERM, then wait up to `limit` for a clean exit.
     pub fn terminate(&mut self, limit: Duration) -> Option<ExitStatus> {
         self.signal(rustix::process::Signal::TERM);
-        let start = Instant::now();
-        while start.elapsed() < limit {
+        self.wait_until(Instant::now() + limit)
+    }
+
+    /// Its exit status once it has exited, or `None` at `deadline`.
+    fn wait_until(&mut self, deadline: Instant) -> Option<ExitStatus> {
+        loop {
             if let Ok(Some(s)) = self.child.try_wait() {
                 return Some(s);
             }
+            if Instant::now() >= deadline {
+                return None;
+            }
             std::thread::sleep(Duration::from_millis(50));
         }
-        None
+    }
+}
+
+/// SIGTERM to every process at once (so they close their sessions side by side), then up to
+/// `limit` for all of them to exit; those still running are killed when dropped.
+pub fn terminate_all(procs: &mut [Proc], limit: Duration) {
+    for p in procs.iter() {
+        p.signal(rustix::process::Signal::TERM);
+    }
+    let deadline = Instant::now() + limit;
+    for p in procs.iter_mut() {
+        let _exited = p.wait_until(deadline);
     }
 }
 

@@ -18,7 +18,6 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod behaviour;
-pub mod bench;
 pub mod bezier;
 mod checks;
 mod collision;
@@ -37,7 +36,6 @@ pub mod target;
 pub use behaviour::{
     Behaviour, CurveKind, Join, LegBehaviour, LegSelector, OrientationSpec, PointFrame, PointSpec, SegmentSpec,
 };
-pub use bench::{paper_cases, time_plans, BenchCase, CaseTiming, Quantiles};
 pub use bezier::{bernstein, Bezier, CurveError, ThroughMethod};
 pub use config::PlanConfig;
 pub use corridor::Corridor;

@@ -6,7 +6,6 @@
 //! efforts from the torques the joints must exert, protective shutdown, a ray-cast D435 and
 //! the static stability margin. [`SimRobot`] implements [`legi_core::RobotIo`].
 
-pub mod bench;
 pub mod camera;
 pub mod robot;
 pub mod scenario;
@@ -15,7 +14,6 @@ pub mod stability;
 pub mod surface;
 pub mod world;
 
-pub use bench::{bench_sim, SimBenchConfig, SimBenchReport};
 pub use camera::{DepthCamera, Intrinsics, RayScene};
 pub use robot::{ContactEvent, ShutdownEvent, SimError, SimReport, SimRobot, TipReport, WorldHand};
 pub use scenario::{CameraSettings, ObjectShape, ObjectSpec, PhysicsSettings, Scenario, ScenarioError, BUILTIN};

@@ -2,6 +2,7 @@
 //! Exit status: 0 = an obstacle to manipulate, 1 = a reason why there is none, 2 = bad input.
 
 use crate::clock::WallClock;
+use crate::output::emit;
 use anyhow::Context;
 use legi_core::Pose;
 use legi_perception::{read_path, CloudFile, Detector, FrameReport, PerceptionConfig};
@@ -21,16 +22,6 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Writes to stdout; a closed pipe (`| head`) ends the output quietly instead of panicking.
-pub fn emit(text: &str) -> anyhow::Result<()> {
-    use std::io::Write;
-    let mut out = std::io::stdout().lock();
-    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
-        _ => Ok(()),
-    }
-}
-
 /// The config at `path`, or the defaults.
 pub fn perception_config(path: Option<&Path>) -> anyhow::Result<PerceptionConfig> {
     Ok(match path {
@@ -39,12 +30,11 @@ pub fn perception_config(path: Option<&Path>) -> anyhow::Result<PerceptionConfig
     })
 }
 
-/// The camera pose: the config's if it has one, else the file's VIEWPOINT.
+/// The camera pose ([`CloudFile::camera_pose`]), or what to try when there is none.
 pub fn camera_pose(config: &PerceptionConfig, file: &CloudFile, path: &Path) -> anyhow::Result<Pose> {
-    config.camera_pose.or(file.viewpoint).with_context(|| {
-        format!(
-            "{}: no camera pose: the file has no VIEWPOINT and the config no camera_pose \
-             (for a cloud in the sensor's optical frame try --config agent/config/perception-sensor-frame.toml)",
+    file.camera_pose(config).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: {e} (for a cloud in the sensor's optical frame try --config agent/config/perception-sensor-frame.toml)",
             path.display()
         )
     })

@@ -1,15 +1,20 @@
-//! `agent bench perception [FILE...] [--json] [--runs N] [--warmup W]`: per-stage and total
+//! `legi-bench perception [FILE...] [--json] [--runs N] [--warmup W]`: per-stage and total
 //! medians of the pipeline on whole frames, single-threaded, and the same frame through the PCL
 //! reference (../shared/bench/pcl) when it is built, so the ratio comes from one run.
 
-use super::detect::{camera_pose, emit, perception_config as load_config};
-use crate::clock::{ThreadCpuClock, WallClock};
+pub mod dump;
+mod pcl;
+
+use crate::stats::Sorted;
 use anyhow::Context;
+use legi_agent::clock::{ThreadCpuClock, WallClock};
+use legi_agent::output::emit;
 use legi_core::{Clock, Pose};
-use legi_perception::{read_path, Detector, FrameReport, PerceptionConfig, SeedPoint, StageTimes};
+use legi_perception::{read_path, Detector, FrameReport, PerceptionConfig, StageTimes};
+use pcl::PclResult;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode};
+use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -48,27 +53,12 @@ struct Stat {
     min_ms: f64,
 }
 
-fn stat(mut v: Vec<f64>) -> Stat {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        return Stat { median_ms: f64::NAN, p90_ms: f64::NAN, min_ms: f64::NAN };
-    }
-    let median = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
-    // Same p90 rule as the PCL reference: the ceil(0.9 n)-th value.
-    let p90 = v[((0.9 * n as f64).ceil() as usize).clamp(1, n) - 1];
-    Stat { median_ms: median, p90_ms: p90, min_ms: v[0] }
-}
-
-#[derive(Debug, Serialize)]
-struct PclResult {
-    total: Stat,
-    stages_median_ms: serde_json::Value,
-    counts: serde_json::Value,
-    /// PCL's raw cluster AABB in our robot frame.
-    aabb_min: Option<[f64; 3]>,
-    aabb_max: Option<[f64; 3]>,
-    args: Vec<String>,
+/// Median and p90 by the one rule ([`crate::stats`]; PCL's p90 is the same rule, its median
+/// of an even count is not: see there); NaN for no runs.
+fn stat(v: Vec<f64>) -> Stat {
+    let s = Sorted::new(v);
+    let or_nan = |x: Option<f64>| x.unwrap_or(f64::NAN);
+    Stat { median_ms: or_nan(s.median()), p90_ms: or_nan(s.quantile(0.9)), min_ms: or_nan(s.min()) }
 }
 
 #[derive(Debug, Serialize)]
@@ -88,7 +78,7 @@ struct FileResult {
     deterministic: bool,
     pcl: Option<PclResult>,
     pcl_note: Option<String>,
-    /// PCL total median / ours.
+    /// PCL total median / ours (each median as its own program takes it: see [`crate::stats`]).
     speedup_vs_pcl: Option<f64>,
     /// Largest difference between our raw cluster AABB and PCL's, m.
     aabb_max_diff_m: Option<f64>,
@@ -99,21 +89,9 @@ fn shared_clouds() -> Option<PathBuf> {
     let candidates = [
         std::env::var_os("LEGI_SHARED").map(PathBuf::from),
         Some(PathBuf::from("../shared")),
-        Some(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared")),
+        Some(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared")),
     ];
     candidates.into_iter().flatten().map(|d| d.join("data/clouds")).find(|d| d.is_dir())
-}
-
-fn pcl_binary() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("LEGI_PCL_BENCH") {
-        return Some(PathBuf::from(p));
-    }
-    [
-        PathBuf::from("target/pcl-reference/pcl_pipeline_bench"),
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/pcl-reference/pcl_pipeline_bench"),
-    ]
-    .into_iter()
-    .find(|p| p.is_file())
 }
 
 /// The config for a file when none is given: the synthetic frames carry the camera's pose in
@@ -125,146 +103,6 @@ fn auto_config(viewpoint: Option<&Pose>) -> (PerceptionConfig, &'static str) {
     }
 }
 
-/// How the PCL reference sees our robot frame.
-enum PclFrame {
-    /// It applies the PCD VIEWPOINT (`--robot-frame`), as we do.
-    Robot,
-    /// It stays in the optical frame; our robot frame is the level camera at the origin.
-    Sensor,
-}
-
-fn is_level_camera_at_origin(p: &Pose) -> bool {
-    let q = Pose::optical_to_body_level().into_inner();
-    let dot = p.rotation[0] * q.w + p.rotation[1] * q.i + p.rotation[2] * q.j + p.rotation[3] * q.k;
-    p.translation.iter().all(|v| v.abs() < 1e-9) && (dot.abs() - 1.0).abs() < 1e-9
-}
-
-fn fmt_pair(lo: f64, hi: f64) -> String {
-    format!("{lo},{hi}")
-}
-
-/// The PCL reference's command line matching our config, or why there is none.
-fn pcl_args(config: &PerceptionConfig, pose: &Pose, from_viewpoint: bool) -> Result<(Vec<String>, PclFrame), String> {
-    let mut a: Vec<String> = Vec::new();
-    let frame = if from_viewpoint {
-        PclFrame::Robot
-    } else if is_level_camera_at_origin(pose) {
-        PclFrame::Sensor
-    } else {
-        return Err("the camera pose is neither the file's VIEWPOINT nor the level camera at the origin".into());
-    };
-    let pt = &config.passthrough;
-    match frame {
-        PclFrame::Robot => {
-            a.push("--robot-frame".into());
-            for (flag, lim) in [("--px", pt.x), ("--py", pt.y), ("--pz", pt.z)] {
-                if let Some([lo, hi]) = lim {
-                    a.extend([flag.to_string(), fmt_pair(lo, hi)]);
-                }
-            }
-            match config.search.seed {
-                SeedPoint::Point(p) => a.extend(["--seed".to_string(), format!("{},{},{}", p[0], p[1], p[2])]),
-                SeedPoint::OpticalAxisOnPlane => {
-                    return Err("PCL's optical-axis seed works only in the sensor frame".into())
-                }
-            }
-        }
-        PclFrame::Sensor => {
-            // robot (x, y, z) = optical (z, -x, -y)
-            if let Some([lo, hi]) = pt.y {
-                a.extend(["--px".to_string(), fmt_pair(-hi, -lo)]);
-            }
-            if let Some([lo, hi]) = pt.z {
-                a.extend(["--py".to_string(), fmt_pair(-hi, -lo)]);
-            }
-            if let Some([lo, hi]) = pt.x {
-                a.extend(["--pz".to_string(), fmt_pair(lo, hi)]);
-            }
-            if let SeedPoint::Point(p) = config.search.seed {
-                a.extend(["--seed".to_string(), format!("{},{},{}", -p[1], -p[2], p[0])]);
-            }
-        }
-    }
-    let g = &config.ground;
-    let c = &config.cluster;
-    let s = &config.search;
-    for (flag, v) in [
-        ("--leaf", config.voxel_leaf.to_string()),
-        ("--sac-dist", g.distance_threshold.to_string()),
-        ("--sac-iter", g.max_iterations.to_string()),
-        ("--tol", c.tolerance.to_string()),
-        ("--min-cluster", c.min_points.to_string()),
-        ("--max-cluster", c.max_points.to_string()),
-        ("--r0", s.initial_radius.to_string()),
-        ("--dr", s.radius_step.to_string()),
-        ("--rmax", s.max_radius.to_string()),
-    ] {
-        a.extend([flag.to_string(), v]);
-    }
-    Ok((a, frame))
-}
-
-fn as_v3(v: &serde_json::Value) -> Option<[f64; 3]> {
-    let a = v.as_array()?;
-    Some([a.first()?.as_f64()?, a.get(1)?.as_f64()?, a.get(2)?.as_f64()?])
-}
-
-fn run_pcl(
-    bin: &Path,
-    file: &Path,
-    args: &[String],
-    frame: PclFrame,
-    runs: usize,
-    warmup: usize,
-) -> anyhow::Result<PclResult> {
-    let out_json = std::env::temp_dir().join(format!("legi-pcl-bench-{}.json", std::process::id()));
-    let mut cmd = Command::new(bin);
-    cmd.arg(file)
-        .args(args)
-        .args(["--runs", &runs.to_string(), "--warmup", &warmup.to_string(), "--json"])
-        .arg(&out_json);
-    cmd.env("OMP_NUM_THREADS", "1");
-    let output = cmd.output().with_context(|| format!("cannot run {}", bin.display()))?;
-    if !output.status.success() {
-        anyhow::bail!("{} failed: {}", bin.display(), String::from_utf8_lossy(&output.stderr));
-    }
-    let text = std::fs::read_to_string(&out_json).with_context(|| format!("no JSON from {}", bin.display()))?;
-    let _ = std::fs::remove_file(&out_json);
-    let v: serde_json::Value = serde_json::from_str(&text).context("bad JSON from the PCL reference")?;
-    let t = &v["total_ms"];
-    let total = Stat {
-        median_ms: t["median"].as_f64().unwrap_or(f64::NAN),
-        p90_ms: t["p90"].as_f64().unwrap_or(f64::NAN),
-        min_ms: t["min"].as_f64().unwrap_or(f64::NAN),
-    };
-    let mut stages = serde_json::Map::new();
-    if let Some(obj) = v["stages_ms"].as_object() {
-        for (k, s) in obj {
-            stages.insert(k.clone(), s["median"].clone());
-        }
-    }
-    let chosen = v["chosen"].as_i64().unwrap_or(-1);
-    let (mut amin, mut amax) = (None, None);
-    if chosen >= 0 {
-        if let (Some(lo), Some(hi)) = (as_v3(&v["aabb_min"]), as_v3(&v["aabb_max"])) {
-            let (lo, hi) = match frame {
-                PclFrame::Robot => (lo, hi),
-                PclFrame::Sensor => ([lo[2], -hi[0], -hi[1]], [hi[2], -lo[0], -lo[1]]),
-            };
-            amin = Some(lo);
-            amax = Some(hi);
-        }
-    }
-    Ok(PclResult {
-        total,
-        stages_median_ms: serde_json::Value::Object(stages),
-        counts: v["counts"].clone(),
-        aabb_min: amin,
-        aabb_max: amax,
-        args: args.to_vec(),
-    })
-}
-
 fn bench_file(path: &Path, args: &Args, fixed: Option<&PerceptionConfig>) -> anyhow::Result<FileResult> {
     let file = read_path(path).with_context(|| format!("cannot load {}", path.display()))?;
     let (config, config_name) = match fixed {
@@ -274,7 +112,7 @@ fn bench_file(path: &Path, args: &Args, fixed: Option<&PerceptionConfig>) -> any
             (c, n.to_string())
         }
     };
-    let pose = camera_pose(&config, &file, path)?;
+    let pose = file.camera_pose(&config).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let from_viewpoint = config.camera_pose.is_none();
     let mut det = Detector::new(config.clone()).context("bad config")?;
     let wall = WallClock::new();
@@ -340,13 +178,13 @@ fn bench_file(path: &Path, args: &Args, fixed: Option<&PerceptionConfig>) -> any
         result.pcl_note = Some("skipped (--no-pcl)".into());
         return Ok(result);
     }
-    let Some(bin) = pcl_binary() else {
+    let Some(bin) = pcl::binary() else {
         result.pcl_note = Some("not built (scripts/build-pcl-reference.sh, or set LEGI_PCL_BENCH)".into());
         return Ok(result);
     };
-    match pcl_args(&config, &pose, from_viewpoint) {
+    match pcl::args(&config, &pose, from_viewpoint) {
         Err(why) => result.pcl_note = Some(format!("skipped: {why}")),
-        Ok((a, frame)) => match run_pcl(&bin, path, &a, frame, args.runs.max(1), args.warmup) {
+        Ok((a, frame)) => match pcl::run(&bin, path, &a, frame, args.runs.max(1), args.warmup) {
             Err(e) => result.pcl_note = Some(format!("failed: {e:#}")),
             Ok(p) => {
                 result.speedup_vs_pcl = Some(p.total.median_ms / result.total.median_ms);
@@ -433,24 +271,25 @@ fn human(r: &FileResult) -> String {
     s
 }
 
+/// The files given, or the shared clouds (sorted) when none is.
+fn cloud_files(given: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
+    if !given.is_empty() {
+        return Ok(given.to_vec());
+    }
+    let dir = shared_clouds().context("no FILE given and ../shared/data/clouds not found (set LEGI_SHARED)")?;
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "pcd"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let fixed = match &args.config {
-        Some(p) => Some(load_config(Some(p))?),
-        None => None,
-    };
-    let files: Vec<PathBuf> = if args.files.is_empty() {
-        let dir = shared_clouds().context("no FILE given and ../shared/data/clouds not found (set LEGI_SHARED)")?;
-        let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|e| e == "pcd"))
-            .collect();
-        v.sort();
-        v
-    } else {
-        args.files.clone()
-    };
+    let fixed = args.config.as_deref().map(PerceptionConfig::load).transpose()?;
     let mut results = Vec::new();
-    for f in &files {
+    for f in &cloud_files(&args.files)? {
         let r = bench_file(f, &args, fixed.as_ref())?;
         if !args.json {
             emit(&format!("{}\n", human(&r)))?;
@@ -458,7 +297,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         results.push(r);
     }
     if args.json {
-        emit(&format!("{}\n", serde_json::to_string_pretty(&results)?))?;
+        crate::print_json(&results)?;
     }
     Ok(ExitCode::SUCCESS)
 }

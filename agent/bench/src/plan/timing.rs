@@ -1,13 +1,10 @@
-//! Plan-generation timing, shared by `agent bench plan` and this crate's `plan_bench`
-//! example so that the cases and the statistics are defined once. Time comes from the
-//! injected clock (the library reads none).
+//! Plan-generation timing: the cases `legi-bench plan` times (and `plan-dump` writes) and the
+//! timing loop. Time comes from the injected clock, through the planner's own stage profile
+//! ([`Planner::plan_timed`]).
 
-use crate::behaviour::Behaviour;
-use crate::error::PlanError;
-use crate::planner::{Planner, StartJoints};
-use crate::profile::PlanProfile;
-use crate::target::ObstacleTarget;
+use crate::stats::{Quantiles, Sorted};
 use legi_core::Clock;
+use legi_legipulation::{Behaviour, ObstacleTarget, PlanError, PlanProfile, Planner, StartJoints};
 use serde::Serialize;
 use std::hint::black_box;
 
@@ -16,42 +13,33 @@ use std::hint::black_box;
 pub struct BenchCase {
     pub behaviour: &'static str,
     pub object: &'static str,
+    /// The object in a file name (`plan-dump`'s `push_aside-box.json`).
+    pub object_key: &'static str,
     pub target: ObstacleTarget,
 }
 
 /// The paper's objects with the built-in behaviours meant for them.
 pub fn paper_cases() -> Vec<BenchCase> {
-    let case = |behaviour, object, target| BenchCase { behaviour, object, target };
-    let (bx, cyl) = ("paper box (Object 2)", "paper cylinder (Object 1)");
+    let on_box = |behaviour| BenchCase {
+        behaviour,
+        object: "paper box (Object 2)",
+        object_key: "box",
+        target: ObstacleTarget::paper_box(),
+    };
+    let on_cylinder = |behaviour| BenchCase {
+        behaviour,
+        object: "paper cylinder (Object 1)",
+        object_key: "cylinder",
+        target: ObstacleTarget::paper_cylinder(),
+    };
     vec![
-        case("push_aside", bx, ObstacleTarget::paper_box()),
-        case("push_aside", cyl, ObstacleTarget::paper_cylinder()),
-        case("push_aside_near", bx, ObstacleTarget::paper_box()),
-        case("push_aside_near", cyl, ObstacleTarget::paper_cylinder()),
-        case("push_aside_free", cyl, ObstacleTarget::paper_cylinder()),
-        case("dual_push", bx, ObstacleTarget::paper_box()),
+        on_box("push_aside"),
+        on_cylinder("push_aside"),
+        on_box("push_aside_near"),
+        on_cylinder("push_aside_near"),
+        on_cylinder("push_aside_free"),
+        on_box("dual_push"),
     ]
-}
-
-/// Order statistics of some measurements (nearest rank).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Quantiles {
-    pub runs: usize,
-    pub median: f64,
-    pub p10: f64,
-    pub p90: f64,
-}
-
-impl Quantiles {
-    /// `None` for no measurements.
-    pub fn of(mut v: Vec<f64>) -> Option<Self> {
-        if v.is_empty() {
-            return None;
-        }
-        v.sort_by(|a, b| a.total_cmp(b));
-        let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
-        Some(Self { runs: v.len(), median: q(0.5), p10: q(0.1), p90: q(0.9) })
-    }
 }
 
 /// One case timed: the whole plan's time and each stage's median (medians of parts need not
@@ -75,6 +63,15 @@ pub struct CaseTiming {
     pub effort_us: f64,
 }
 
+#[derive(Debug, thiserror::Error)]
+pub enum TimingError {
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// Cannot happen (at least one plan is timed); a type rather than a panic.
+    #[error("no plan was timed")]
+    NoRuns,
+}
+
 /// Time `runs` (at least one) plans of `behaviour` after one untimed warm-up, whose plan and
 /// work counts are reported. `target` is called inside the timed span, so that converting a
 /// detection counts as part of the plan.
@@ -85,7 +82,7 @@ pub fn time_plans(
     runs: usize,
     target: impl Fn() -> ObstacleTarget,
     clock: &dyn Clock,
-) -> Result<CaseTiming, PlanError> {
+) -> Result<CaseTiming, TimingError> {
     let stance = StartJoints::stance(planner.model());
     let (plan, work) = planner.plan_timed(behaviour, Some(&target()), &stance, &[], clock)?;
     let mut profiles: Vec<PlanProfile> = Vec::with_capacity(runs.max(1));
@@ -98,11 +95,12 @@ pub fn time_plans(
         profiles.push(prof);
         black_box(p);
     }
-    let of = |f: fn(&PlanProfile) -> f64| Quantiles::of(profiles.iter().map(f).collect());
-    let (Some(total_us), Some(sampling), Some(checks), Some(effort)) =
-        (of(|p| p.total_us), of(|p| p.sampling_us), of(|p| p.checks_us), of(|p| p.effort_us))
+    let total_us = Quantiles::of(profiles.iter().map(|p| p.total_us).collect()).ok_or(TimingError::NoRuns)?;
+    let median = |f: fn(&PlanProfile) -> f64| Sorted::new(profiles.iter().map(f).collect()).median();
+    let (Some(sampling), Some(checks), Some(effort)) =
+        (median(|p| p.sampling_us), median(|p| p.checks_us), median(|p| p.effort_us))
     else {
-        unreachable!("at least one run");
+        return Err(TimingError::NoRuns);
     };
     let samples = plan.legs.iter().map(|l| l.samples.len()).sum();
     let clamped = plan.legs.iter().flat_map(|l| &l.samples).filter(|s| s.clamped).count();
@@ -116,9 +114,9 @@ pub fn time_plans(
         ik_solves: work.ik_solves,
         ik_iterations: work.ik_iterations,
         total_us,
-        sampling_us: sampling.median,
-        checks_us: checks.median,
-        effort_us: effort.median,
+        sampling_us: sampling,
+        checks_us: checks,
+        effort_us: effort,
     })
 }
 
@@ -138,16 +136,9 @@ mod tests {
     }
 
     #[test]
-    fn quantiles_are_nearest_rank() {
-        let q = Quantiles::of((1..=11).rev().map(f64::from).collect()).unwrap();
-        assert_eq!((q.runs, q.median, q.p10, q.p90), (11, 6.0, 2.0, 10.0));
-        assert!(Quantiles::of(Vec::new()).is_none());
-    }
-
-    #[test]
     fn a_case_is_timed_by_the_injected_clock() {
         let model = RobotModel::bullet();
-        let planner = Planner::new(&model, crate::PlanConfig::default()).unwrap();
+        let planner = Planner::new(&model, legi_legipulation::PlanConfig::default()).unwrap();
         let case = &paper_cases()[2];
         let b = Behaviour::builtin(case.behaviour).unwrap();
         let clock = Ticking(AtomicU64::new(0));

@@ -1,6 +1,7 @@
-//! `agent bench fleet [--json]`: the fleet link on loopback, measured end to end with real
-//! processes. An embedded router, N simulated agents (`agent run`, supervised, paced to the wall
-//! clock) and an observer using the operator CLI's client library:
+//! `legi-bench fleet [--json] [--agent PATH]`: the fleet link on loopback, measured end to end
+//! with real processes. An embedded router, N simulated agents (`agent run`, supervised, paced
+//! to the wall clock; the workspace's `agent` binary beside this one, built in the same profile)
+//! and an observer using the operator CLI's client library:
 //! - detection latency: from an agent publishing a detection (its header's wall clock) to the
 //!   observer's callback, p50/p99 over every detection of every robot;
 //! - how many robots one machine carries at the perception rate: per fleet size, every
@@ -8,12 +9,16 @@
 //! - approval latency (one robot): from sending an approval to the agent's first joint command
 //!   of that plan (its `motion_started` event's wall clock), p50/p99.
 
+use crate::stats::Sorted;
+use anyhow::Context;
+use legi_fleet_tests::{terminate_all, try_free_port, Proc};
 use legi_link::{wall_time_ns, FleetClient, Role, ZenohOptions};
 use legi_protocol::keys::Topic;
 use legi_protocol::{Command, Event, EventKind, State};
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::process::{Child, ExitCode, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -41,6 +46,9 @@ pub struct Args {
     /// Approvals to time (0 = skip).
     #[arg(long, default_value_t = 20)]
     approvals: usize,
+    /// The `agent` binary to run. Default: the one beside this executable.
+    #[arg(long)]
+    agent: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -54,13 +62,10 @@ pub struct Latency {
 }
 
 impl Latency {
-    fn of(mut ms: Vec<f64>) -> Option<Self> {
-        if ms.is_empty() {
-            return None;
-        }
-        ms.sort_by(f64::total_cmp);
-        let q = |p: f64| ms[((ms.len() - 1) as f64 * p).round() as usize];
-        Some(Self { samples: ms.len(), p50_ms: q(0.5), p99_ms: q(0.99), max_ms: ms[ms.len() - 1] })
+    /// `None` for no samples.
+    fn of(ms: Vec<f64>) -> Option<Self> {
+        let s = Sorted::new(ms);
+        Some(Self { samples: s.len(), p50_ms: s.median()?, p99_ms: s.quantile(0.99)?, max_ms: s.max()? })
     }
 }
 
@@ -91,49 +96,47 @@ pub struct FleetBench {
     pub approval_round_trip: Option<Latency>,
 }
 
-struct Agents(Vec<Child>);
+/// The agent processes of one fleet size, stopped together when dropped.
+struct Agents(Vec<Proc>);
 
 impl Drop for Agents {
     fn drop(&mut self) {
-        for c in &mut self.0 {
-            // SIGTERM lets it close its session; one already gone has nothing to close.
-            let _gone =
-                rustix::process::kill_process(rustix::process::Pid::from_child(c), rustix::process::Signal::TERM);
-        }
-        let deadline = Instant::now() + Duration::from_secs(20);
-        for c in &mut self.0 {
-            while Instant::now() < deadline {
-                if let Ok(Some(_)) = c.try_wait() {
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = c.kill();
-            let _ = c.wait();
-        }
+        // SIGTERM lets each close its session; one still running after 20 s is killed.
+        terminate_all(&mut self.0, Duration::from_secs(20));
     }
 }
 
-fn free_port() -> anyhow::Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+/// `--agent`, else the workspace's `agent` beside this executable (one target folder holds
+/// both, per profile), or how to build it.
+fn agent_binary(given: Option<&Path>) -> anyhow::Result<PathBuf> {
+    let path = match given {
+        Some(p) => p.to_path_buf(),
+        None => {
+            let exe = std::env::current_exe().context("cannot find this executable's folder")?;
+            exe.with_file_name(format!("agent{}", std::env::consts::EXE_SUFFIX))
+        }
+    };
+    anyhow::ensure!(
+        path.is_file(),
+        "no agent binary at {}: build it in the same profile as legi-bench (`cargo build -p legi-agent`, \
+         with --release for release figures) or pass --agent PATH",
+        path.display()
+    );
+    Ok(path)
 }
 
-fn spawn_agents(ids: &[String], router: u16, args: &Args) -> anyhow::Result<Agents> {
-    let exe = std::env::current_exe()?;
-    let mut children = Vec::new();
+fn spawn_agents(agent: &Path, ids: &[String], router: u16, args: &Args) -> anyhow::Result<Agents> {
+    let mut agents = Agents(Vec::new());
     for id in ids {
-        let child = std::process::Command::new(&exe)
-            .args(["run", "--robot-id", id, "--mode", "supervised"])
+        let mut cmd = std::process::Command::new(agent);
+        cmd.args(["run", "--robot-id", id, "--mode", "supervised"])
             .args(["--connect", &format!("tcp/127.0.0.1:{router}")])
             .args(["--camera-decimation", &args.camera_decimation.to_string()])
-            .args(["--perception-hz", &args.perception_hz.to_string()])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()?;
-        children.push(child);
+            .args(["--perception-hz", &args.perception_hz.to_string()]);
+        let proc = Proc::try_spawn(id, cmd).with_context(|| format!("cannot start {}", agent.display()))?;
+        agents.0.push(proc);
     }
-    Ok(Agents(children))
+    Ok(agents)
 }
 
 fn load_average() -> Option<[f64; 3]> {
@@ -152,7 +155,8 @@ type Arrivals = Arc<Mutex<Vec<(String, Instant, f64)>>>;
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.seconds > 0.0 && args.perception_hz > 0.0, "--seconds and --perception-hz must be positive");
-    let port = free_port()?;
+    let agent = agent_binary(args.agent.as_deref())?;
+    let port = try_free_port()?;
     let router = zenoh::open(ZenohOptions::loopback(Some(port), &[]).to_config(Role::Router)?)
         .wait()
         .map_err(|e| anyhow::anyhow!("router: {e}"))?;
@@ -181,7 +185,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut levels = Vec::new();
     for &n in &args.robots {
         let ids: Vec<String> = (0..n).map(|i| format!("bench{n}-{i}")).collect();
-        let agents = spawn_agents(&ids, port, &args)?;
+        let agents = spawn_agents(&agent, &ids, port, &args)?;
         let start = Instant::now();
         loop {
             let alive = observer.alive_now()?;
@@ -190,7 +194,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             if ids.iter().all(|id| alive.contains(id) && seen.contains(id)) {
                 break;
             }
-            anyhow::ensure!(start.elapsed() < Duration::from_secs(60), "{n} agents did not all come up within 60 s");
+            if start.elapsed() > Duration::from_secs(60) {
+                let logs: Vec<String> = agents.0.iter().map(|p| format!("{}:\n{}", p.name, p.log())).collect();
+                anyhow::bail!("{n} agents did not all come up within 60 s; their stderr:\n{}", logs.join("\n"));
+            }
             std::thread::sleep(Duration::from_millis(100));
         }
         std::thread::sleep(Duration::from_secs_f64(args.warmup));
@@ -238,7 +245,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
     }
 
-    let (approval, round_trip) = if args.approvals > 0 { approvals(&observer, port, &args)? } else { (None, None) };
+    let (approval, round_trip) =
+        if args.approvals > 0 { approvals(&observer, &agent, port, &args)? } else { (None, None) };
     let carried = levels.iter().filter(|l| l.carried).map(|l| l.robots).max().unwrap_or(0);
     let result = FleetBench {
         optimised: !cfg!(debug_assertions),
@@ -258,7 +266,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let _ = observer.session().close().wait();
     let _ = router.close().wait();
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&result)?);
+        crate::print_json(&result)?;
     } else {
         println!(
             "robots carried at {} Hz: {} (of sizes {:?}){}",
@@ -281,9 +289,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 }
 
 /// One supervised robot: approve its plan, time the first joint command, abort, repeat.
-fn approvals(observer: &FleetClient, port: u16, args: &Args) -> anyhow::Result<(Option<Latency>, Option<Latency>)> {
+fn approvals(
+    observer: &FleetClient,
+    agent: &Path,
+    port: u16,
+    args: &Args,
+) -> anyhow::Result<(Option<Latency>, Option<Latency>)> {
     let id = "bench-approve".to_string();
-    let _agent = spawn_agents(std::slice::from_ref(&id), port, args)?;
+    let _agent = spawn_agents(agent, std::slice::from_ref(&id), port, args)?;
     let started: Arc<Mutex<BTreeMap<String, u64>>> = Arc::new(Mutex::new(BTreeMap::new()));
     let sink = Arc::clone(&started);
     let _events = observer

@@ -1,4 +1,4 @@
-//! `bench viz [--json]`: what Rerun logging costs the robot. The control loop every run uses
+//! `legi-bench viz [--json]`: what Rerun logging costs the robot. The control loop every run uses
 //! (supervised, Object 2 on carpet, seeded) with logging off, saving to a file, serving to
 //! viewers (no viewer attached), and, with --connect URL, streaming to a viewer. Reports the
 //! median control-tick time of the approved push and the return to stance (the loop's step:
@@ -10,11 +10,13 @@
 //! and as the loop thread's CPU time, and the part of each spent building and queueing the log
 //! record (the hand-off). Build with --release.
 
-use crate::clock::ThreadCpuClock;
-use crate::config::AgentConfig;
-use crate::control::{ChannelOutbox, ControlLoop, Inbound, LoopObserver, LoopParts};
-use crate::viz::{RerunObserver, SinkSpec, Viz};
+use crate::stats::Sorted;
+use legi_agent::clock::ThreadCpuClock;
+use legi_agent::config::AgentConfig;
+use legi_agent::control::{ChannelOutbox, ControlLoop, Inbound, LoopObserver, LoopParts};
+use legi_agent::viz::{RerunObserver, SinkSpec, Viz};
 use legi_core::{Clock, DepthFrame, ManualClock, RobotIo};
+use legi_fleet_tests::try_free_port;
 use legi_kinematics::RobotModel;
 use legi_legipulation::motion::TickRecord;
 use legi_legipulation::{Behaviour, Plan};
@@ -106,16 +108,12 @@ fn process_cpu_s() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-/// The value at fraction `q` of the sorted values (nearest rank), NaN for none.
-fn quantile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
+/// The nearest-rank quantile ([`crate::stats`]), NaN for no values.
+fn quantile(v: &[f64], q: f64) -> f64 {
+    Sorted::new(v.to_vec()).quantile(q).unwrap_or(f64::NAN)
 }
 
-fn median(v: &mut [f64]) -> f64 {
+fn median(v: &[f64]) -> f64 {
     quantile(v, 0.5)
 }
 
@@ -257,7 +255,7 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.repeats > 0 && args.frames > 0, "--repeats and --frames must be at least 1");
     let model = RobotModel::bullet();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let port = try_free_port()?;
     let save = std::env::temp_dir().join(format!("legi-bench-viz-{}.rrd", std::process::id()));
     let mut modes: Vec<(String, Vec<SinkSpec>)> = vec![
         ("off".into(), vec![]),
@@ -286,16 +284,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut ticks = 0;
     for _ in 0..args.repeats {
         for (i, (_, sinks)) in modes.iter().enumerate() {
-            let mut r = one_run(&model, sinks, args.frames, !args.unpaced)?;
+            let r = one_run(&model, sinks, args.frames, !args.unpaced)?;
             ticks = r.ticks_ms.len();
             let e = &mut per_mode[i];
-            e.tick.push(median(&mut r.ticks_ms));
-            e.tick_p99.push(quantile(&mut r.ticks_ms, 0.99));
-            e.tick_cpu.push(median(&mut r.ticks_cpu_ms));
-            e.tick_handoff.push(median(&mut r.tick_handoff_ms));
-            e.frame.push(median(&mut r.frames_ms));
-            e.frame_cpu.push(median(&mut r.frames_cpu_ms));
-            e.frame_handoff.push(median(&mut r.frame_handoff_ms));
+            e.tick.push(median(&r.ticks_ms));
+            e.tick_p99.push(quantile(&r.ticks_ms, 0.99));
+            e.tick_cpu.push(median(&r.ticks_cpu_ms));
+            e.tick_handoff.push(median(&r.tick_handoff_ms));
+            e.frame.push(median(&r.frames_ms));
+            e.frame_cpu.push(median(&r.frames_cpu_ms));
+            e.frame_handoff.push(median(&r.frame_handoff_ms));
             e.other_cpu.push(r.other_threads_cpu_ms);
             e.sent += r.sent;
             e.dropped += r.dropped;
@@ -306,25 +304,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // paired ratios, so load that changes between repeats cancels.
     let costs =
         |x: &[f64], base: &[f64]| -> Vec<f64> { x.iter().zip(base).map(|(a, b)| 100.0 * (a / b - 1.0)).collect() };
-    let paired = |x: &[f64], base: &[f64]| median(&mut costs(x, base));
+    let paired = |x: &[f64], base: &[f64]| median(&costs(x, base));
     let iqr = |x: &[f64], base: &[f64]| {
-        let mut c = costs(x, base);
-        [quantile(&mut c, 0.25), quantile(&mut c, 0.75)]
+        let c = costs(x, base);
+        [quantile(&c, 0.25), quantile(&c, 0.75)]
     };
     let off = per_mode[0].clone();
     let mut results: Vec<ModeResult> = Vec::new();
     for ((name, _), a) in modes.iter().zip(&per_mode) {
-        let m = |v: &[f64]| median(&mut v.to_vec());
-        let frame = m(&a.frame);
+        let frame = median(&a.frame);
         results.push(ModeResult {
             mode: name.clone(),
-            tick_ms_median: m(&a.tick),
-            tick_ms_p99: m(&a.tick_p99),
-            tick_cpu_ms_median: m(&a.tick_cpu),
-            tick_handoff_ms_median: m(&a.tick_handoff),
+            tick_ms_median: median(&a.tick),
+            tick_ms_p99: median(&a.tick_p99),
+            tick_cpu_ms_median: median(&a.tick_cpu),
+            tick_handoff_ms_median: median(&a.tick_handoff),
             frame_ms_median: frame,
-            frame_cpu_ms_median: m(&a.frame_cpu),
-            frame_handoff_ms_median: m(&a.frame_handoff),
+            frame_cpu_ms_median: median(&a.frame_cpu),
+            frame_handoff_ms_median: median(&a.frame_handoff),
             perception_rate_hz: 1e3 / frame,
             tick_cost_pct: paired(&a.tick, &off.tick),
             tick_cpu_cost_pct: paired(&a.tick_cpu, &off.tick_cpu),
@@ -332,7 +329,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             perception_cost_pct_iqr: iqr(&a.frame, &off.frame),
             perception_cost_pct: paired(&a.frame, &off.frame),
             frame_cpu_cost_pct: paired(&a.frame_cpu, &off.frame_cpu),
-            logging_cpu_ms_per_repeat: m(&a.other_cpu) - m(&off.other_cpu),
+            logging_cpu_ms_per_repeat: median(&a.other_cpu) - median(&off.other_cpu),
             messages_sent: a.sent,
             messages_dropped: a.dropped,
         });
@@ -346,7 +343,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         modes: results,
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        crate::print_json(&out)?;
     } else {
         println!(
             "{:<8} {:>9} {:>8} {:>9} {:>8} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8}",

@@ -1,16 +1,39 @@
-//! How fast the simulator runs: simulated seconds per wall-clock second for one robot doing
-//! the Object 2 push, camera included. A benchmark, not a test: it reports what it measured
-//! (medians over repeats) and asserts nothing.
+//! `legi-bench sim [--json]`: how fast the simulator runs, simulated seconds per wall-clock
+//! second for one robot doing the scripted Object 2 push, camera included. A benchmark, not a
+//! test: it reports what it measured (medians over repeats) and asserts nothing. Build with
+//! --release.
 
-use crate::robot::{SimError, SimRobot};
-use crate::scenario::Scenario;
+use crate::stats::median;
 use legi_core::{LegId, LegTipCommand, Pose, RobotIo};
 use legi_kinematics::RobotModel;
-use schemars::JsonSchema;
-use serde::{Deserialize, Serialize};
+use legi_sim::{Scenario, SimError, SimRobot};
+use serde::Serialize;
+use std::process::ExitCode;
 use std::time::Instant;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(clap::Args)]
+pub struct Args {
+    /// Built-in scenario.
+    #[arg(long, default_value = "object2_carpet")]
+    pub scenario: String,
+    /// Simulated seconds per repeat.
+    #[arg(long, default_value_t = 6.0)]
+    pub seconds: f64,
+    /// Depth frames per simulated second (0 = camera off).
+    #[arg(long, default_value_t = 15.0)]
+    pub camera_hz: f64,
+    /// Keep every n-th pixel (1 = 640x480).
+    #[arg(long, default_value_t = 1)]
+    pub decimation: u32,
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    #[arg(long)]
+    pub model: Option<std::path::PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SimBenchConfig {
     /// Built-in scenario name.
     pub scenario: String,
@@ -24,20 +47,7 @@ pub struct SimBenchConfig {
     pub seed: u64,
 }
 
-impl Default for SimBenchConfig {
-    fn default() -> Self {
-        Self {
-            scenario: "object2_carpet".into(),
-            sim_seconds: 6.0,
-            camera_hz: 15.0,
-            decimation: 1,
-            repeats: 5,
-            seed: 1,
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SimBenchReport {
     pub config: SimBenchConfig,
     /// Simulated seconds per wall second, median over repeats (> 1 = faster than real time).
@@ -57,19 +67,6 @@ pub struct SimBenchReport {
     pub optimised: bool,
 }
 
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// The front-right tip goes round to the box's right side and sweeps it left (the path the
 /// tests push with), as positions at fraction `f` of the first 6 s.
 fn push_target(start: [f64; 3], t: f64) -> [f64; 3] {
@@ -80,7 +77,7 @@ fn push_target(start: [f64; 3], t: f64) -> [f64; 3] {
     std::array::from_fn(|i| path[seg][i] + (path[seg + 1][i] - path[seg][i]) * f)
 }
 
-pub fn bench_sim(model: &RobotModel, config: &SimBenchConfig) -> Result<SimBenchReport, SimError> {
+fn bench_sim(model: &RobotModel, config: &SimBenchConfig) -> Result<SimBenchReport, SimError> {
     let mut scenario = Scenario::builtin(&config.scenario)?;
     scenario.camera.decimation = config.decimation.max(1);
     scenario.validate()?;
@@ -120,17 +117,53 @@ pub fn bench_sim(model: &RobotModel, config: &SimBenchConfig) -> Result<SimBench
     }
     let min = factors.iter().copied().fold(f64::INFINITY, f64::min);
     let max = factors.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // No frames (camera off) reads as 0 ms, as the report documents.
+    let median_or_zero = |v: &[f64]| median(v).unwrap_or(0.0);
     Ok(SimBenchReport {
         config: config.clone(),
-        median_realtime_factor: median(&mut factors),
+        median_realtime_factor: median_or_zero(&factors),
         min_realtime_factor: min,
         max_realtime_factor: max,
-        median_tick_us: median(&mut ticks_us),
+        median_tick_us: median_or_zero(&ticks_us),
         max_command_us: commands_us.iter().copied().fold(0.0, f64::max),
-        median_command_us: median(&mut commands_us),
-        median_frame_ms: median(&mut frames_ms),
+        median_command_us: median_or_zero(&commands_us),
+        median_frame_ms: median_or_zero(&frames_ms),
         ticks_per_repeat: n_ticks,
         frames_per_repeat: n_frames,
         optimised: !cfg!(debug_assertions),
     })
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let model = match &args.model {
+        None => RobotModel::bullet(),
+        Some(p) => RobotModel::load(p)?,
+    };
+    let config = SimBenchConfig {
+        scenario: args.scenario,
+        sim_seconds: args.seconds,
+        camera_hz: args.camera_hz,
+        decimation: args.decimation,
+        repeats: args.repeats,
+        seed: 1,
+    };
+    let r = bench_sim(&model, &config)?;
+    if args.json {
+        crate::print_json(&r)?;
+    } else {
+        println!(
+            "sim {}: {:.2}x real time (median of {}; min {:.2}, max {:.2}){}",
+            r.config.scenario,
+            r.median_realtime_factor,
+            r.config.repeats,
+            r.min_realtime_factor,
+            r.max_realtime_factor,
+            if r.optimised { "" } else { "  [debug build: use --release]" }
+        );
+        println!(
+            "  tick {:.0} us, tip command {:.1} us, depth frame {:.1} ms ({} frames of {} ticks)",
+            r.median_tick_us, r.median_command_us, r.median_frame_ms, r.frames_per_repeat, r.ticks_per_repeat
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -1,17 +1,23 @@
-//! `agent bench plan [--json]`: median time to go from an obstacle target to a checked,
+//! `legi-bench plan [--json]`: median time to go from an obstacle target to a checked,
 //! sampled plan (and of each planning stage: sampling with IK, checks, effort), and of one
 //! overload-monitor tick. Build with --release for real figures.
 
-use crate::clock::WallClock;
+pub mod dump;
+mod timing;
+
+use crate::stats::Quantiles;
+use anyhow::Context;
+use legi_agent::clock::WallClock;
 use legi_core::LegId;
 use legi_kinematics::RobotModel;
-use legi_legipulation::{
-    paper_cases, time_plans, Behaviour, CaseTiming, OverloadMonitor, PlanConfig, Planner, Quantiles,
-};
+use legi_legipulation::{Behaviour, OverloadMonitor, PlanConfig, Planner};
+use legi_perception::{read_path, Detection, Detector, PerceptionConfig};
 use serde::Serialize;
 use std::hint::black_box;
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
+use timing::{paper_cases, time_plans, CaseTiming};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -30,7 +36,7 @@ pub struct Args {
     pub json: bool,
 }
 
-/// A case as `legi_legipulation::time_plans` measured it (times in µs), against the target.
+/// A case as [`time_plans`] measured it (times in µs), against the target.
 #[derive(Serialize)]
 struct PlanCase {
     #[serde(flatten)]
@@ -53,13 +59,13 @@ struct Report {
     monitor_tick_ns: Quantiles,
 }
 
-fn detect_once(path: &std::path::Path) -> anyhow::Result<legi_perception::Detection> {
-    use anyhow::Context;
-    let config = super::detect::perception_config(None)?;
-    let file = legi_perception::read_path(path).with_context(|| format!("cannot load {}", path.display()))?;
-    let pose = super::detect::camera_pose(&config, &file, path)?;
-    let mut detector = legi_perception::Detector::new(config).context("bad perception config")?;
-    let frame = detector.detect(&file.cloud, &pose, &crate::clock::WallClock::new());
+/// The detection in a cloud file, with the agent's default perception config.
+fn detect_once(path: &Path) -> anyhow::Result<Detection> {
+    let config = PerceptionConfig::default();
+    let file = read_path(path).with_context(|| format!("cannot load {}", path.display()))?;
+    let pose = file.camera_pose(&config).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let mut detector = Detector::new(config).context("bad perception config")?;
+    let frame = detector.detect(&file.cloud, &pose, &WallClock::new());
     frame.outcome.map_err(|why| anyhow::anyhow!("{}: nothing to manipulate: {why}", path.display()))
 }
 
@@ -80,7 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     if let Some((path, d)) = &detection {
         let behaviour = Behaviour::builtin("push_aside")?;
-        let target = || crate::control::obstacle_target(black_box(d));
+        let target = || legi_agent::control::obstacle_target(black_box(d));
         let object = format!("detection in {path}");
         plan_cases.push(time_plans(&planner, &behaviour, &object, runs, target, &clock)?.into());
     }
@@ -102,7 +108,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         monitor_tick_ns: Quantiles::of(per_tick).ok_or_else(|| anyhow::anyhow!("no monitor ticks timed"))?,
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        crate::print_json(&report)?;
     } else {
         println!("bench plan ({})", report.build);
         for c in &report.plan {

@@ -1,0 +1,90 @@
+//! The benchmark commands run and report what they measured (tiny runs: figures here prove
+//! nothing about speed, which `legi-bench` in release measures; this checks the reports).
+
+use std::process::Command;
+
+// cfg(test) marks it test code for clippy (clippy.toml), like the tests that call it.
+#[cfg(test)]
+fn bench_json(args: &[&str]) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_legi-bench")).args(args).output().expect("run legi-bench");
+    assert!(out.status.success(), "legi-bench {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!("legi-bench {args:?} printed no JSON ({e}): {}", String::from_utf8_lossy(&out.stdout))
+    })
+}
+
+#[test]
+fn bench_plan_reports_every_case_and_the_monitor_tick() {
+    let r = bench_json(&["plan", "--runs", "3", "--tick-batches", "2", "--json"]);
+    let cases = r["plan"].as_array().expect("plan cases");
+    assert!(cases.len() >= 6, "{r}");
+    for c in cases {
+        let median = c["total_us"]["median"].as_f64().unwrap_or(f64::NAN);
+        assert!(median > 0.0 && median.is_finite(), "{c}");
+        assert!(c["samples"].as_u64().unwrap_or(0) > 0 && c["ik_solves"].as_u64().unwrap_or(0) > 0, "{c}");
+    }
+    let paper = cases
+        .iter()
+        .find(|c| c["behaviour"] == "push_aside" && c["object"].as_str().is_some_and(|o| o.contains("box")))
+        .expect("the paper's case");
+    assert_eq!(paper["accepted"], true, "{paper}");
+    assert_eq!(paper["samples"], 901);
+}
+
+#[test]
+fn bench_viz_reports_each_sink_against_logging_off() {
+    let r = bench_json(&["viz", "--repeats", "1", "--frames", "2", "--unpaced", "--json"]);
+    let modes = r["modes"].as_array().expect("modes");
+    let names: Vec<&str> = modes.iter().filter_map(|m| m["mode"].as_str()).collect();
+    assert_eq!(names, ["off", "save", "serve"]);
+    assert_eq!(modes[0]["messages_sent"], 0, "off logs nothing");
+    let ticks = r["ticks_per_repeat"].as_u64().unwrap_or(0);
+    assert!(ticks > 100, "{r}");
+    for m in &modes[1..] {
+        // Every frame and every tick was handed over, none dropped.
+        assert!(m["messages_sent"].as_u64().unwrap_or(0) >= ticks + 2, "{m}");
+        assert_eq!(m["messages_dropped"], 0, "{m}");
+        for k in [
+            "tick_ms_median",
+            "tick_cpu_ms_median",
+            "tick_handoff_ms_median",
+            "frame_ms_median",
+            "tick_cost_pct",
+            "perception_cost_pct",
+        ] {
+            assert!(m[k].as_f64().is_some_and(f64::is_finite), "{k} in {m}");
+        }
+        assert!(m["logging_cpu_ms_per_repeat"].as_f64().is_some_and(|c| c > 0.0), "the logging threads did work: {m}");
+    }
+}
+
+#[test]
+fn plan_dump_writes_every_case_and_its_recoveries() {
+    let dir = std::env::temp_dir().join(format!("legi-bench-plan-dump-{}", std::process::id()));
+    let out = Command::new(env!("CARGO_BIN_EXE_legi-bench")).arg("plan-dump").arg(&dir).output().expect("run");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .expect("the dump folder")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    // Six cases and the recoveries from every 40th sample of each leg's motion.
+    assert_eq!(names.len(), 91, "{names:?}");
+    for case in ["push_aside-box", "push_aside-cylinder", "push_aside_free-cylinder", "dual_push-box"] {
+        assert!(names.contains(&format!("{case}.json")), "{case} in {names:?}");
+    }
+    let plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("push_aside-box.json")).expect("read")).expect("JSON");
+    assert_eq!(plan["accepted"], true);
+    std::fs::remove_dir_all(&dir).expect("clean up");
+}
+
+#[test]
+fn bench_fleet_says_how_to_build_a_missing_agent() {
+    let out = Command::new(env!("CARGO_BIN_EXE_legi-bench"))
+        .args(["fleet", "--agent", "/nonexistent/agent", "--json"])
+        .output()
+        .expect("run legi-bench");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/agent") && err.contains("cargo build -p legi-agent"), "{err}");
+}
