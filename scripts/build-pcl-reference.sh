@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Build the PCL reference pipeline (../shared/bench/pcl/src/pcl_pipeline_bench.cpp) into
-# target/pcl-reference/, so `agent bench perception` can time the same frame through PCL in the
+# target/pcl-reference/, so `legi-bench perception` can time the same frame through PCL in the
 # same run. The C++ source stays in ../shared; nothing fetched or built here is committed.
 #
 # Installs Debian's libpcl-dev (PCL 1.13.0 on bookworm) with apt-get when it is missing, then
