@@ -56,6 +56,22 @@ pub enum ModelError {
         /// Distance from it to the nearest tip the IK reached, m.
         residual: f64,
     },
+    /// The model file could not be read.
+    #[error("cannot read robot model {path}: {reason}")]
+    Read {
+        /// The file.
+        path: String,
+        /// The OS error.
+        reason: String,
+    },
+    /// The model file was read but is not a valid model.
+    #[error("robot model {path}: {source}")]
+    File {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        source: Box<ModelError>,
+    },
 }
 
 /// A kinematics request that cannot be answered.

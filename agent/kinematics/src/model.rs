@@ -177,6 +177,14 @@ impl RobotModel {
         }
     }
 
+    /// Reads, parses and validates the model file at `path` (errors name the file).
+    pub fn load(path: &std::path::Path) -> Result<RobotModel, ModelError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ModelError::Read { path: path.display().to_string(), reason: e.to_string() })?;
+        Self::from_toml_str(&text)
+            .map_err(|source| ModelError::File { path: path.display().to_string(), source: Box::new(source) })
+    }
+
     /// Parses and checks a model file's text: every number finite and in range, six legs, joint
     /// limits ordered, each leg's stance tip reachable (solved here, so a model that loads can
     /// stand).

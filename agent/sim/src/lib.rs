@@ -8,7 +8,6 @@
 
 #![warn(missing_docs)]
 
-pub mod bench;
 pub mod camera;
 pub mod robot;
 pub mod scenario;
@@ -17,7 +16,6 @@ pub mod stability;
 pub mod surface;
 pub mod world;
 
-pub use bench::{bench_sim, SimBenchConfig, SimBenchReport};
 pub use camera::{DepthCamera, Intrinsics, RayScene};
 pub use robot::{ContactEvent, ShutdownEvent, SimError, SimReport, SimRobot, TipReport, WorldHand};
 pub use scenario::{CameraSettings, ObjectShape, ObjectSpec, PhysicsSettings, Scenario, ScenarioError, BUILTIN};

@@ -69,11 +69,10 @@ pub fn load_target(path: &Path) -> anyhow::Result<ObstacleTarget> {
 
 /// The robot model in the TOML file at `path`, or the built-in Bullet model.
 pub fn load_model(path: Option<&Path>) -> anyhow::Result<RobotModel> {
-    match path {
-        None => Ok(RobotModel::bullet()),
-        Some(p) => RobotModel::from_toml_str(&read(p, "robot model")?)
-            .with_context(|| format!("bad robot model {}", p.display())),
-    }
+    Ok(match path {
+        None => RobotModel::bullet(),
+        Some(p) => RobotModel::load(p)?,
+    })
 }
 
 /// The planner config in the TOML file at `path`, or the defaults.
