@@ -10,3 +10,4 @@ pub mod service;
 pub mod supervisor;
 pub mod trial;
 pub mod viz;
+pub mod wire;

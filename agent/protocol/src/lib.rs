@@ -3,19 +3,22 @@
 //! root holds the JSON Schema of every message, generated from these types by [`schema`].
 //!
 //! This crate is pure (no Zenoh, no clock): the agent and the operator CLI share it, and a
-//! client written in another language needs only the schemas and the key expressions.
+//! client written in another language needs only the schemas and the key expressions. It owns
+//! the shape of everything it carries ([`wire`]), so it depends on no perception or planning
+//! crate: what the agent's libraries compute is converted to these types beside the agent.
 
 pub mod command;
 pub mod keys;
 pub mod messages;
 pub mod schema;
+pub mod wire;
 
 pub use command::{
     Command, CommandReply, CommandRequest, LeaseInfo, Mode, ReplyResult, RequestError, State, Transition, UnknownMode,
 };
 pub use messages::{
-    DetectionMsg, DetectionResult, EffortBatch, EffortSample, Event, EventKind, Header, Level, MotionPhase, PlanMsg,
-    PlanSummary, Status,
+    DetectionMsg, DetectionResult, EffortBatch, EffortSample, Event, EventKind, Header, LegPeak, Level, MotionPhase,
+    PlanMsg, PlanSummary, Status,
 };
 
 /// The version every message carries. A receiver refuses a message of another version with

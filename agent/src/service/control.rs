@@ -14,7 +14,7 @@ use legi_legipulation::{Behaviour, ObstacleTarget, OverloadMonitor, Plan, PlanEr
 use legi_perception::{Detection, Detector};
 use legi_protocol::{
     Command, CommandReply, CommandRequest, DetectionMsg, DetectionResult, EffortBatch, EffortSample, Event, EventKind,
-    Header, LeaseInfo, Level, MotionPhase, PlanMsg, PlanSummary, ReplyResult, RequestError, Status, SCHEMA_VERSION,
+    Header, LeaseInfo, Level, MotionPhase, PlanMsg, ReplyResult, RequestError, Status, SCHEMA_VERSION,
 };
 use std::collections::VecDeque;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender, TryRecvError};
@@ -706,8 +706,8 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
         }
         let header = self.header(|s| &mut s.detection);
         let result = match &frame.outcome {
-            Ok(d) => DetectionResult::Found { detection: Box::new(d.clone()) },
-            Err(r) => DetectionResult::NothingToManipulate { reason: r.clone() },
+            Ok(d) => DetectionResult::Found { detection: Box::new(crate::wire::detection(d)) },
+            Err(r) => DetectionResult::NothingToManipulate { reason: crate::wire::no_target(r) },
         };
         let n = self.frame;
         self.frame += 1;
@@ -715,8 +715,8 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             header,
             frame: n,
             result,
-            counts: frame.counts,
-            times_us: frame.times_us,
+            counts: crate::wire::stage_counts(&frame.counts),
+            times_us: crate::wire::stage_times(&frame.times_us),
         })));
         let now = self.robot.time();
         let in_path = frame.outcome.as_ref().ok().filter(|d| self.in_path(d)).cloned();
@@ -794,8 +794,8 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             frame,
             awaiting_approval: false,
             expires_at: None,
-            summary: PlanSummary::of(&plan),
-            plan: plan.clone(),
+            summary: crate::wire::plan_summary(&plan),
+            plan: crate::wire::plan(&plan),
         };
         let accepted = plan.accepted;
         let mut published = msg.clone();
