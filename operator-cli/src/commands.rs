@@ -59,15 +59,11 @@ pub struct EstopArgs {
 #[derive(clap::Args)]
 pub struct ModeArgs {
     robot: String,
-    #[arg(value_enum)]
-    mode: CliMode,
-}
-
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum CliMode {
-    #[value(alias = "autonomous")]
-    Auto,
-    Supervised,
+    /// autonomous (auto for short) or supervised.
+    // The protocol's own Mode parses it (FromStr), so the CLI, the agent and the wire agree
+    // on the names.
+    #[arg(value_name = "autonomous|supervised")]
+    mode: Mode,
 }
 
 #[derive(clap::Args)]
@@ -153,13 +149,7 @@ pub fn run(cli: Cli) -> ExitCode {
                 fleet_command(&client, json, targets, Command::Estop)
             }
         }
-        Cmd::Mode(a) => {
-            let mode = match a.mode {
-                CliMode::Auto => Mode::Autonomous,
-                CliMode::Supervised => Mode::Supervised,
-            };
-            one(&client, json, &a.robot, Command::SetMode { mode })
-        }
+        Cmd::Mode(a) => one(&client, json, &a.robot, Command::SetMode { mode: a.mode }),
         Cmd::Lease(a) => lease(&client, json, a),
     };
     let _ = client.session().close().wait();

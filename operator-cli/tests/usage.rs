@@ -30,6 +30,19 @@ fn bad_usage_exits_2_with_a_message() {
     assert!(err.contains("expected e.g. tcp/127.0.0.1:7447"), "{err}");
     let (code, _, err) = cli(&["estop", "--release"]);
     assert_ne!(code, 0, "{err}");
+    let (code, _, err) = cli(&["mode", "r1", "manual"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("unknown mode \"manual\": use autonomous or supervised"), "{err}");
+}
+
+#[test]
+fn every_mode_name_parses() {
+    // Past the parser, an empty network answers "no such robot" (3), not bad usage (2).
+    let ep = lonely_port();
+    for mode in ["autonomous", "auto", "supervised"] {
+        let (code, _, err) = cli(&["--listen", &ep, "--discovery-ms", "300", "mode", "r1", mode]);
+        assert_eq!(code, 3, "{mode}: {err}");
+    }
 }
 
 #[test]
