@@ -11,24 +11,55 @@ use std::time::{Duration, Instant};
 use thiserror::Error;
 use zenoh::Wait;
 
+/// Why an operator's request did not come back acknowledged. Each case says what to check.
 #[derive(Debug, Error)]
 pub enum ClientError {
+    /// The session options (endpoints, config file) are unusable.
     #[error(transparent)]
     Options(#[from] OptionsError),
+    /// The robot id cannot be a key segment.
     #[error(transparent)]
     RobotId(#[from] RobotIdError),
+    /// Zenoh would not open a session (Zenoh's message).
     #[error("cannot open a Zenoh session: {0} (check --connect/--listen, and that the router is up)")]
     Open(String),
+    /// A Zenoh call failed on an open session (Zenoh's message).
     #[error("Zenoh: {0}")]
     Zenoh(String),
+    /// Nobody with that id has a liveliness token.
     #[error("no robot {robot:?} is alive on this network ({})", alive_list(.alive))]
-    NoSuchRobot { robot: String, alive: Vec<String> },
+    NoSuchRobot {
+        /// The id asked for.
+        robot: String,
+        /// The robots that are alive.
+        alive: Vec<String>,
+    },
+    /// The robot is alive but its queryable did not answer in time.
     #[error("robot {robot} is alive but did not answer within {timeout_ms} ms")]
-    Timeout { robot: String, timeout_ms: u128 },
+    Timeout {
+        /// The robot asked.
+        robot: String,
+        /// How long the client waited, ms.
+        timeout_ms: u128,
+    },
+    /// The robot answered with a typed refusal; nothing changed on it.
     #[error("robot {robot} refused: {message}")]
-    Refused { robot: String, error: RequestError, message: String },
+    Refused {
+        /// The robot that refused.
+        robot: String,
+        /// Why, as on the wire.
+        error: RequestError,
+        /// The robot's sentence for it.
+        message: String,
+    },
+    /// The reply was not a message of this protocol.
     #[error("robot {robot} sent a reply this client cannot read: {detail}")]
-    BadReply { robot: String, detail: String },
+    BadReply {
+        /// The robot that replied.
+        robot: String,
+        /// The parser's message, or the reply itself.
+        detail: String,
+    },
 }
 
 fn alive_list(alive: &[String]) -> String {
@@ -42,19 +73,27 @@ fn alive_list(alive: &[String]) -> String {
 /// What a command's acknowledgement says.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Ack {
+    /// The robot's state after the command.
     pub state: State,
+    /// Its mode after the command.
     pub mode: Mode,
+    /// Who holds its lease after the command (None: nobody).
     pub lease: Option<LeaseInfo>,
+    /// What was done, for people.
     pub message: String,
 }
 
 /// A robot seen on the network: present by its liveliness token, with its last status.
 #[derive(Debug, Clone)]
 pub struct RobotPresence {
+    /// The robot's id.
     pub robot_id: String,
+    /// Its status (None: alive, but it has not answered the status query yet).
     pub status: Option<Status>,
 }
 
+/// An operator's Zenoh session with the fleet: who is alive, their status and plans, and
+/// commands sent in the operator's name.
 pub struct FleetClient {
     session: zenoh::Session,
     operator: String,
@@ -69,6 +108,7 @@ fn z<E: std::fmt::Display>(e: E) -> ClientError {
 }
 
 impl FleetClient {
+    /// Opens a peer session with these options; commands go out in `operator`'s name.
     pub fn open(options: &ZenohOptions, operator: &str) -> Result<Self, ClientError> {
         let config = options.to_config(Role::Peer)?;
         let session = zenoh::open(config).wait().map_err(|e| ClientError::Open(e.to_string()))?;
@@ -80,10 +120,12 @@ impl FleetClient {
         })
     }
 
+    /// The Zenoh session, for subscriptions (`watch`) the client does not wrap.
     pub fn session(&self) -> &zenoh::Session {
         &self.session
     }
 
+    /// Whom commands name as their sender.
     pub fn operator(&self) -> &str {
         &self.operator
     }

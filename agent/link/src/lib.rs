@@ -2,6 +2,8 @@
 //! the command line ([`ZenohOptions`]) and how an operator talks to robots ([`FleetClient`]).
 //! Routers, TLS and access control stay Zenoh's own, through `--zenoh-config`.
 
+#![warn(missing_docs)]
+
 mod client;
 mod options;
 

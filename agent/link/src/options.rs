@@ -6,7 +6,9 @@ use thiserror::Error;
 /// What kind of Zenoh node a process is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
+    /// An agent or an operator: meets others directly or through routers.
     Peer,
+    /// `agent router`: forwards between peers on different machines.
     Router,
 }
 
@@ -29,17 +31,38 @@ pub struct ZenohOptions {
     pub multicast_scouting: bool,
 }
 
+/// Why the options do not make a Zenoh configuration.
 #[derive(Debug, Error)]
 pub enum OptionsError {
+    /// The `--zenoh-config` file is missing or not a Zenoh config.
     #[error("cannot use Zenoh config {path}: {detail}")]
-    ConfigFile { path: PathBuf, detail: String },
+    ConfigFile {
+        /// The file given.
+        path: PathBuf,
+        /// Zenoh's message.
+        detail: String,
+    },
+    /// An endpoint is not `proto/address[:port]`.
     #[error("bad Zenoh endpoint {endpoint:?}: {detail} (expected e.g. tcp/127.0.0.1:7447)")]
-    Endpoint { endpoint: String, detail: String },
+    Endpoint {
+        /// The endpoint given.
+        endpoint: String,
+        /// What is missing.
+        detail: String,
+    },
+    /// Zenoh refused a setting (an endpoint it cannot parse, for instance).
     #[error("cannot set Zenoh option {key}: {detail}")]
-    Option { key: String, detail: String },
+    Option {
+        /// The config key.
+        key: String,
+        /// Zenoh's message.
+        detail: String,
+    },
 }
 
 impl ZenohOptions {
+    /// Options for a process on this machine only (tests, benchmarks): listen on
+    /// 127.0.0.1:`listen` (none if None), connect to 127.0.0.1 at each of `connect`.
     pub fn loopback(listen: Option<u16>, connect: &[u16]) -> Self {
         Self {
             listen: listen.map(|p| format!("tcp/127.0.0.1:{p}")).into_iter().collect(),

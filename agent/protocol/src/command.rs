@@ -6,6 +6,8 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use thiserror::Error;
 
+/// Whether a robot executes a valid plan on its own or waits for an operator. On the wire
+/// `"autonomous"` or `"supervised"`; on a command line `auto` is accepted too (`FromStr`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
@@ -42,18 +44,28 @@ impl std::str::FromStr for Mode {
     }
 }
 
+/// Where a robot's supervisor is: sense -> plan -> (approval) -> execute -> stance. Every
+/// change is published as a `transition` event.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum State {
+    /// Looking, with nothing to do.
     Idle,
+    /// An obstacle is in the path: planning a motion for it.
     Sensing,
+    /// A checked plan exists; the mode decides what happens next.
     PlanReady,
+    /// Supervised mode: the plan waits for an operator's approval until it expires.
     AwaitingApproval,
+    /// The legs follow the plan, with the overload monitor on.
     Executing,
+    /// The motion is being abandoned (abort, overload, lost lease); the legs then return to stance.
     Aborting,
+    /// The legs go back to stance (after a motion or an abort).
     ReturningToStance,
     /// Emergency-stopped: legs hold still, nothing moves until the stop is released.
     Stopped,
+    /// The robot or its driver failed: the joints hold where they are; the transition says why.
     Fault,
 }
 
@@ -73,17 +85,23 @@ impl fmt::Display for State {
     }
 }
 
+/// One change of the supervisor's state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Transition {
+    /// The state left.
     pub from: State,
+    /// The state entered.
     pub to: State,
+    /// Why, for people (e.g. "plan r1-p3 approved by alice").
     pub reason: String,
     /// Robot clock, s.
     pub at: f64,
 }
 
+/// Who holds a robot's lease: the one operator who may approve plans and change its mode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct LeaseInfo {
+    /// The holder's operator name.
     pub holder: String,
     /// Time left before the lease lapses without a heartbeat, s.
     pub expires_in_s: f64,
@@ -95,6 +113,7 @@ pub struct LeaseInfo {
 pub enum Command {
     /// Execute this exact plan (supervised mode). Needs the lease.
     Approve {
+        /// The plan's id, as its `plans` message gives it.
         plan_id: String,
     },
     /// Abandon whatever is going on; a moving leg returns to stance. Anyone, any state.
@@ -105,19 +124,23 @@ pub enum Command {
     ReleaseEstop,
     /// Needs the lease.
     SetMode {
+        /// The mode to switch to.
         mode: Mode,
     },
     /// Take the lease; `force` takes it over from its holder.
     LeaseTake {
+        /// Take it from another holder (false when absent).
         #[serde(default)]
         force: bool,
     },
+    /// Give the lease up (the holder only).
     LeaseRelease,
     /// Keeps the caller's lease alive.
     Heartbeat,
 }
 
 impl Command {
+    /// The `type` string, as on the wire.
     pub fn name(&self) -> &'static str {
         match self {
             Command::Approve { .. } => "approve",
@@ -136,6 +159,7 @@ impl Command {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CommandRequest {
+    /// The protocol version (`SCHEMA_VERSION`, now 1); another is refused before anything else is read.
     pub schema_version: u32,
     /// The robot this is meant for; must match the key it was sent on.
     pub robot_id: String,
@@ -144,10 +168,12 @@ pub struct CommandRequest {
     /// Chosen by the sender, echoed in the reply and the event log.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub request_id: Option<String>,
+    /// What to do.
     pub command: Command,
 }
 
 impl CommandRequest {
+    /// A request of this protocol's version, with no `request_id`.
     pub fn new(robot_id: &str, operator: &str, command: Command) -> Self {
         Self {
             schema_version: SCHEMA_VERSION,
@@ -165,32 +191,75 @@ impl CommandRequest {
 #[serde(tag = "code", rename_all = "snake_case")]
 pub enum RequestError {
     #[error("the payload is not a valid request: {detail}")]
-    MalformedRequest { detail: String },
+    /// Not JSON, or not a request's shape.
+    MalformedRequest {
+        /// What the parser said.
+        detail: String,
+    },
     #[error("schema version {got:?} is not supported (this robot speaks {supported})")]
-    UnsupportedSchemaVersion { got: Option<u64>, supported: u32 },
+    /// The request's `schema_version` is missing or not this protocol's.
+    UnsupportedSchemaVersion {
+        /// The version sent (null: none was).
+        got: Option<u64>,
+        /// The version this robot speaks.
+        supported: u32,
+    },
     #[error("the request names robot {addressed:?} but reached {this_robot:?}")]
-    WrongRobot { addressed: String, this_robot: String },
+    /// The body names another robot than the key it was sent on.
+    WrongRobot {
+        /// The robot the body names.
+        addressed: String,
+        /// The robot that received it.
+        this_robot: String,
+    },
     #[error("an operator name is required (1 to 64 printable characters)")]
+    /// No usable operator name: the lease and the audit log need one.
     MissingOperator,
     #[error("the agent did not answer in time: {detail}")]
-    AgentUnavailable { detail: String },
+    /// The agent cannot answer: starting up, or its control loop stopped or too slow.
+    AgentUnavailable {
+        /// Which of these.
+        detail: String,
+    },
     #[error("no plan is awaiting approval or executing")]
+    /// The plan queryable has nothing to show.
     NoPlan,
     #[error("this needs the robot's lease and nobody holds it: take it first (operator-cli lease take ROBOT)")]
+    /// The command needs the lease and nobody holds it.
     LeaseRequired,
     #[error(
         "the lease is held by {holder}: ask them, or take it over explicitly (operator-cli lease take ROBOT --force)"
     )]
-    LeaseHeldBy { holder: String },
+    /// Another operator holds the lease.
+    LeaseHeldBy {
+        /// Their operator name.
+        holder: String,
+    },
     #[error("no plan {plan_id} is known to this robot")]
-    UnknownPlan { plan_id: String },
+    /// The robot never made (or has forgotten) that plan.
+    UnknownPlan {
+        /// The id asked for.
+        plan_id: String,
+    },
     #[error("plan {plan_id} can no longer be approved: {reason}")]
-    StalePlan { plan_id: String, reason: String },
+    /// The plan was known but can no longer be approved.
+    StalePlan {
+        /// The id asked for.
+        plan_id: String,
+        /// Expired, superseded by a newer plan, withdrawn, or the mode changed.
+        reason: String,
+    },
     #[error("nothing is waiting for approval (the robot is {state})")]
-    NothingToApprove { state: State },
+    /// No plan is waiting for approval.
+    NothingToApprove {
+        /// The state the robot is in instead.
+        state: State,
+    },
     #[error("the robot is emergency-stopped: release the stop first (operator-cli estop --release ROBOT)")]
+    /// An approval while the robot is emergency-stopped.
     EStopped,
     #[error("the robot is not emergency-stopped")]
+    /// A release of the stop, but the robot is not stopped.
     NotStopped,
 }
 
@@ -207,23 +276,43 @@ impl RequestError {
 /// The answer to every request: an acknowledgement or a typed error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct CommandReply {
+    /// The protocol version (`SCHEMA_VERSION`, now 1).
     pub schema_version: u32,
+    /// The robot answering.
     pub robot_id: String,
+    /// The request's `request_id`, echoed (absent when the request had none or could not be read).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub request_id: Option<String>,
+    /// Acknowledged or refused.
     pub result: ReplyResult,
 }
 
+/// What became of a request; `status` names the case.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "status", rename_all = "snake_case")]
 pub enum ReplyResult {
     /// Done; the robot's state after it.
-    Ack { state: State, mode: Mode, lease: Option<LeaseInfo>, message: String },
+    Ack {
+        /// State after the command.
+        state: State,
+        /// Mode after the command.
+        mode: Mode,
+        /// Lease after the command (null: nobody holds it).
+        lease: Option<LeaseInfo>,
+        /// What was done, for people.
+        message: String,
+    },
     /// Refused; nothing changed.
-    Error { error: RequestError, message: String },
+    Error {
+        /// Why, typed (its `code` names the case).
+        error: RequestError,
+        /// The error as a sentence that says what to do.
+        message: String,
+    },
 }
 
 impl CommandReply {
+    /// A refusal from `robot_id`, its message the error's own sentence.
     pub fn error(robot_id: &str, request_id: Option<String>, error: RequestError) -> Self {
         let message = error.to_string();
         Self {

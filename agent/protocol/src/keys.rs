@@ -3,6 +3,7 @@
 
 use thiserror::Error;
 
+/// The first segment of every key: `legi/<robot-id>/<topic>`.
 pub const PREFIX: &str = "legi";
 
 /// What a robot publishes or serves, and the last key segment it lives under.
@@ -27,6 +28,7 @@ pub enum Topic {
 }
 
 impl Topic {
+    /// Every topic, in the order the protocol's README lists them.
     pub const ALL: [Topic; 8] = [
         Topic::Status,
         Topic::Detections,
@@ -38,6 +40,7 @@ impl Topic {
         Topic::Alive,
     ];
 
+    /// The key's last segment, e.g. `status`.
     pub fn segment(self) -> &'static str {
         match self {
             Topic::Status => "status",
@@ -62,12 +65,16 @@ impl Topic {
     }
 }
 
+/// Why a string cannot be a robot id.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum RobotIdError {
+    /// Nothing given.
     #[error("a robot id cannot be empty")]
     Empty,
+    /// Over 64 characters (the id as given).
     #[error("robot id {0:?} is longer than 64 characters")]
     TooLong(String),
+    /// A character Zenoh keys cannot hold in one segment (the id as given).
     #[error("robot id {0:?} may hold only letters, digits, '-' and '_' (it becomes one segment of a Zenoh key)")]
     BadCharacter(String),
 }

@@ -7,6 +7,8 @@
 //! the shape of everything it carries ([`wire`]), so it depends on no perception or planning
 //! crate: what the agent's libraries compute is converted to these types beside the agent.
 
+#![warn(missing_docs)]
+
 pub mod command;
 pub mod keys;
 pub mod messages;

@@ -14,6 +14,7 @@ pub struct SchemaFile {
     pub topic: Topic,
     /// What travels there: published samples, a query's payload, or a query's reply.
     pub role: &'static str,
+    /// The JSON Schema (draft 2020-12) of the message.
     pub schema: Schema,
 }
 
@@ -26,6 +27,7 @@ impl SchemaFile {
     }
 }
 
+/// Every schema file `schemas/` holds, one per message type.
 pub fn all() -> Vec<SchemaFile> {
     vec![
         SchemaFile {
