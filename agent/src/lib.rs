@@ -16,3 +16,4 @@ pub mod report;
 pub mod supervisor;
 pub mod trial;
 pub mod viz;
+pub mod wire;

@@ -79,8 +79,8 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             frame,
             awaiting_approval: false,
             expires_at: None,
-            summary: legi_protocol::PlanSummary::of(&plan),
-            plan: plan.clone(),
+            summary: crate::wire::plan_summary(&plan),
+            plan: crate::wire::plan(&plan),
         };
         let accepted = plan.accepted;
         let mut published = msg.clone();

@@ -57,8 +57,8 @@ impl<R: RobotIo> ControlLoop<'_, R> {
         let now = self.robot.time();
         let header = self.telemetry.header(Stream::Detection, now);
         let result = match &report.outcome {
-            Ok(d) => DetectionResult::Found { detection: Box::new(d.clone()) },
-            Err(r) => DetectionResult::NothingToManipulate { reason: r.clone() },
+            Ok(d) => DetectionResult::Found { detection: Box::new(crate::wire::detection(d)) },
+            Err(r) => DetectionResult::NothingToManipulate { reason: crate::wire::no_target(r) },
         };
         let n = self.frames_seen;
         self.frames_seen += 1;
@@ -66,8 +66,8 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             header,
             frame: n,
             result,
-            counts: report.counts,
-            times_us: report.times_us,
+            counts: crate::wire::stage_counts(&report.counts),
+            times_us: crate::wire::stage_times(&report.times_us),
         })));
         let in_path = report.outcome.as_ref().ok().filter(|d| self.policy.in_path(d)).cloned();
         self.last_look = Some(Look { frame: n, time: depth.time, report: report.clone(), in_path: in_path.is_some() });
