@@ -2,6 +2,9 @@
 //! documented exit codes. (The fleet tests in tests/ run it against real agents; this file
 //! also makes `cargo test` build the operator-cli binary they start.)
 
+// The helpers below are test code too: a failure to start the CLI is the test failing.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::process::Command;
 
 fn cli(args: &[&str]) -> (i32, String, String) {
