@@ -307,6 +307,11 @@ impl PerceptionConfig {
         Self::from_toml_str(&text).map_err(file)
     }
 
+    /// The config file at `path` ([`load`](Self::load)), or the defaults when none is given.
+    pub fn load_or_default(path: Option<&std::path::Path>) -> Result<Self, ConfigError> {
+        path.map_or_else(|| Ok(Self::default()), Self::load)
+    }
+
     /// Rejects values the pipeline cannot run with, so `detect` never meets them.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let c = self;
@@ -479,5 +484,14 @@ mod file_tests {
         let empty: PerceptionConfig = toml::from_str("").unwrap();
         same(&empty, &PerceptionConfig::default());
         assert!(toml::from_str::<PerceptionConfig>("voxel_lef = 0.02").is_err());
+    }
+
+    #[test]
+    fn load_or_default_reads_the_file_given_and_the_defaults_without_one() {
+        same(&PerceptionConfig::load_or_default(None).unwrap(), &PerceptionConfig::default());
+        let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/perception-sensor-frame.toml");
+        same(&PerceptionConfig::load_or_default(Some(&shipped)).unwrap(), &PerceptionConfig::sensor_frame());
+        let missing = std::path::Path::new("no/such/perception.toml");
+        assert!(matches!(PerceptionConfig::load_or_default(Some(missing)), Err(ConfigError::Read { .. })));
     }
 }

@@ -23,14 +23,6 @@ pub struct Args {
     pub json: bool,
 }
 
-/// The config at `path`, or the defaults.
-pub fn perception_config(path: Option<&Path>) -> anyhow::Result<PerceptionConfig> {
-    Ok(match path {
-        Some(p) => PerceptionConfig::load(p)?,
-        None => PerceptionConfig::default(),
-    })
-}
-
 /// The camera pose ([`CloudFile::camera_pose`]), or what to try when there is none.
 pub fn camera_pose(config: &PerceptionConfig, file: &CloudFile, path: &Path) -> anyhow::Result<Pose> {
     file.camera_pose(config).map_err(|e| {
@@ -122,7 +114,7 @@ fn human(path: &Path, frame: &FrameReport) -> String {
 /// there is an obstacle to manipulate, 1 when there is none (the reason is printed); an
 /// unreadable file or config, or no camera pose, is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let config = perception_config(args.config.as_deref())?;
+    let config = PerceptionConfig::load_or_default(args.config.as_deref())?;
     let file = read_path(&args.file).with_context(|| format!("cannot load {}", args.file.display()))?;
     let pose = camera_pose(&config, &file, &args.file)?;
     let mut detector = Detector::new(config).context("bad config")?;

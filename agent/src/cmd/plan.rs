@@ -8,7 +8,7 @@ use anyhow::Context;
 use legi_core::LegId;
 use legi_kinematics::RobotModel;
 use legi_legipulation::{Behaviour, CheckStatus, ObstacleTarget, Plan, PlanConfig, Planner, StartJoints};
-use legi_perception::{read_path, Detector};
+use legi_perception::{read_path, Detector, PerceptionConfig};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -85,7 +85,7 @@ pub fn load_plan_config(path: Option<&Path>) -> anyhow::Result<PlanConfig> {
 }
 
 fn detect(path: &Path, config: Option<&Path>) -> anyhow::Result<Option<ObstacleTarget>> {
-    let config = super::detect::perception_config(config)?;
+    let config = PerceptionConfig::load_or_default(config)?;
     let file = read_path(path).with_context(|| format!("cannot load {}", path.display()))?;
     let pose = super::detect::camera_pose(&config, &file, path)?;
     let mut detector = Detector::new(config).context("bad perception config")?;

@@ -121,10 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let robot_name = format!("sim:{}", scenario.name);
     let robot = SimRobot::new(model.clone(), scenario, cfg.robot.seed)?;
-    let perception = match &cfg.perception.config {
-        Some(p) => PerceptionConfig::load(p)?,
-        None => PerceptionConfig::default(),
-    };
+    let perception = PerceptionConfig::load_or_default(cfg.perception.config.as_deref())?;
     let detector = Detector::new(perception)?;
     let behaviour = Behaviour::resolve(&cfg.legipulation.behaviour)?;
     let alternative = cfg.legipulation.alternative.as_deref().map(Behaviour::resolve).transpose()?;

@@ -123,10 +123,7 @@ pub fn run_attempt(
     let mut robot = SimRobot::new(model.clone(), scenario, seed)?;
     settle(&mut robot, settle_s)?;
     let start_objects = robot.object_states();
-    let perception = match &config.perception.config {
-        Some(p) => PerceptionConfig::load(p)?,
-        None => PerceptionConfig::default(),
-    };
+    let perception = PerceptionConfig::load_or_default(config.perception.config.as_deref())?;
     let traces = Arc::new(Mutex::new(Traces::default()));
     observers.push(Box::new(TraceRecorder(Arc::clone(&traces))));
     let (inbox_tx, inbox) = mpsc::channel();
