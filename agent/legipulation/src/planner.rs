@@ -13,7 +13,7 @@ use crate::plan::{KeyPointUsed, LegPlan, Plan};
 use crate::profile::{PlanProfile, Still, Stopwatch};
 use crate::sampling::{next_stretch, Ctx, LegRun, LegSampler};
 use crate::target::ObstacleTarget;
-use legi_core::{Clock, LegId, LEG_COUNT};
+use legi_core::{Clock, LegId, RobotState, LEG_COUNT};
 use legi_kinematics::{IkOptions, JointFrames, RobotModel};
 use nalgebra::Rotation3;
 use std::sync::Mutex;
@@ -28,6 +28,11 @@ impl StartJoints {
     /// Every leg in stance.
     pub fn stance(model: &RobotModel) -> Self {
         Self { q: LegId::ALL.map(|l| model.leg(l).stance_joints()) }
+    }
+
+    /// Every leg where the robot measured it.
+    pub fn measured(state: &RobotState) -> Self {
+        Self { q: LegId::ALL.map(|l| state.leg_positions(l)) }
     }
 
     /// Sets leg `leg`'s joint angles, rad.

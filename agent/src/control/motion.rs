@@ -94,11 +94,7 @@ impl<R: RobotIo> ControlLoop<'_, R> {
                 (self.last_plan_id.clone(), self.last_target.clone(), legs, false)
             }
         };
-        let s = self.robot.joint_states()?;
-        let mut start = StartJoints::stance(self.model);
-        for leg in LegId::ALL {
-            start.set(leg, s.leg_positions(leg));
-        }
+        let start = StartJoints::measured(&self.robot.joint_states()?);
         if legs.is_empty() {
             let now = self.robot.time();
             let out = self.sup.stance_reached(now);

@@ -5,7 +5,7 @@ use super::attempt::{AttemptOutcome, AttemptUnderWay};
 use super::sensing::obstacle_target;
 use super::telemetry::{Outgoing, Stream};
 use super::{ControlError, ControlLoop};
-use legi_core::{LegId, RobotIo};
+use legi_core::RobotIo;
 use legi_legipulation::{ObstacleTarget, Plan, StartJoints};
 use legi_perception::{Detection, FrameReport};
 use legi_protocol::{EventKind, Level, Mode, PlanMsg};
@@ -65,11 +65,7 @@ impl<R: RobotIo> ControlLoop<'_, R> {
     pub(super) fn make_plan(&mut self, d: &Detection, frame: u64, look: &FrameReport) -> Result<(), ControlError> {
         let now = self.robot.time();
         let target = obstacle_target(d);
-        let s = self.robot.joint_states()?;
-        let mut start = StartJoints::stance(self.model);
-        for leg in LegId::ALL {
-            start.set(leg, s.leg_positions(leg));
-        }
+        let start = StartJoints::measured(&self.robot.joint_states()?);
         let plan = self.planner.plan_from(&self.behaviour, Some(&target), &start, &[])?;
         let id = self.plans.next_id(&self.cfg.robot_id);
         let header = self.telemetry.header(Stream::Plan, now);
