@@ -118,7 +118,7 @@ impl Default for LegipulationSection {
             behaviour: legi_legipulation::Behaviour::DEFAULT.into(),
             alternative: None,
             overload_threshold_ma: None,
-            max_attempts: 2,
+            max_attempts: 3,
             corridor_margin_m: legi_legipulation::Corridor::MARGIN_M,
             replan_distance_m: 0.02,
             replan_yaw_deg: 5.0,

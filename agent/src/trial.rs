@@ -4,7 +4,7 @@
 
 use crate::control::AttemptOutcome;
 use crate::control::{AttemptReport, Look};
-use crate::local::{SimRun, Traces};
+use crate::local::{truly_clear, Judgement, SimRun, Traces};
 use legi_core::{LegId, RobotIo};
 use legi_kinematics::RobotModel;
 use legi_legipulation::Corridor;
@@ -38,8 +38,15 @@ pub struct TrialResult {
     pub fallen: bool,
     /// Motors that shut themselves down.
     pub motor_shutdowns: usize,
-    /// The paper's verdict.
+    /// The paper's verdict at the end (within the attempts allowed).
     pub success: bool,
+    /// The paper's verdict on the first attempt alone: the path clear right after it (ground
+    /// truth), or its overload handled.
+    pub first_attempt_success: bool,
+    /// Pushes tried (re-plans after a second look included).
+    pub attempts: usize,
+    /// After each attempt: the robot's own look at the path beside the ground truth.
+    pub judgements: Vec<Judgement>,
     /// Why it failed, when it did.
     pub failure: Option<String>,
     /// Peak |effort| per joint of the manipulating legs while they manipulate, mA.
@@ -54,14 +61,14 @@ pub struct TrialResult {
     pub min_stability_margin_m: f64,
     /// Robot clock at the end, s.
     pub sim_time_s: f64,
-    /// Control ticks of the attempt's motions (push and return).
+    /// Control ticks of every attempt's motions (pushes and returns).
     pub mission_ticks: usize,
     /// The per-tick series the figures plot.
     #[serde(skip)]
     pub traces: Traces,
-    /// The attempt as the loop reported it.
+    /// The attempts as the loop reported them.
     #[serde(skip)]
-    pub attempt: Option<AttemptReport>,
+    pub attempt_reports: Vec<AttemptReport>,
     /// The last perception frame the loop looked at.
     #[serde(skip)]
     pub look: Option<Look>,
@@ -87,10 +94,10 @@ pub fn judge(
     seed: u64,
     corridor_margin_m: f64,
 ) -> TrialResult {
-    let SimRun { robot, start_objects, outcome, attempt, look, traces, interrupted: _ } = run;
+    let SimRun { robot, start_objects, outcome, attempts, judgements, look, traces, interrupted: _ } = run;
     let snapshot = robot.snapshot();
     let corridor = Corridor::for_model(model, corridor_margin_m);
-    let path_clear = !robot.obstacle_footprints().iter().any(|f| corridor.blocked_by(&f.polygon));
+    let path_clear = truly_clear(&robot, &corridor);
     let end_objects = robot.object_states();
     let displacement = start_objects
         .iter()
@@ -101,8 +108,10 @@ pub fn judge(
         })
         .fold(0.0, f64::max);
 
-    let plan = attempt.as_ref().map(|a| &a.plan);
-    let manipulating: Vec<LegId> = plan.map(|p| p.legs.iter().map(|l| l.leg).collect()).unwrap_or_default();
+    let plan = attempts.first().map(|a| &a.plan);
+    let mut manipulating: Vec<LegId> = attempts.iter().flat_map(|a| a.plan.legs.iter().map(|l| l.leg)).collect();
+    manipulating.sort();
+    manipulating.dedup();
     let stance_error_m = manipulating
         .iter()
         .map(|leg| {
@@ -150,7 +159,12 @@ pub fn judge(
     } else {
         None
     };
-    let detected = match (&attempt, &look) {
+    let first_clear = match attempts.first().map(|a| &a.outcome) {
+        Some(AttemptOutcome::OverloadAborted { .. }) => returned,
+        Some(_) => judgements.iter().find(|j| j.after_attempt == 1).map_or(path_clear, |j| j.truly_clear),
+        None => path_clear,
+    };
+    let detected = match (attempts.first(), &look) {
         (Some(a), _) => a.look.outcome.is_ok(),
         (None, Some(l)) => l.report.outcome.is_ok(),
         (None, None) => false,
@@ -167,17 +181,20 @@ pub fn judge(
         stance_error_m,
         fallen: snapshot.fallen,
         motor_shutdowns: shutdowns,
+        first_attempt_success: failure.is_none() && first_clear,
         success: failure.is_none(),
         failure,
+        attempts: attempts.len(),
+        judgements,
         peak_effort_ma: peak,
         tip_error_max_m: tip_max,
         tip_error_mean_m: tip_mean,
         object_displacement_m: displacement,
         min_stability_margin_m: snapshot.min_margin_m,
         sim_time_s: robot.time(),
-        mission_ticks: attempt.as_ref().map_or(0, AttemptReport::motion_ticks),
+        mission_ticks: attempts.iter().map(AttemptReport::motion_ticks).sum(),
         traces,
-        attempt,
+        attempt_reports: attempts,
         look,
     }
 }

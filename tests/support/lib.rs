@@ -137,13 +137,47 @@ pub fn router(port: u16) -> Proc {
 }
 
 /// A simulated agent meeting the others through the router. Its camera is decimated 4x so
-/// that several fit on a small machine next to the test.
+/// that several fit on a small machine next to the test. Its scenario (`--scenario NAME` in
+/// `extra`, default object2_carpet) has the object moved to where a front leg reaches it without
+/// body posing (see [`scenario_within_reach`]).
 pub fn agent(id: &str, router_port: u16, extra: &[&str]) -> Proc {
     let mut c = Command::new(bin("agent"));
     c.args(["run", "--robot-id", id, "--connect", &endpoint(router_port), "--listen", &endpoint(free_port())]);
     c.args(["--camera-decimation", "4"]);
-    c.args(extra);
+    let mut scenario = "object2_carpet";
+    let mut rest = Vec::new();
+    let mut it = extra.iter();
+    while let Some(a) = it.next() {
+        match (*a, it.clone().next()) {
+            ("--scenario", Some(name)) => {
+                scenario = name;
+                it.next();
+            }
+            _ => rest.push(*a),
+        }
+    }
+    c.arg("--scenario").arg(scenario_within_reach(scenario, id));
+    c.args(rest);
     Proc::spawn(&format!("agent {id}"), c)
+}
+
+/// Built-in scenario `name` (agent/scenarios/NAME.toml) with its object's centre moved to
+/// (0.42, 0.05) m, where the front-left leg reaches it with no body posing, written to a file
+/// for robot `id`. At the Table 1 placements the push needs posing or stepping and the planner
+/// refuses it; these tests are about the fleet around a push.
+pub fn scenario_within_reach(name: &str, id: &str) -> PathBuf {
+    let text = std::fs::read_to_string(workspace_root().join(format!("agent/scenarios/{name}.toml")))
+        .expect("a built-in scenario file");
+    let moved: String = text
+        .lines()
+        .map(|l| if l.starts_with("centre_m = ") { "centre_m = [0.42, 0.05]".to_string() } else { l.to_string() })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let dir = std::env::temp_dir().join(format!("legi-fleet-scenarios-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join(format!("{id}-{name}.toml"));
+    std::fs::write(&path, moved).expect("write the scenario");
+    path
 }
 
 /// The operator CLI connected to the router, as `operator`.

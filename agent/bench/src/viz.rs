@@ -158,7 +158,13 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -
     let dir = std::env::temp_dir().join(format!("legi-bench-viz-{}", std::process::id()));
     let (process0, thread0) = (process_cpu_s(), ThreadCpuClock.now());
     let viz = Arc::new(Mutex::new(Viz::open(sinks, "robot1", &dir, "bench.rrd", 4096, model)?));
-    let mut robot = SimRobot::new(model.clone(), Scenario::builtin(Scenario::DEFAULT)?, 1)?;
+    // The default box moved to where the front-left leg reaches it without body posing, so that
+    // a push runs and its ticks are logged (at the Table 1 placement the plan is refused).
+    let mut scenario = Scenario::builtin(Scenario::DEFAULT)?;
+    if let Some(o) = scenario.objects.first_mut() {
+        o.centre_m = [0.42, 0.05];
+    }
+    let mut robot = SimRobot::new(model.clone(), scenario, 1)?;
     for _ in 0..50 {
         robot.wait_tick()?;
     }

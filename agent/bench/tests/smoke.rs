@@ -27,7 +27,9 @@ fn bench_plan_reports_every_case_and_the_monitor_tick() {
         .iter()
         .find(|c| c["behaviour"] == "push_aside" && c["object"].as_str().is_some_and(|o| o.contains("box")))
         .expect("the paper's case");
-    assert_eq!(paper["accepted"], true, "{paper}");
+    // Key point 5 of the paper's box is out of the Bullet proxy leg's reach: timed, and refused.
+    assert_eq!(paper["accepted"], false, "{paper}");
+    assert_eq!(paper["failed_checks"][0], "contact_reach", "{paper}");
     assert_eq!(paper["samples"], 901);
 }
 
@@ -74,7 +76,7 @@ fn plan_dump_writes_every_case_and_its_recoveries() {
     }
     let plan: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("push_aside-box.json")).expect("read")).expect("JSON");
-    assert_eq!(plan["accepted"], true);
+    assert_eq!(plan["accepted"], false, "refused: key point 5 is out of reach");
     std::fs::remove_dir_all(&dir).expect("clean up");
 }
 

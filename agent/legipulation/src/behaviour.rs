@@ -27,7 +27,10 @@ pub const PUSH_ASIDE_FREE_TOML: &str = include_str!("../../behaviours/push_aside
 
 /// Where a control point is measured from. Offsets are in base_link axes, except for
 /// `key_point:N`, whose offset is in the obstacle's axes (x away from its front face, y
-/// towards its left face, z up), so it turns with the obstacle.
+/// towards its left face, z up), so it turns with the obstacle. `corridor_right:N` and
+/// `corridor_left:N` say where a push has to end for the path to be clear: key point N moved
+/// sideways onto the corridor's right (left) edge, so the final point follows from the robot's
+/// path, not from a constant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(try_from = "String", into = "String")]
 #[schemars(with = "String")]
@@ -38,6 +41,10 @@ pub enum PointFrame {
     Body,
     /// Key contact point N of the obstacle (1-based, perception's numbering).
     KeyPoint(u32),
+    /// Key point N's x and z, with y on the corridor's right edge (y = -half width).
+    CorridorRight(u32),
+    /// Key point N's x and z, with y on the corridor's left edge (y = +half width).
+    CorridorLeft(u32),
     /// Where the segment starts: the end of the previous segment, or the leg's tip.
     Current,
     /// The leg's predefined safe pose.
@@ -59,12 +66,15 @@ impl std::str::FromStr for PointFrame {
             "body" => Ok(PointFrame::Body),
             "current" => Ok(PointFrame::Current),
             "safe" => Ok(PointFrame::Safe),
-            _ => s
-                .strip_prefix("key_point:")
-                .and_then(|n| n.parse::<u32>().ok())
-                .filter(|n| *n >= 1)
-                .map(PointFrame::KeyPoint)
-                .ok_or_else(|| BehaviourError::BadFrame(s.to_string())),
+            _ => {
+                let numbered =
+                    |prefix: &str| s.strip_prefix(prefix).and_then(|n| n.parse::<u32>().ok()).filter(|n| *n >= 1);
+                numbered("key_point:")
+                    .map(PointFrame::KeyPoint)
+                    .or_else(|| numbered("corridor_right:").map(PointFrame::CorridorRight))
+                    .or_else(|| numbered("corridor_left:").map(PointFrame::CorridorLeft))
+                    .ok_or_else(|| BehaviourError::BadFrame(s.to_string()))
+            }
         }
     }
 }
@@ -75,6 +85,8 @@ impl fmt::Display for PointFrame {
             PointFrame::StanceTip => f.write_str("stance_tip"),
             PointFrame::Body => f.write_str("body"),
             PointFrame::KeyPoint(n) => write!(f, "key_point:{n}"),
+            PointFrame::CorridorRight(n) => write!(f, "corridor_right:{n}"),
+            PointFrame::CorridorLeft(n) => write!(f, "corridor_left:{n}"),
             PointFrame::Current => f.write_str("current"),
             PointFrame::Safe => f.write_str("safe"),
         }
@@ -293,10 +305,9 @@ impl Behaviour {
     /// True if any point is relative to the obstacle.
     pub fn needs_target(&self) -> bool {
         self.legs.iter().any(|l| {
-            l.safe
-                .iter()
-                .chain(l.segments.iter().flat_map(|s| s.points.iter()))
-                .any(|p| matches!(p.frame, PointFrame::KeyPoint(_)))
+            l.safe.iter().chain(l.segments.iter().flat_map(|s| s.points.iter())).any(|p| {
+                matches!(p.frame, PointFrame::KeyPoint(_) | PointFrame::CorridorRight(_) | PointFrame::CorridorLeft(_))
+            })
         })
     }
 

@@ -96,6 +96,27 @@ pub(crate) fn run(
         let on_fail = if config.allow_clamped { CheckStatus::Warn } else { CheckStatus::Fail };
         out.push(reach.check("reachability", leg_id, on_fail, detail));
 
+        // A push whose tip cannot get to the obstacle moves nothing: refused, not warned.
+        let mut contact = Tally::new();
+        let mut contact_samples = 0;
+        let mut worst_contact: f64 = 0.0;
+        let in_contact = |s: &crate::plan::Sample| {
+            r.plan.contact_time.is_some_and(|t| s.time + 1e-9 >= t)
+                && r.plan.segments.get(s.segment).is_some_and(|seg| seg.contact)
+        };
+        for s in samples.iter().filter(|s| in_contact(s)) {
+            contact_samples += 1;
+            worst_contact = worst_contact.max(s.position_residual);
+            if s.position_residual > config.contact_reach_tolerance_m {
+                contact.fail(s.time);
+            }
+        }
+        let detail = format!(
+            "{} of {contact_samples} samples of intended contact miss their tip position by more than {:.3} m (largest {:.4} m): the tip cannot reach the obstacle there",
+            contact.failures, config.contact_reach_tolerance_m, worst_contact
+        );
+        out.push(contact.check("contact_reach", leg_id, CheckStatus::Fail, detail));
+
         let mut limits = Tally::new();
         for s in samples {
             if !leg.within_limits(&s.joints) || s.joints.iter().any(|v| !v.is_finite()) {

@@ -37,6 +37,13 @@ pub struct PlanConfig {
     pub max_retime_passes: usize,
     /// |effort| threshold for the effort check, mA; default the motor model's.
     pub overload_threshold_ma: Option<f64>,
+    /// A sample of a contact segment (from intended contact on) that misses its desired tip
+    /// position by more than this fails the plan, m: the tip would not press on the obstacle
+    /// where the push needs it (clamped samples elsewhere only warn, as the paper allows).
+    pub contact_reach_tolerance_m: f64,
+    /// The corridor's margin each side of the body, m (where `corridor_right:N` and
+    /// `corridor_left:N` points lie); default the paper's 0.10.
+    pub corridor_margin_m: f64,
 }
 
 impl Default for PlanConfig {
@@ -54,6 +61,8 @@ impl Default for PlanConfig {
             ik_orientation_weight: 0.2,
             max_retime_passes: 2,
             overload_threshold_ma: None,
+            contact_reach_tolerance_m: 0.01,
+            corridor_margin_m: crate::Corridor::MARGIN_M,
         }
     }
 }
@@ -77,6 +86,12 @@ impl PlanConfig {
         }
         if !nonneg(self.friction_mu) {
             return bad("friction_mu must be finite and >= 0");
+        }
+        if !pos(self.contact_reach_tolerance_m) {
+            return bad("contact_reach_tolerance_m must be finite and > 0");
+        }
+        if !nonneg(self.corridor_margin_m) {
+            return bad("corridor_margin_m must be finite and >= 0");
         }
         if !nonneg(self.collision_margin) || !nonneg(self.floor_tolerance) {
             return bad("collision_margin and floor_tolerance must be finite and >= 0");

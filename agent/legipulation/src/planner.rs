@@ -152,6 +152,7 @@ impl<'m> Planner<'m> {
             behaviour: &behaviour.name,
             rotation: target.as_ref().map(|t| t.rotation()).unwrap_or_else(Rotation3::identity),
             clearance,
+            corridor_half_width: crate::Corridor::for_model(self.model, self.config.corridor_margin_m).half_width_m,
         };
 
         // Which legs move, each with its behaviour entry.

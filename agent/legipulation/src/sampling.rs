@@ -36,6 +36,8 @@ pub(crate) struct Ctx<'a> {
     pub behaviour: &'a str,
     pub rotation: Rotation3<f64>,
     pub clearance: f64,
+    /// Half the corridor's width, m: where `corridor_right:N` / `corridor_left:N` put y.
+    pub corridor_half_width: f64,
 }
 
 impl Ctx<'_> {
@@ -58,6 +60,14 @@ impl Ctx<'_> {
             PointFrame::StanceTip => leg.stance_tip + off,
             PointFrame::Body => off,
             PointFrame::KeyPoint(n) => self.key_point(n)? + self.rotation * off,
+            PointFrame::CorridorRight(n) => {
+                let k = self.key_point(n)?;
+                Vector3::new(k.x, -self.corridor_half_width, k.z) + off
+            }
+            PointFrame::CorridorLeft(n) => {
+                let k = self.key_point(n)?;
+                Vector3::new(k.x, self.corridor_half_width, k.z) + off
+            }
             PointFrame::Safe => {
                 let s = safe.ok_or_else(|| crate::error::BehaviourError::NoSafePose { leg: leg.id.to_string() })?;
                 s + off
@@ -569,6 +579,7 @@ mod tests {
                 behaviour: name,
                 rotation: target.rotation(),
                 clearance: model.body.clearance,
+                corridor_half_width: crate::Corridor::for_model(&model, crate::Corridor::MARGIN_M).half_width_m,
             };
             for lb in &behaviour.legs {
                 let crate::LegSelector::Leg(id) = lb.leg else { continue };

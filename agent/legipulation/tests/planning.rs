@@ -58,9 +58,11 @@ fn push_aside_for_the_papers_objects_stays_within_joint_limits() {
             leg.segments[1].desired_points[0].residual
         );
     }
-    // The box plan passes every check (clamping is a warning, as in the paper).
+    // The box plan passes every check but one: clamping is a warning, as in the paper, but
+    // the clamped tip stays short of key point 5 where it should push, and that refuses it.
     let plan = p.plan(&b, Some(&ObstacleTarget::paper_box())).unwrap();
-    assert!(plan.accepted, "{:?}", plan.failed_checks().collect::<Vec<_>>());
+    let failed: Vec<&str> = plan.failed_checks().map(|c| c.name.as_str()).collect();
+    assert_eq!(failed, ["contact_reach"]);
 }
 
 #[test]
@@ -410,12 +412,68 @@ fn object_1_needs_the_tarsus_free_on_this_robot() {
     let body = check(&near, "collision_body", LegId::AL);
     assert_eq!(body.status, CheckStatus::Fail);
     assert!(body.detail.contains("tibia"), "{}", body.detail);
-    // With the orientation free the leg reaches round the corner: every check passes and
-    // the tarsus meets the cylinder.
+    // With the orientation free the leg reaches round the corner: the tibia stays clear of the
+    // body and the tarsus meets the cylinder; only the end of the sweep is out of reach.
     let free = p.plan(&Behaviour::builtin("push_aside_free").unwrap(), Some(&cylinder)).unwrap();
-    assert!(free.accepted, "{:?}", free.failed_checks().collect::<Vec<_>>());
+    assert_eq!(check(&free, "collision_body", LegId::AL).status, CheckStatus::Pass);
     assert_eq!(check(&free, "contact_reached", LegId::AL).status, CheckStatus::Pass);
-    // And it is not only for the cylinder.
-    let boxed = p.plan(&Behaviour::builtin("push_aside_free").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
-    assert!(boxed.accepted, "{:?}", boxed.failed_checks().collect::<Vec<_>>());
+    let failed: Vec<&str> = free.failed_checks().map(|c| c.name.as_str()).collect();
+    assert_eq!(failed, ["contact_reach"]);
+}
+
+/// `push_aside_near` with its last point named from the corridor: key point 4 moved onto the
+/// corridor's right edge, 3 cm beyond it.
+fn push_to_the_corridor_edge() -> Behaviour {
+    let mut b = Behaviour::builtin("push_aside_near").unwrap();
+    b.name = "push_past_the_corridor".into();
+    let sweep = b.legs[0].segments.last_mut().unwrap();
+    let last = sweep.points.last_mut().unwrap();
+    *last = PointSpec { frame: "corridor_right:4".parse().unwrap(), offset: [-0.02, -0.03, 0.0] };
+    b.validate().unwrap();
+    b
+}
+
+#[test]
+fn a_behaviour_that_names_the_corridor_ends_past_it() {
+    let m = RobotModel::bullet();
+    let corridor = Corridor::for_model(&m, Corridor::MARGIN_M);
+    let b = push_to_the_corridor_edge();
+    // The frame prints and parses back; a bad number is a typed error.
+    assert_eq!("corridor_right:4".parse::<PointFrame>().unwrap(), PointFrame::CorridorRight(4));
+    assert_eq!(PointFrame::CorridorLeft(2).to_string(), "corridor_left:2");
+    assert!("corridor_right:0".parse::<PointFrame>().is_err());
+    assert!(b.needs_target());
+    let target = ObstacleTarget::from_box([0.42, 0.05, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let plan = planner(&m).plan(&b, Some(&target)).unwrap();
+    let sweep = plan.legs[0].segments.last().unwrap();
+    let end = sweep.control_points.last().unwrap();
+    assert!((end[1] - (-corridor.half_width_m - 0.03)).abs() < 1e-9, "ends at y {}", end[1]);
+    let kp4 = target.key_point(4).unwrap().position;
+    assert!((end[0] - (kp4[0] - 0.02)).abs() < 1e-9 && (end[2] - (kp4[2] - m.body.clearance)).abs() < 1e-9);
+    // With another margin the end follows the corridor, not a constant.
+    let wide = Planner::new(&m, PlanConfig { corridor_margin_m: 0.2, ..PlanConfig::default() }).unwrap();
+    let plan = wide.plan(&b, Some(&target)).unwrap();
+    let end = plan.legs[0].segments.last().unwrap().control_points.last().copied().unwrap();
+    assert!((end[1] - (-(0.5 * m.body.width + 0.2) - 0.03)).abs() < 1e-9);
+}
+
+#[test]
+fn a_push_whose_tip_cannot_reach_the_object_is_refused() {
+    let m = RobotModel::bullet();
+    let p = planner(&m);
+    let b = Behaviour::builtin("push_aside_near").unwrap();
+    // Within the front-left leg's reach: the contact segment is met, the check passes.
+    let near = ObstacleTarget::from_box([0.42, 0.05, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let plan = p.plan(&b, Some(&near)).unwrap();
+    assert_eq!(check(&plan, "contact_reach", LegId::AL).status, CheckStatus::Pass);
+    assert!(plan.accepted, "{:?}", plan.failed_checks().map(|c| &c.detail).collect::<Vec<_>>());
+    // The far box (near face at x = 0.36 m): the tip stays centimetres short of key point 4.
+    let far = ObstacleTarget::from_box([0.51, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let plan = p.plan(&b, Some(&far)).unwrap();
+    let c = check(&plan, "contact_reach", LegId::AL);
+    assert_eq!(c.status, CheckStatus::Fail, "{}", c.detail);
+    assert!(c.failures > 0 && c.detail.contains("cannot reach"));
+    assert!(!plan.accepted);
+    // Elsewhere a clamped sample only warns, as the paper allows.
+    assert_eq!(check(&plan, "reachability", LegId::AL).status, CheckStatus::Warn);
 }

@@ -211,13 +211,19 @@ pub enum ScenarioError {
 }
 
 /// The scenarios that ship with the agent (agent/scenarios/*.toml).
-pub const BUILTIN: [(&str, &str); 6] = [
+pub const BUILTIN: [(&str, &str); 12] = [
     ("object2_carpet", include_str!("../../scenarios/object2_carpet.toml")),
     ("object1_carpet", include_str!("../../scenarios/object1_carpet.toml")),
     ("object2_concrete", include_str!("../../scenarios/object2_concrete.toml")),
     ("object2_marble", include_str!("../../scenarios/object2_marble.toml")),
     ("object3_carpet", include_str!("../../scenarios/object3_carpet.toml")),
     ("immovable_box", include_str!("../../scenarios/immovable_box.toml")),
+    ("object2_carpet_far", include_str!("../../scenarios/object2_carpet_far.toml")),
+    ("object1_carpet_far", include_str!("../../scenarios/object1_carpet_far.toml")),
+    ("object2_concrete_far", include_str!("../../scenarios/object2_concrete_far.toml")),
+    ("object2_marble_far", include_str!("../../scenarios/object2_marble_far.toml")),
+    ("object3_carpet_far", include_str!("../../scenarios/object3_carpet_far.toml")),
+    ("immovable_box_far", include_str!("../../scenarios/immovable_box_far.toml")),
 ];
 
 impl Scenario {
@@ -354,9 +360,11 @@ mod tests {
         assert_eq!(o.mass_kg, 0.39);
         let ObjectShape::Box { length_m, width_m, height_m } = o.shape else { panic!("not a box") };
         assert_eq!((length_m, width_m, height_m), (0.300, 0.224, 0.115));
-        // Near face at x = 0.36, centred at y = -0.03.
-        assert!((o.centre_m[0] - length_m / 2.0 - 0.36).abs() < 1e-12);
-        assert_eq!(o.centre_m[1], -0.03);
+        // Table 1's (360, -30) mm as the box's centre; the _far variant has its near face there.
+        assert_eq!(o.centre_m, [0.36, -0.03]);
+        let far = Scenario::builtin("object2_carpet_far").unwrap();
+        assert!((far.objects[0].centre_m[0] - length_m / 2.0 - 0.36).abs() < 1e-12);
+        assert_eq!(far.objects[0].centre_m[1], -0.03);
     }
 
     #[test]

@@ -31,7 +31,15 @@ fn assert_box(d: &Detection, centre: [f64; 3], extents: [f64; 3]) {
 
 #[test]
 fn table1_box_is_detected_where_it_stands() {
+    // Table 1's location read as the box's centre: its near 9 cm stand under the body's front
+    // (below its underside); the camera still sees the whole box's top and front.
     let mut s = SimRobot::new(RobotModel::bullet(), Scenario::builtin("object2_carpet").unwrap(), 3).unwrap();
+    let d = detect(&mut s);
+    assert_box(&d, [0.36, -0.03, 0.0575], [0.300, 0.224, 0.115]);
+    assert_eq!(d.key_points.len(), 5);
+    assert!(d.obstacle_box.yaw.abs().to_degrees() < 3.0);
+    // The earlier reading (near face at 0.36 m), kept as the _far variant.
+    let mut s = SimRobot::new(RobotModel::bullet(), Scenario::builtin("object2_carpet_far").unwrap(), 3).unwrap();
     let d = detect(&mut s);
     assert_box(&d, [0.51, -0.03, 0.0575], [0.300, 0.224, 0.115]);
     assert_eq!(d.key_points.len(), 5);
@@ -43,7 +51,7 @@ fn table1_cylinder_is_detected() {
     let mut s = SimRobot::new(RobotModel::bullet(), Scenario::builtin("object1_carpet").unwrap(), 3).unwrap();
     let d = detect(&mut s);
     let b = &d.obstacle_box;
-    assert!((b.centre[0] - 0.3931).abs() < 0.01 && (b.centre[1] + 0.03).abs() < 0.01, "{b:?}");
+    assert!((b.centre[0] - 0.36).abs() < 0.01 && (b.centre[1] + 0.03).abs() < 0.01, "{b:?}");
     assert!((b.extents[2] - 0.1152).abs() < 0.01, "{b:?}");
 }
 

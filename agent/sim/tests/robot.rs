@@ -204,7 +204,8 @@ fn seeded_run_is_reproducible_bit_for_bit() {
 
 #[test]
 fn camera_sees_the_known_scene_and_the_leg_when_in_view() {
-    let mut scenario = Scenario::builtin("object2_carpet").unwrap();
+    // The box with its near face at x = 0.36 m, as the synthetic frames have it.
+    let mut scenario = Scenario::builtin("object2_carpet_far").unwrap();
     scenario.camera.noise = false;
     scenario.camera.decimation = 2;
     let mut s = SimRobot::new(RobotModel::bullet(), scenario, 1).unwrap();
@@ -272,7 +273,7 @@ fn bad_commands_are_refused_not_panicked() {
 
 #[test]
 fn obstacle_footprint_follows_the_box() {
-    let mut s = sim("object2_carpet");
+    let mut s = sim("object2_carpet_far");
     let fp = &s.obstacle_footprints()[0];
     let (xs, ys): (Vec<f64>, Vec<f64>) = fp.polygon.iter().map(|p| (p[0], p[1])).unzip();
     let min = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);

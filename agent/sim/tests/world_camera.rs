@@ -13,7 +13,8 @@ fn camera_in_world() -> nalgebra::Isometry3<f64> {
 
 #[test]
 fn exact_frame_sees_floor_and_box_faces_where_they_are() {
-    let scenario = Scenario::builtin("object2_carpet").unwrap();
+    // Near face at x = 0.36 m, as in the synthetic frames of shared/data/clouds.
+    let scenario = Scenario::builtin("object2_carpet_far").unwrap();
     let mut world = World::new(&scenario, 0.002);
     world.refresh();
     let cam = DepthCamera::new(Intrinsics::d435(), CameraSettings { noise: false, ..scenario.camera });
@@ -47,7 +48,8 @@ fn exact_frame_sees_floor_and_box_faces_where_they_are() {
 
 #[test]
 fn noisy_frame_keeps_the_synthetic_frames_invalid_share() {
-    let scenario = Scenario::builtin("object1_carpet").unwrap();
+    // The cylinder's near side at x = 0.36 m, as in the synthetic frame it is compared with.
+    let scenario = Scenario::builtin("object1_carpet_far").unwrap();
     let mut world = World::new(&scenario, 0.002);
     world.refresh();
     let cam = DepthCamera::new(Intrinsics::d435(), scenario.camera);

@@ -1,10 +1,11 @@
 //! `agent experiment`: the paper's Section 3 scenarios, N trials each with small random
-//! perturbations of the object's pose, end to end in simulation; a table like the paper's,
-//! as CSV and Markdown, and figures like its Figures 9 and 12.
+//! perturbations of the object's pose, end to end in simulation, on every core; a table like the
+//! paper's (success rates with their Wilson 95 % intervals), as CSV and Markdown, and figures
+//! like its Figures 9 and 12.
 
 use crate::config::AgentConfig;
 use crate::control::AttemptOutcome;
-use crate::local::{run_attempt, Nobody, SimAttempt};
+use crate::local::{run_attempts, Nobody, SimAttempt};
 use crate::report::plot::{draw_png, LinePlot, RefLine, Series};
 use crate::trial::{judge, TrialResult};
 use legi_core::{JointId, LegId};
@@ -22,11 +23,69 @@ use std::process::ExitCode;
 pub const PAPER_SCENARIOS: [&str; 5] =
     ["object1_carpet", "object2_carpet", "object2_concrete", "object2_marble", "object3_carpet"];
 
+/// What `agent experiment` runs by default: the paper's scenarios (Table 1 read as object
+/// centres), the immovable box, and Objects 1 and 2 where their near side is at Table 1's
+/// location (the `_far` variants).
+pub const DEFAULT_SCENARIOS: [&str; 10] = [
+    "object1_carpet",
+    "object2_carpet",
+    "object2_concrete",
+    "object2_marble",
+    "object3_carpet",
+    "immovable_box",
+    "object1_carpet_far",
+    "object2_carpet_far",
+    "object2_concrete_far",
+    "object2_marble_far",
+];
+
+/// z of a two-sided 95 % interval.
+const Z_95: f64 = 1.959_963_984_540_054;
+
+/// The Wilson score interval of `k` successes in `n` trials at 95 %: (low, high), both in
+/// [0, 1]; (0, 1) when there are no trials.
+pub fn wilson_95(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (n, p, z2) = (n as f64, k as f64 / n as f64, Z_95 * Z_95);
+    let denom = 1.0 + z2 / n;
+    let centre = (p + z2 / (2.0 * n)) / denom;
+    let half = Z_95 * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / denom;
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
+/// A count of successes out of trials, with its Wilson 95 % interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Rate {
+    /// Successes.
+    pub k: usize,
+    /// Trials.
+    pub n: usize,
+    /// Lower end of the Wilson 95 % interval of k / n.
+    pub low: f64,
+    /// Upper end.
+    pub high: f64,
+}
+
+impl Rate {
+    fn of(k: usize, n: usize) -> Self {
+        let (low, high) = wilson_95(k, n);
+        Self { k, n, low, high }
+    }
+}
+
+impl std::fmt::Display for Rate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{} [{:.2}, {:.2}]", self.k, self.n, self.low, self.high)
+    }
+}
+
 /// `agent experiment`'s arguments.
 #[derive(clap::Args)]
 pub struct Args {
     /// Trials per scenario.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 20)]
     trials: usize,
     /// Seed of the perturbations and the camera noise.
     #[arg(long, default_value_t = 1)]
@@ -34,7 +93,8 @@ pub struct Args {
     /// Where the table, the per-trial CSV and the figures go.
     #[arg(long, default_value = "experiment-results")]
     out: PathBuf,
-    /// Scenarios to run (default: the paper's five).
+    /// Scenarios to run (default: the paper's five, the immovable box and Objects 1 and 2's far
+    /// variants).
     #[arg(long, value_delimiter = ',')]
     scenarios: Vec<String>,
     /// Largest perturbation of the object's position, m (uniform in +-).
@@ -46,6 +106,9 @@ pub struct Args {
     /// Behaviour: a built-in name or a behaviour TOML file.
     #[arg(long, default_value = Behaviour::DEFAULT)]
     behaviour: String,
+    /// Trials run at once (default: one per core).
+    #[arg(long)]
+    jobs: Option<usize>,
     /// Print the summary as JSON.
     #[arg(long)]
     json: bool,
@@ -55,14 +118,23 @@ pub struct Args {
 /// `agent experiment --json` is a list of these.
 #[derive(Debug, Clone, Serialize)]
 pub struct ScenarioSummary {
-    /// The scenario's name as given (built-in name or file).
+    /// The scenario's name (from its file, for one given as a path).
     pub scenario: String,
     /// The floor, e.g. "carpet" (from the first trial).
     pub surface: String,
     /// Trials run.
     pub trials: usize,
-    /// Trials the paper's verdict calls a success.
-    pub successes: usize,
+    /// Trials the paper's verdict calls a success on the first attempt (its criterion).
+    pub first_attempt: Rate,
+    /// Trials that ended a success within the attempts allowed (a second look and re-plan).
+    pub within_attempts: Rate,
+    /// Pushes per trial, mean.
+    pub attempts_mean: f64,
+    /// Second looks whose verdict (path clear or not) matched the ground truth, of all second
+    /// looks.
+    pub judgement_agreed: usize,
+    /// Second looks taken.
+    pub judgements: usize,
     /// Trials whose push the overload monitor abandoned.
     pub overload_aborts: usize,
     /// Motors that shut themselves down, summed over the trials (not a count of trials).
@@ -100,7 +172,15 @@ fn summarise(name: &str, trials: &[TrialResult]) -> ScenarioSummary {
         scenario: name.to_string(),
         surface: trials.first().map(|t| t.surface.clone()).unwrap_or_default(),
         trials: trials.len(),
-        successes: trials.iter().filter(|t| t.success).count(),
+        first_attempt: Rate::of(trials.iter().filter(|t| t.first_attempt_success).count(), trials.len()),
+        within_attempts: Rate::of(trials.iter().filter(|t| t.success).count(), trials.len()),
+        attempts_mean: trials.iter().map(|t| t.attempts as f64).sum::<f64>() / n,
+        judgement_agreed: trials
+            .iter()
+            .flat_map(|t| &t.judgements)
+            .filter(|j| j.robot_says_clear == j.truly_clear)
+            .count(),
+        judgements: trials.iter().map(|t| t.judgements.len()).sum(),
         overload_aborts: trials.iter().filter(|t| matches!(t.outcome, AttemptOutcome::OverloadAborted { .. })).count(),
         motor_shutdowns: trials.iter().map(|t| t.motor_shutdowns).sum(),
         falls: trials.iter().filter(|t| t.fallen).count(),
@@ -111,22 +191,26 @@ fn summarise(name: &str, trials: &[TrialResult]) -> ScenarioSummary {
     }
 }
 
-fn markdown(rows: &[ScenarioSummary], args: &Args) -> String {
+fn markdown(rows: &[ScenarioSummary], args: &Args, max_attempts: u32) -> String {
     let mut s = String::new();
     s += &format!(
-        "Simulated trials of `{}` ({} per scenario, seed {}, object pose jitter +-{} m / +-{} deg).\n\n",
-        args.behaviour, args.trials, args.seed, args.jitter_m, args.jitter_deg
+        "Simulated trials of `{}` ({} per scenario, seed {}, object pose jitter +-{} m / +-{} deg, up to {} attempts). Success rates with their Wilson 95 % intervals.\n\n",
+        args.behaviour, args.trials, args.seed, args.jitter_m, args.jitter_deg, max_attempts
     );
-    s += "| scenario | surface | trials | successes | overload aborts | motor shutdowns | falls | path cleared | peak effort coxa / coxat / femur / tibia / tarsus (mA) | tip error max (m) | tip error mean (m) |\n";
-    s += "|---|---|---:|---:|---:|---:|---:|---:|---|---:|---:|\n";
+    s += "| scenario | surface | trials | success, first attempt | success, within attempts | attempts (mean) | second look agreed | overload aborts | motor shutdowns | falls | path cleared | peak effort coxa / coxat / femur / tibia / tarsus (mA) | tip error max (m) | tip error mean (m) |\n";
+    s += "|---|---|---:|---|---|---:|---:|---:|---:|---:|---:|---|---:|---:|\n";
     for r in rows {
         let e = r.peak_effort_ma.map(|v| format!("{v:.0}")).join(" / ");
         s += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.4} | {:.4} |\n",
+            "| {} | {} | {} | {} | {} | {:.2} | {}/{} | {} | {} | {} | {} | {} | {:.4} | {:.4} |\n",
             r.scenario,
             r.surface,
             r.trials,
-            r.successes,
+            r.first_attempt,
+            r.within_attempts,
+            r.attempts_mean,
+            r.judgement_agreed,
+            r.judgements,
             r.overload_aborts,
             r.motor_shutdowns,
             r.falls,
@@ -140,15 +224,24 @@ fn markdown(rows: &[ScenarioSummary], args: &Args) -> String {
 }
 
 fn csv_summary(rows: &[ScenarioSummary]) -> String {
-    let mut s = String::from("scenario,surface,trials,successes,overload_aborts,motor_shutdowns,falls,path_cleared,peak_coxa_ma,peak_coxat_ma,peak_femur_ma,peak_tibia_ma,peak_tarsus_ma,tip_error_max_m,tip_error_mean_m\n");
+    let mut s = String::from("scenario,surface,trials,first_attempt_successes,first_attempt_low,first_attempt_high,successes,successes_low,successes_high,attempts_mean,judgement_agreed,judgements,overload_aborts,motor_shutdowns,falls,path_cleared,peak_coxa_ma,peak_coxat_ma,peak_femur_ma,peak_tibia_ma,peak_tarsus_ma,tip_error_max_m,tip_error_mean_m\n");
     for r in rows {
         let e = r.peak_effort_ma.map(|v| format!("{v:.1}")).join(",");
+        let (f, w) = (r.first_attempt, r.within_attempts);
         s += &format!(
-            "{},{},{},{},{},{},{},{},{},{:.5},{:.5}\n",
+            "{},{},{},{},{:.4},{:.4},{},{:.4},{:.4},{:.3},{},{},{},{},{},{},{},{:.5},{:.5}\n",
             r.scenario,
             r.surface,
             r.trials,
-            r.successes,
+            f.k,
+            f.low,
+            f.high,
+            w.k,
+            w.low,
+            w.high,
+            r.attempts_mean,
+            r.judgement_agreed,
+            r.judgements,
             r.overload_aborts,
             r.motor_shutdowns,
             r.falls,
@@ -162,7 +255,7 @@ fn csv_summary(rows: &[ScenarioSummary]) -> String {
 }
 
 fn csv_trials(all: &[(String, Vec<TrialResult>)]) -> String {
-    let mut s = String::from("scenario,trial,seed,success,outcome,detected,plan_accepted,path_clear,returned_to_stance,fallen,motor_shutdowns,object_displacement_m,peak_coxa_ma,peak_coxat_ma,peak_femur_ma,peak_tibia_ma,peak_tarsus_ma,tip_error_max_m,tip_error_mean_m,failure\n");
+    let mut s = String::from("scenario,trial,seed,success,first_attempt_success,attempts,outcome,detected,plan_accepted,path_clear,returned_to_stance,fallen,motor_shutdowns,object_displacement_m,peak_coxa_ma,peak_coxat_ma,peak_femur_ma,peak_tibia_ma,peak_tarsus_ma,tip_error_max_m,tip_error_mean_m,failure\n");
     for (name, trials) in all {
         for (i, t) in trials.iter().enumerate() {
             let outcome = serde_json::to_value(&t.outcome)
@@ -172,10 +265,12 @@ fn csv_trials(all: &[(String, Vec<TrialResult>)]) -> String {
             let e = t.peak_effort_ma.map(|v| format!("{v:.1}")).join(",");
             let failure = t.failure.clone().unwrap_or_default().replace('"', "'");
             s += &format!(
-                "{name},{},{},{},{outcome},{},{},{},{},{},{},{:.4},{e},{:.5},{:.5},\"{failure}\"\n",
+                "{name},{},{},{},{},{},{outcome},{},{},{},{},{},{},{:.4},{e},{:.5},{:.5},\"{failure}\"\n",
                 i + 1,
                 t.seed,
                 t.success,
+                t.first_attempt_success,
+                t.attempts,
                 t.detected,
                 t.plan_accepted.map(|b| b.to_string()).unwrap_or_default(),
                 t.path_clear,
@@ -265,16 +360,28 @@ fn figures(out: &Path, all: &[(String, Vec<TrialResult>)], model: &RobotModel) -
     Ok(written)
 }
 
-/// Runs `--trials` autonomous attempts per scenario (each movable object's x, y and yaw jittered
+/// One trial to run: which scenario (index into the names), its perturbed world and its seed.
+struct TrialJob {
+    scenario: usize,
+    world: Scenario,
+    seed: u64,
+}
+
+/// Runs `--trials` autonomous runs per scenario (each movable object's x, y and yaw jittered
 /// uniformly within the `--jitter-*` bounds, trial `i` with camera seed `--seed + i`, as fast as
-/// the simulator goes), judges each as `agent sim` does, and writes `table.md`, `table.csv`,
-/// `trials.csv` and the figures (`figure9_effort.png`, `figure12_tip_error.png`, when their
-/// scenarios ran) into `--out`; prints the Markdown table (the rows as JSON with `--json`). Exit
-/// status 0 whatever the trials' outcomes (they are the results); `--trials 0`, a bad jitter,
-/// scenario or behaviour, or a file that cannot be written is an error (the binary exits 2).
+/// the simulator goes, `--jobs` at once), judges each as `agent sim` does, and writes `table.md`,
+/// `table.csv`, `trials.csv` and the figures (`figure9_effort.png`, `figure12_tip_error.png`,
+/// when their scenarios ran) into `--out`; prints the Markdown table (the rows as JSON with
+/// `--json`). The perturbations are drawn in order before any trial runs, so the results do not
+/// depend on how many run at once. Exit status 0 whatever the trials' outcomes (they are the
+/// results); `--trials 0`, `--jobs 0`, a bad jitter, scenario or behaviour, or a file that cannot
+/// be written is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.trials == 0 {
         anyhow::bail!("--trials must be at least 1");
+    }
+    if args.jobs == Some(0) {
+        anyhow::bail!("--jobs must be at least 1");
     }
     if !(args.jitter_m.is_finite() && args.jitter_m >= 0.0 && args.jitter_deg.is_finite() && args.jitter_deg >= 0.0) {
         anyhow::bail!("--jitter-m and --jitter-deg must be finite and not negative");
@@ -282,52 +389,89 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let model = RobotModel::bullet();
     let behaviour = Behaviour::resolve(&args.behaviour)?;
     let names: Vec<String> = if args.scenarios.is_empty() {
-        PAPER_SCENARIOS.iter().map(|s| s.to_string()).collect()
+        DEFAULT_SCENARIOS.iter().map(|s| s.to_string()).collect()
     } else {
         args.scenarios.clone()
     };
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
-    // Every trial is the loop `agent run` runs, autonomous, one attempt, as fast as it goes.
+    // Every trial is the loop `agent run` runs, autonomous, as fast as it goes.
     let mut config =
         AgentConfig { robot_id: super::sim::SIM_ROBOT_ID.into(), mode: Mode::Autonomous, ..AgentConfig::default() };
     config.robot.realtime = false;
     config.legipulation.behaviour = args.behaviour.clone();
     config.validate()?;
-    let never = std::sync::atomic::AtomicBool::new(false);
-    let mut all = Vec::new();
-    for name in &names {
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let mut bases = Vec::new();
+    let mut jobs = Vec::new();
+    for (k, name) in names.iter().enumerate() {
         let base = Scenario::resolve(name)?;
-        let surface = format!("{:?}", base.surface).to_lowercase();
-        let mut trials = Vec::new();
         for i in 0..args.trials {
-            let scenario = perturbed(base.clone(), &mut rng, args.jitter_m, args.jitter_deg.to_radians());
-            let seed = args.seed.wrapping_add(i as u64);
-            let mut config = config.clone();
-            config.robot.scenario = name.clone();
-            config.robot.seed = seed;
-            let setup = SimAttempt {
-                model: &model,
-                scenario,
-                seed,
-                config,
-                behaviour: behaviour.clone(),
-                settle_s: super::sim::SETTLE_S,
-            };
-            let run = run_attempt(setup, Vec::new(), &mut Nobody, &never)?;
-            let t = judge(&model, run, &base.name, &surface, seed, Corridor::MARGIN_M);
-            eprintln!(
-                "{name} trial {}: {}{}",
-                i + 1,
-                if t.success { "success" } else { "failure" },
-                t.failure.as_ref().map(|f| format!(" ({f})")).unwrap_or_default()
-            );
-            trials.push(t);
+            let world = perturbed(base.clone(), &mut rng, args.jitter_m, args.jitter_deg.to_radians());
+            jobs.push(TrialJob { scenario: k, world, seed: args.seed.wrapping_add(i as u64) });
         }
-        all.push((name.clone(), trials));
+        bases.push(base);
+    }
+    let workers = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get))
+        .min(jobs.len());
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} trials, ETA {eta} {msg}")
+            .map_err(|e| anyhow::anyhow!("progress bar: {e}"))?
+            .progress_chars("=> "),
+    );
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<anyhow::Result<TrialResult>>>> =
+        jobs.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    let never = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some(job) = jobs.get(i) else { break };
+                let base = &bases[job.scenario];
+                let mut config = config.clone();
+                config.robot.scenario = names[job.scenario].clone();
+                config.robot.seed = job.seed;
+                let setup = SimAttempt {
+                    model: &model,
+                    scenario: job.world.clone(),
+                    seed: job.seed,
+                    config,
+                    behaviour: behaviour.clone(),
+                    settle_s: super::sim::SETTLE_S,
+                };
+                let surface = format!("{:?}", base.surface).to_lowercase();
+                let result = run_attempts(setup, Vec::new(), &mut Nobody, &never)
+                    .map(|run| judge(&model, run, &base.name, &surface, job.seed, Corridor::MARGIN_M));
+                if let Ok(t) = &result {
+                    bar.println(format!(
+                        "{} trial {}: {}{}",
+                        names[job.scenario],
+                        job.seed.wrapping_sub(args.seed) + 1,
+                        if t.success { "success" } else { "failure" },
+                        t.failure.as_ref().map(|f| format!(" ({f})")).unwrap_or_default()
+                    ));
+                }
+                if let Ok(mut slot) = results[i].lock() {
+                    *slot = Some(result);
+                }
+                bar.inc(1);
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let mut all: Vec<(String, Vec<TrialResult>)> = bases.iter().map(|b| (b.name.clone(), Vec::new())).collect();
+    for (job, slot) in jobs.iter().zip(results) {
+        let result = slot
+            .into_inner()
+            .map_err(|_| anyhow::anyhow!("a trial's worker panicked"))?
+            .ok_or_else(|| anyhow::anyhow!("a trial did not run"))??;
+        all[job.scenario].1.push(result);
     }
     let rows: Vec<ScenarioSummary> = all.iter().map(|(n, t)| summarise(n, t)).collect();
     std::fs::create_dir_all(&args.out).map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
-    let md = markdown(&rows, &args);
+    let md = markdown(&rows, &args, config.legipulation.max_attempts);
     let write = |name: &str, text: &str| -> anyhow::Result<()> {
         let p = args.out.join(name);
         std::fs::write(&p, text).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", p.display()))
@@ -349,4 +493,23 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_matches_the_published_values() {
+        // 18 of 20: [0.699, 0.972] (Wilson 1927; e.g. Newcombe 1998, Table I's method 3).
+        let (lo, hi) = wilson_95(18, 20);
+        assert!((lo - 0.6990).abs() < 5e-4 && (hi - 0.9721).abs() < 5e-4, "{lo} {hi}");
+        // None and all of 20: the interval still has width, inside [0, 1].
+        let (lo, hi) = wilson_95(0, 20);
+        assert!(lo == 0.0 && (hi - 0.1611).abs() < 5e-4, "{lo} {hi}");
+        let (lo, hi) = wilson_95(20, 20);
+        assert!((lo - 0.8389).abs() < 5e-4 && hi == 1.0, "{lo} {hi}");
+        assert_eq!(wilson_95(0, 0), (0.0, 1.0));
+        assert_eq!(Rate::of(18, 20).to_string(), "18/20 [0.70, 0.97]");
+    }
 }

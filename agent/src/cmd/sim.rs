@@ -2,7 +2,7 @@
 //! obstacle out of its path, and says whether the path is clear.
 
 use crate::config::AgentConfig;
-use crate::local::{run_attempt, SimAttempt, TerminalOperator};
+use crate::local::{run_attempts, SimAttempt, TerminalOperator};
 use crate::trial::{judge, TrialResult};
 use crate::viz::{RerunObserver, SinkSpec, Viz, VizMsg};
 use legi_kinematics::RobotModel;
@@ -109,7 +109,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let setup = SimAttempt { model: &model, scenario, seed: args.seed, config, behaviour, settle_s: SETTLE_S };
     let observers: Vec<Box<dyn crate::control::LoopObserver<legi_sim::SimRobot>>> =
         vec![Box::new(RerunObserver::new(Arc::clone(&viz), &model))];
-    let run = run_attempt(setup, observers, &mut TerminalOperator, &stop)?;
+    let run = run_attempts(setup, observers, &mut TerminalOperator, &stop)?;
     let result = judge(&model, run, &name, &surface, args.seed, args.corridor_margin);
     // The loop is gone with its observers: the recording is the command's alone to close.
     let (stats, files) = match viz.lock() {
@@ -133,7 +133,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 fn print_human(r: &TrialResult) {
     println!("scenario {} on {} (seed {})", r.scenario, r.surface, r.seed);
-    let frame = r.attempt.as_ref().map(|a| &a.look).or(r.look.as_ref().map(|l| &l.report));
+    let frame = r.attempt_reports.first().map(|a| &a.look).or(r.look.as_ref().map(|l| &l.report));
     if let Some(frame) = frame {
         match &frame.outcome {
             Ok(d) => println!(
@@ -151,17 +151,26 @@ fn print_human(r: &TrialResult) {
             Err(e) => println!("detected: nothing to manipulate ({e})"),
         }
     }
-    if let Some(a) = &r.attempt {
+    for (i, a) in r.attempt_reports.iter().enumerate() {
         let p = &a.plan;
         let kp = p.key_point.as_ref().map(|k| format!("key point {} ({})", k.number, k.name)).unwrap_or_default();
         println!(
-            "plan {}: {} for {:?}, {:.2} s, {kp}, {}",
+            "attempt {}: plan {}: {} for {:?}, {:.2} s, {kp}, {}; {}",
+            i + 1,
             a.plan_id,
             p.behaviour,
             p.legs.iter().map(|l| l.leg).collect::<Vec<_>>(),
             p.duration,
-            if p.accepted { "accepted" } else { "REJECTED" }
+            if p.accepted { "accepted" } else { "REJECTED" },
+            serde_json::to_string(&a.outcome).unwrap_or_default()
         );
+        if let Some(j) = r.judgements.iter().find(|j| j.after_attempt == i + 1) {
+            println!(
+                "  second look: the robot sees the path {}; ground truth: {}",
+                if j.robot_says_clear { "clear" } else { "blocked" },
+                if j.truly_clear { "clear" } else { "blocked" }
+            );
+        }
     }
     println!("outcome: {}", serde_json::to_string(&r.outcome).unwrap_or_default());
     println!(

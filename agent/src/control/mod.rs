@@ -125,7 +125,11 @@ pub struct ControlLoop<'m, R: RobotIo> {
 impl<'m, R: RobotIo> ControlLoop<'m, R> {
     /// A loop at rest (idle, legs where they are), announced with a `started` event.
     pub fn new(p: LoopParts<'m, R>) -> Result<Self, ControlError> {
-        let planner = Planner::new(p.model, legi_legipulation::PlanConfig::default())?;
+        let plan_config = legi_legipulation::PlanConfig {
+            corridor_margin_m: p.config.legipulation.corridor_margin_m,
+            ..Default::default()
+        };
+        let planner = Planner::new(p.model, plan_config)?;
         let threshold_ma = p.config.legipulation.overload_threshold_ma.unwrap_or(p.model.motor.overload_threshold_ma);
         let now = p.robot.time();
         let mut me = Self {
@@ -198,6 +202,13 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
     /// An attempt is under way: a plan was made and its motion (or approval) is not over.
     pub fn attempt_under_way(&self) -> bool {
         self.attempt.is_some()
+    }
+
+    /// No attempt is left on the obstacle in the path: `legipulation.max_attempts` were made,
+    /// or a plan was rejected or a push overloaded a joint (the count restarts when the path is
+    /// clear, on an abort or a mode change).
+    pub fn attempts_exhausted(&self) -> bool {
+        !self.policy.may_try()
     }
 
     /// The last attempt that ended, and how many have.

@@ -252,6 +252,8 @@ impl<R: RobotIo> ControlLoop<'_, R> {
                 if let Some(a) = self.attempt.as_mut() {
                     a.decide(AttemptOutcome::OverloadAborted { leg, joint, effort_ma });
                 }
+                // Pushing again would load the same joint again (a heavy or fixed obstacle).
+                self.policy.stop_trying();
                 // start_recovery reads the tripped monitor from the motion.
                 self.motion = Some(m);
                 let out = self.sup.overload(&format!("{leg} {joint} at {effort_ma:.0} mA"), now);

@@ -112,7 +112,7 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             let out = self.sup.plan_ready(&id, now);
             self.apply(out)
         } else {
-            self.policy.plan_rejected();
+            self.policy.stop_trying();
             if let Some(a) = self.attempt.as_mut().filter(|_| fresh) {
                 a.decide(AttemptOutcome::PlanRejected { failed });
             }

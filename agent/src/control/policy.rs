@@ -63,9 +63,9 @@ impl AttemptPolicy {
         self.attempts += 1;
     }
 
-    /// A plan that fails its checks will fail them again for the same obstacle: no more tries
-    /// until the path changes.
-    pub(super) fn plan_rejected(&mut self) {
+    /// A plan that fails its checks will fail them again for the same obstacle, and an obstacle
+    /// that overloaded a joint will again: no more tries until the path changes.
+    pub(super) fn stop_trying(&mut self) {
         self.attempts = self.max_attempts;
     }
 

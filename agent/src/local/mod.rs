@@ -1,7 +1,8 @@
-//! The control loop run on this machine, on a simulated robot, for one attempt: what `agent
-//! sim` runs, and each trial of `agent experiment`. The same [`ControlLoop`] as `agent run`;
-//! around it only a local operator (approvals are commands through the loop's inbox, as from the
-//! fleet) and a stop after the attempt, so that the result can be judged.
+//! The control loop run on this machine, on a simulated robot, until it is done with the
+//! obstacle: what `agent sim` runs, and each trial of `agent experiment`. The same
+//! [`ControlLoop`] as `agent run`; around it only a local operator (approvals are commands through
+//! the loop's inbox, as from the fleet) and a stop once the robot's own second look finds the path
+//! clear or it has no attempt left, so that the result can be judged.
 
 mod operator;
 mod traces;
@@ -17,7 +18,7 @@ use crate::control::{
 use crate::supervisor::State;
 use legi_core::RobotIo;
 use legi_kinematics::RobotModel;
-use legi_legipulation::Behaviour;
+use legi_legipulation::{Behaviour, Corridor};
 use legi_perception::{Detector, PerceptionConfig};
 use legi_protocol::{Command, CommandReply, CommandRequest, ReplyResult};
 use legi_sim::{ObjectState, Scenario, SimRobot};
@@ -32,7 +33,7 @@ pub const LOCAL_OPERATOR: &str = "local";
 /// How often a held lease is renewed, robot s (the lease lapses after `lease_ttl_s`, 5 s).
 const HEARTBEAT_PERIOD_S: f64 = 1.0;
 
-/// One simulated attempt: the world, the robot's configuration and behaviour.
+/// One simulated run: the world, the robot's configuration and behaviour.
 pub struct SimAttempt<'a> {
     /// The robot.
     pub model: &'a RobotModel,
@@ -54,16 +55,42 @@ pub struct SimRun {
     pub robot: SimRobot,
     /// The objects where they stood when the loop started.
     pub start_objects: Vec<ObjectState>,
-    /// How it ended: the attempt's outcome, or why none began.
+    /// How it ended: the last attempt's outcome, or why none began.
     pub outcome: AttemptOutcome,
-    /// The attempt, if one began.
-    pub attempt: Option<AttemptReport>,
+    /// Every attempt, in order (re-plans after a second look included).
+    pub attempts: Vec<AttemptReport>,
+    /// After each attempt, what the robot's next look made of the path and what was true.
+    pub judgements: Vec<Judgement>,
     /// The last perception frame the loop looked at.
     pub look: Option<Look>,
     /// The series the figures plot.
     pub traces: Traces,
     /// Stopped from outside (a signal) rather than by the end of the attempt.
     pub interrupted: bool,
+}
+
+/// The robot's own judgement of the path after an attempt, beside the simulator's ground truth
+/// at the same moment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Judgement {
+    /// The attempt it follows, from 1.
+    pub after_attempt: usize,
+    /// The robot's look found no obstacle in its corridor.
+    pub robot_says_clear: bool,
+    /// No object's footprint overlaps the corridor (ground truth).
+    pub truly_clear: bool,
+}
+
+impl SimRun {
+    /// The last attempt, if one began.
+    pub fn last_attempt(&self) -> Option<&AttemptReport> {
+        self.attempts.last()
+    }
+}
+
+/// The path is clear on the simulator's ground truth: no object's footprint in the corridor.
+pub fn truly_clear(robot: &SimRobot, corridor: &Corridor) -> bool {
+    !robot.obstacle_footprints().iter().any(|f| corridor.blocked_by(&f.polygon))
 }
 
 /// Stands the robot still for `seconds`, every leg holding its command.
@@ -108,11 +135,13 @@ impl LocalLink {
     }
 }
 
-/// Runs the loop on a fresh simulated robot until its first attempt is over (or the first look
-/// finds nothing in the path, or `stop` is set: then the push is abandoned and the legs return
-/// to stance), lets the world settle, and hands back what happened. `realtime` paces the loop to
-/// the wall clock.
-pub fn run_attempt(
+/// Runs the loop on a fresh simulated robot until it is done with the obstacle: a look finds
+/// nothing in the path (at the start, or the second look after a push), the robot has no attempt
+/// left (`legipulation.max_attempts`, a rejected plan, an overload), an attempt ends any other way
+/// than completed (declined, stopped, a fault), or `stop` is set (then the push is abandoned and
+/// the legs return to stance). Lets the world settle and hands back what happened. `realtime`
+/// paces the loop to the wall clock.
+pub fn run_attempts(
     setup: SimAttempt<'_>,
     mut observers: Vec<Box<dyn LoopObserver<SimRobot>>>,
     operator: &mut dyn LocalOperator,
@@ -120,6 +149,7 @@ pub fn run_attempt(
 ) -> anyhow::Result<SimRun> {
     let SimAttempt { model, scenario, seed, config, behaviour, settle_s } = setup;
     let robot_name = format!("sim:{}", scenario.name);
+    let corridor = Corridor::for_model(model, config.legipulation.corridor_margin_m);
     let mut robot = SimRobot::new(model.clone(), scenario, seed)?;
     settle(&mut robot, settle_s)?;
     let start_objects = robot.object_states();
@@ -148,6 +178,12 @@ pub fn run_attempt(
     let mut asked: Option<String> = None;
     let (wall0, t0) = (Instant::now(), lp.robot().time());
     let mut interrupted = false;
+    let mut attempts: Vec<AttemptReport> = Vec::new();
+    let mut judgements = Vec::new();
+    // The look frame number at the end of the last attempt: the next look is the second one.
+    let mut look_at_end: Option<u64> = None;
+    // A push that ran, waiting for the look after it: (its attempt number, the frame then).
+    let mut pending_judgement: Option<(usize, u64)> = None;
     loop {
         if stop.load(Ordering::SeqCst) {
             interrupted = true;
@@ -177,11 +213,36 @@ pub fn run_attempt(
             link.send(&robot_id, Command::Heartbeat);
             link.last_heartbeat = now;
         }
-        let attempt_over = lp.last_attempt().1 > 0;
-        let nothing_in_path = !lp.attempt_under_way()
-            && lp.supervisor().state() == State::Idle
-            && lp.last_look().is_some_and(|l| l.nothing_to_do().is_some());
-        if attempt_over || nothing_in_path || lp.finished() {
+        // The first look after a push is the robot's judgement of it; it is taken before the
+        // attempt that look may begin is counted, as that attempt can end in the same tick.
+        if let (Some((after, end)), Some(l)) = (pending_judgement, lp.last_look()) {
+            if l.frame > end {
+                judgements.push(Judgement {
+                    after_attempt: after,
+                    robot_says_clear: !l.in_path,
+                    truly_clear: truly_clear(lp.robot(), &corridor),
+                });
+                pending_judgement = None;
+            }
+        }
+        if let (Some(a), n) = lp.last_attempt() {
+            if n as usize > attempts.len() {
+                attempts.push(a.clone());
+                let frame = lp.last_look().map_or(0, |l| l.frame);
+                look_at_end = Some(frame);
+                if a.push.is_some() {
+                    pending_judgement = Some((attempts.len(), frame));
+                }
+            }
+        }
+        let last_outcome = attempts.last().map(|a| &a.outcome);
+        // An attempt declined, stopped or faulted: nothing more will happen without someone.
+        let ended_otherwise = last_outcome
+            .is_some_and(|o| !matches!(o, AttemptOutcome::Completed | AttemptOutcome::OverloadAborted { .. }));
+        let fresh = lp.last_look().filter(|l| look_at_end.is_none_or(|f| l.frame > f));
+        let idle = !lp.attempt_under_way() && lp.supervisor().state() == State::Idle;
+        let done = fresh.is_some_and(|l| idle && (!l.in_path || lp.attempts_exhausted()));
+        if done || ended_otherwise || lp.finished() {
             break;
         }
         if realtime {
@@ -194,9 +255,13 @@ pub fn run_attempt(
         lp.step()?;
         while outbox.try_recv().is_ok() {}
     }
-    let attempt = lp.last_attempt().0.cloned();
+    if let (Some(a), n) = lp.last_attempt() {
+        if n as usize > attempts.len() {
+            attempts.push(a.clone());
+        }
+    }
     let look = lp.last_look().cloned();
-    let outcome = match (&attempt, &look) {
+    let outcome = match (attempts.last(), &look) {
         (Some(a), _) => a.outcome.clone(),
         (None, Some(l)) => {
             l.nothing_to_do().unwrap_or(AttemptOutcome::Stopped { reason: "stopped before a plan".into() })
@@ -209,5 +274,5 @@ pub fn run_attempt(
         settle(&mut robot, settle_s)?;
     }
     let traces = traces.lock().map(|t| t.clone()).unwrap_or_default();
-    Ok(SimRun { robot, start_objects, outcome, attempt, look, traces, interrupted })
+    Ok(SimRun { robot, start_objects, outcome, attempts, judgements, look, traces, interrupted })
 }

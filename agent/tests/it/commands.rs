@@ -11,9 +11,13 @@ fn agent() -> Command {
 #[test]
 fn experiment_writes_table_and_figures_and_handles_an_immovable_box() {
     let out_dir = std::env::temp_dir().join(format!("legi-exp-{}", std::process::id()));
+    let box_file = crate::scenario_within_reach("object2_carpet", [0.42, 0.05]);
+    let fixed_file = crate::scenario_within_reach("immovable_box", [0.42, 0.05]);
     let out = agent()
-        .args(["experiment", "--trials", "2", "--scenarios", "object2_carpet,immovable_box", "--json", "--out"])
+        .args(["experiment", "--trials", "2", "--json", "--out"])
         .arg(&out_dir)
+        .arg("--scenarios")
+        .arg(format!("{},{}", box_file.display(), fixed_file.display()))
         .output()
         .expect("run agent experiment");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -25,7 +29,17 @@ fn experiment_writes_table_and_figures_and_handles_an_immovable_box() {
     assert_eq!(immovable["trials"], 2);
     assert_eq!(immovable["overload_aborts"], 2, "the monitor abandons every push: {immovable}");
     assert_eq!(immovable["motor_shutdowns"], 0, "and no motor shuts down: {immovable}");
-    assert_eq!(immovable["successes"], 2, "an overload handled with the leg back at stance counts as success");
+    assert_eq!(
+        immovable["within_attempts"]["k"], 2,
+        "an overload handled with the leg back at stance counts as success"
+    );
+    assert_eq!(immovable["first_attempt"]["k"], 2, "on the first attempt: {immovable}");
+    assert_eq!(immovable["attempts_mean"], 1.0, "an overload ends the attempts: {immovable}");
+    let moved = &rows[0];
+    let looks = moved["judgements"].as_u64().unwrap_or(0);
+    assert!(looks >= 2, "a second look after each push: {moved}");
+    assert_eq!(moved["judgement_agreed"], looks, "the robot's look matches the ground truth: {moved}");
+    assert!(moved["within_attempts"]["high"].as_f64().unwrap_or(0.0) > 0.0, "a Wilson interval: {moved}");
     let peak_coxat = immovable["peak_effort_ma"][1].as_f64().unwrap_or(0.0);
     assert!(peak_coxat > 3200.0 && peak_coxat < 3500.0, "stopped between threshold and shutdown: {peak_coxat}");
 
@@ -39,6 +53,22 @@ fn experiment_writes_table_and_figures_and_handles_an_immovable_box() {
         let bytes = std::fs::read(out_dir.join(fig)).unwrap_or_default();
         assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000, "{fig}: {} bytes", bytes.len());
     }
+
+    // Seeded: the same command one trial at a time gives the same results, bit for bit.
+    let again = out_dir.join("again");
+    let out = agent()
+        .args(["experiment", "--trials", "2", "--jobs", "1", "--json", "--out"])
+        .arg(&again)
+        .arg("--scenarios")
+        .arg(format!("{},{}", box_file.display(), fixed_file.display()))
+        .output()
+        .expect("run agent experiment again");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["table.csv", "trials.csv", "table.md"] {
+        let a = std::fs::read(out_dir.join(f)).expect("first");
+        let b = std::fs::read(again.join(f)).expect("second");
+        assert!(a == b, "{f} differs between --jobs 1 and all cores");
+    }
     std::fs::remove_dir_all(&out_dir).ok();
 }
 
@@ -46,6 +76,8 @@ fn experiment_writes_table_and_figures_and_handles_an_immovable_box() {
 fn supervised_run_without_an_operator_moves_nothing() {
     let out = agent()
         .args(["sim", "--mode", "supervised", "--no-rerun", "--json"])
+        .arg("--scenario")
+        .arg(crate::scenario_within_reach("object2_carpet", [0.42, 0.05]))
         .stdin(Stdio::null())
         .output()
         .expect("run agent sim");

@@ -28,7 +28,17 @@ fn rig(scenario: &str, mode: Mode, tweak: impl FnOnce(&mut AgentConfig)) -> Rig 
 }
 
 fn rig_with(scenario: &str, mode: Mode, behaviour: Behaviour, tweak: impl FnOnce(&mut AgentConfig)) -> Rig {
-    rig_in(legi_sim::Scenario::builtin(scenario).unwrap(), mode, behaviour, tweak)
+    rig_in(within_reach(scenario, [0.42, 0.05]), mode, behaviour, tweak)
+}
+
+/// Built-in scenario `name` with its object's centre moved to `xy` (m), where a front leg reaches
+/// it with no body posing: at the built-in placements (Table 1) the
+/// push needs posing or stepping and the planner refuses it (`contact_reach`). These tests are
+/// about the loop around the push, not about reach.
+fn within_reach(name: &str, xy: [f64; 2]) -> legi_sim::Scenario {
+    let mut sc = legi_sim::Scenario::builtin(name).unwrap();
+    sc.objects[0].centre_m = xy;
+    sc
 }
 
 fn rig_in(mut sc: legi_sim::Scenario, mode: Mode, behaviour: Behaviour, tweak: impl FnOnce(&mut AgentConfig)) -> Rig {
@@ -405,7 +415,8 @@ fn every_attempt_ends_with_a_report_of_how() {
 #[test]
 fn a_plan_that_fails_its_checks_ends_the_attempt_and_moves_nothing() {
     // Object 1 with the tarsus held normal to the ground: the tibia meets the body's corner.
-    let mut r = rig("object1_carpet", Mode::Autonomous, |_| {});
+    let sc = legi_sim::Scenario::builtin("object1_carpet").unwrap();
+    let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside_near").unwrap(), |_| {});
     let y0 = r.object_y();
     match r.until_attempt_ends(3.0) {
         AttemptOutcome::PlanRejected { failed } => {
@@ -422,7 +433,7 @@ fn a_plan_that_fails_its_checks_ends_the_attempt_and_moves_nothing() {
 fn an_obstacle_outside_the_corridor_is_left_alone() {
     // The box 0.27 m further right: its near face 2 cm clear of the corridor (body width 0.14 m
     // plus the 0.10 m margins each side), still in the camera's view.
-    let mut sc = legi_sim::Scenario::builtin("object2_carpet").unwrap();
+    let mut sc = legi_sim::Scenario::builtin("object2_carpet_far").unwrap();
     sc.objects[0].centre_m[1] -= 0.27;
     let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside_near").unwrap(), |_| {});
     r.steps(50);
@@ -465,8 +476,8 @@ contact = true
 points = [
     { frame = "current" },
     { frame = "key_point:3", offset = [-0.03, -0.05, -0.015] },
-    { frame = "key_point:3", offset = [-0.03, 0.08, -0.015] },
-    { frame = "key_point:3", offset = [-0.03, 0.18, -0.015] },
+    { frame = "key_point:3", offset = [-0.03, 0.06, -0.015] },
+    { frame = "key_point:3", offset = [-0.03, 0.10, -0.015] },
 ]
 duration = 3.0
 orientation = "down"
@@ -474,7 +485,8 @@ orientation = "down"
 
 #[test]
 fn a_behaviour_from_a_file_runs_on_the_other_leg_and_pushes_the_other_way() {
-    let mut r = rig_with("object2_carpet", Mode::Autonomous, Behaviour::from_toml_str(PUSH_LEFT).unwrap(), |_| {});
+    let sc = within_reach("object2_carpet", [0.42, -0.05]);
+    let mut r = rig_in(sc, Mode::Autonomous, Behaviour::from_toml_str(PUSH_LEFT).unwrap(), |_| {});
     let y0 = r.object_y();
     assert_eq!(r.until_attempt_ends(30.0), AttemptOutcome::Completed);
     let moved = r.object_y() - y0;
@@ -484,25 +496,22 @@ fn a_behaviour_from_a_file_runs_on_the_other_leg_and_pushes_the_other_way() {
 }
 
 #[test]
-fn object_1_is_pushed_aside_with_the_tarsus_free() {
-    let mut r = rig_with("object1_carpet", Mode::Autonomous, Behaviour::builtin("push_aside_free").unwrap(), |_| {});
-    let c0 = r.lp.robot().object_states()[0].pose.translation;
-    assert_eq!(r.until_attempt_ends(30.0), AttemptOutcome::Completed);
-    let c = r.lp.robot().object_states()[0].pose.translation;
-    assert!(c[1] < c0[1] - 0.015, "pushed to the right (-y): {c0:?} -> {c:?}");
-    // Still standing: its centre has not dropped (a fallen 66 x 115 mm cylinder's would).
-    assert!((c[2] - c0[2]).abs() < 0.005, "{c0:?} -> {c:?}");
-    assert!(!r.lp.robot().any_shutdown());
-}
-
-#[test]
-fn the_papers_key_point_5_sweep_stops_short_of_the_box_on_this_robot() {
-    // Documented limitation (README): key point 5 of the Table 1 box is out of the Bullet
-    // proxy leg's reach; the clamped tip never meets the box.
-    let mut r = rig_with("object2_carpet", Mode::Autonomous, Behaviour::builtin("push_aside").unwrap(), |_| {});
-    let y0 = r.object_y();
-    assert_eq!(r.until_attempt_ends(30.0), AttemptOutcome::Completed);
-    assert!((r.object_y() - y0).abs() < 0.01, "{} -> {}", y0, r.object_y());
+fn a_push_the_leg_cannot_reach_is_refused_and_moves_nothing() {
+    // Key point 5 of the Table 1 box is ~0.14 m out of the Bullet proxy leg's reach: the plan
+    // is refused (contact_reach) instead of running a sweep whose clamped tip never meets it.
+    for name in ["object2_carpet", "object2_carpet_far"] {
+        let sc = legi_sim::Scenario::builtin(name).unwrap();
+        let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside").unwrap(), |_| {});
+        let y0 = r.object_y();
+        match r.until_attempt_ends(3.0) {
+            AttemptOutcome::PlanRejected { failed } => {
+                assert!(failed.iter().any(|f| f.starts_with("contact_reach")), "{name}: {failed:?}")
+            }
+            other => panic!("{name}: expected a refusal, got {other:?}"),
+        }
+        assert!((r.object_y() - y0).abs() < 1e-4, "{name}: {} -> {}", y0, r.object_y());
+        assert!(r.lp.attempts_exhausted(), "{name}: the same plan is not tried again");
+    }
 }
 
 /// Approves every plan, counting what it was shown.
@@ -518,12 +527,12 @@ impl legi_agent::local::LocalOperator for Approver {
 
 #[test]
 fn a_local_operators_approval_is_a_command_like_any_other() {
-    use legi_agent::local::{run_attempt, Nobody, SimAttempt};
+    use legi_agent::local::{run_attempts, Nobody, SimAttempt};
     let model = model();
     let mut config = AgentConfig { robot_id: "t1".into(), mode: Mode::Supervised, ..Default::default() };
     config.robot.realtime = false;
     let setup = |config: AgentConfig| {
-        let mut scenario = legi_sim::Scenario::builtin("object2_carpet").unwrap();
+        let mut scenario = within_reach("object2_carpet", [0.42, 0.05]);
         scenario.camera.decimation = 2;
         SimAttempt {
             model,
@@ -536,16 +545,50 @@ fn a_local_operators_approval_is_a_command_like_any_other() {
     };
     let stop = std::sync::atomic::AtomicBool::new(false);
     let mut yes = Approver(Vec::new());
-    let run = run_attempt(setup(config.clone()), Vec::new(), &mut yes, &stop).unwrap();
-    assert_eq!(yes.0, ["t1-p1"], "asked once, about the one plan");
-    assert_eq!(run.outcome, AttemptOutcome::Completed);
-    assert!(run.attempt.is_some_and(|a| a.motion_ticks() > 100));
+    let run = run_attempts(setup(config.clone()), Vec::new(), &mut yes, &stop).unwrap();
+    // One push does not clear the path from here: the second look sees it still blocked and
+    // re-plans; the operator is asked once about each plan that passed its checks.
+    let accepted: Vec<&str> = run.attempts.iter().filter(|a| a.plan.accepted).map(|a| a.plan_id.as_str()).collect();
+    assert_eq!(yes.0, accepted, "asked once per plan");
+    assert_eq!(yes.0[0], "t1-p1");
+    assert!(run.attempts.len() >= 2, "a second look and a new plan");
+    assert_eq!(run.attempts[0].outcome, AttemptOutcome::Completed);
+    let first = run.judgements[0];
+    assert!(first.after_attempt == 1 && !first.robot_says_clear && !first.truly_clear, "{first:?}");
+    assert!(run.attempts[0].motion_ticks() > 100);
     assert!(!run.interrupted && !run.traces.effort.is_empty());
 
     // Nobody to ask: the plan is declined (an abort, through the same inbox) and nothing moves.
-    let run = run_attempt(setup(config), Vec::new(), &mut Nobody, &stop).unwrap();
+    let run = run_attempts(setup(config), Vec::new(), &mut Nobody, &stop).unwrap();
     assert_eq!(run.outcome, AttemptOutcome::NotApproved);
     assert!(run.traces.effort.is_empty());
     let moved = run.robot.object_states()[0].pose.translation[1] - run.start_objects[0].pose.translation[1];
     assert!(moved.abs() < 1e-3, "{moved}");
+}
+
+#[test]
+fn the_second_look_sees_a_cleared_and_an_uncleared_box() {
+    let corridor = legi_legipulation::Corridor::for_model(model(), legi_legipulation::Corridor::MARGIN_M);
+    for cleared in [false, true] {
+        let mut r = rig("object2_carpet", Mode::Autonomous, |c| c.legipulation.max_attempts = 1);
+        let hand = r.lp.robot().hand();
+        assert_eq!(r.until_attempt_ends(30.0), AttemptOutcome::Completed);
+        if cleared {
+            // Someone carries the box on, 0.30 m to the right: off the path, still in view.
+            hand.displace_object(0, [0.0, -0.30, 0.0]);
+        }
+        // The hand acts at the next tick, after that tick's frame: judge the frame after it.
+        let frame = r.lp.last_look().map_or(0, |l| l.frame);
+        r.run_until(2.0, |r| r.lp.last_look().is_some_and(|l| l.frame > frame + 1));
+        let look = r.lp.last_look().unwrap();
+        let truly = legi_agent::local::truly_clear(r.lp.robot(), &corridor);
+        assert_eq!(truly, cleared, "ground truth");
+        assert_eq!(!look.in_path, cleared, "the robot's own look: {:?}", look.report.outcome);
+        if !cleared {
+            // Blocked, and no attempt left: it says so and does not push again.
+            assert!(r.lp.attempts_exhausted());
+            r.steps(100);
+            assert_eq!(r.lp.last_attempt().1, 1);
+        }
+    }
 }

@@ -8,3 +8,18 @@
 mod commands;
 mod control_loop;
 mod recording;
+
+/// Built-in scenario `name` with its object's centre moved to `xy` (m), written to a file the
+/// agent binary can be given with `--scenario`: where a front leg reaches the object with no
+/// body posing. At the built-in placements (Table 1) the push needs posing or stepping and the
+/// planner refuses it (`contact_reach`); these tests are about what runs around a push. The
+/// scenario keeps its name, so rows and figures are labelled as the built-in's.
+fn scenario_within_reach(name: &str, xy: [f64; 2]) -> std::path::PathBuf {
+    let mut sc = legi_sim::Scenario::builtin(name).unwrap();
+    sc.objects[0].centre_m = xy;
+    let dir = std::env::temp_dir().join(format!("legi-it-scenarios-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("{name}_within_reach.toml"));
+    std::fs::write(&path, toml::to_string(&sc).unwrap()).unwrap();
+    path
+}

@@ -45,6 +45,8 @@ fn sim_recording_has_every_documented_entity() {
     let out = Command::new(env!("CARGO_BIN_EXE_agent"))
         .args(["sim", "--json", "--rerun"])
         .arg(format!("save:{}", rrd.display()))
+        .arg("--scenario")
+        .arg(crate::scenario_within_reach("object2_carpet", [0.42, 0.05]))
         .output()
         .expect("run agent sim");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -89,9 +91,12 @@ fn sim_recording_has_every_documented_entity() {
     ] {
         assert!(rows(&format!("/robot1/{e}")) >= 1, "{e}");
     }
-    // Once per plan: the push-aside's two segments and their points.
+    // Once per plan (one per attempt: the second look re-plans): the push-aside's two segments
+    // and their points.
+    let plans = result["attempts"].as_u64().unwrap_or(0);
+    assert!(plans >= 1, "{result}");
     for e in ["plan/segment_0", "plan/segment_1", "plan/control_points", "plan/desired_points", "plan/orientation"] {
-        assert_eq!(rows(&format!("/robot1/{e}")), 1, "{e}");
+        assert_eq!(rows(&format!("/robot1/{e}")) as u64, plans, "{e}");
     }
     // Once per control tick.
     for e in
@@ -148,6 +153,8 @@ fn sigterm_mid_push_returns_to_stance_and_leaves_a_complete_recording() {
     let child = Command::new(env!("CARGO_BIN_EXE_agent"))
         .args(["sim", "--realtime", "--json", "--rerun"])
         .arg(format!("save:{}", rrd.display()))
+        .arg("--scenario")
+        .arg(crate::scenario_within_reach("object2_carpet", [0.42, 0.05]))
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -275,6 +282,8 @@ fn connect_sink_streams_the_run_to_a_viewer_with_the_depth_image() {
     let out = Command::new(env!("CARGO_BIN_EXE_agent"))
         .args(["sim", "--json", "--rerun-depth", "--rerun"])
         .arg(format!("connect:rerun+http://127.0.0.1:{port}/proxy"))
+        .arg("--scenario")
+        .arg(crate::scenario_within_reach("object2_carpet", [0.42, 0.05]))
         .output()
         .expect("run agent sim");
     let result: serde_json::Value = serde_json::from_slice(&out.stdout)
@@ -300,6 +309,8 @@ fn serve_sink_lets_a_viewer_attach_while_the_robot_runs() {
     let agent = Command::new(env!("CARGO_BIN_EXE_agent"))
         .args(["sim", "--json", "--realtime", "--rerun"])
         .arg(format!("serve:{port},64MB"))
+        .arg("--scenario")
+        .arg(crate::scenario_within_reach("object2_carpet", [0.42, 0.05]))
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -340,6 +351,8 @@ fn agent_run_records_under_its_robot_id() {
     // robot time: long enough for an autonomous push and the return to stance.
     let out = Command::new(env!("CARGO_BIN_EXE_agent"))
         .args(["run", "--robot-id", "rec-7", "--mode", "autonomous", "--no-realtime", "--duration", "8"])
+        .arg("--scenario")
+        .arg(crate::scenario_within_reach("object2_carpet", [0.42, 0.05]))
         .args(["--camera-decimation", "2", "--rerun"])
         .arg(format!("save:{}", rrd.display()))
         .output()
@@ -378,14 +391,14 @@ fn a_rejected_plan_and_an_overload_are_shown_where_and_when_they_happened() {
         summary_of(rrd)
     };
 
-    // Object 1: the plan fails its body-collision check; the recording marks where.
+    // Object 1: the plan fails its reach and body-collision checks; the recording marks where.
     let s = sim("object1_carpet", &dir.join("o1.rrd"));
     assert_eq!(rows(&s, "/robot1/plan/failed_checks"), 1, "{s}");
-    assert_eq!(texts(&s, "/robot1/plan/failed_checks"), ["collision_body"]);
+    assert_eq!(texts(&s, "/robot1/plan/failed_checks"), ["contact_reach", "collision_body"]);
     let at = &s["entities"]["/robot1/plan/failed_checks"]["xyz_min"];
     let x = at[0].as_f64().unwrap_or(f64::NAN);
     assert!((0.2..0.6).contains(&x), "the failure is marked on the leg's path ahead of the body: {at}");
-    assert!(texts(&s, "/robot1/events").iter().any(|t| t.contains("rejected: collision_body")), "{s}");
+    assert!(texts(&s, "/robot1/events").iter().any(|t| t.contains("rejected: contact_reach")), "{s}");
     let t_fail = s["entities"]["/robot1/plan/failed_checks"]["t_min"].as_f64();
     assert!(
         t_fail.is_some() && t_fail == s["entities"]["/robot1/events"]["t_min"].as_f64(),
@@ -395,7 +408,8 @@ fn a_rejected_plan_and_an_overload_are_shown_where_and_when_they_happened() {
 
     // The immovable box: the push overloads AL, the monitor abandons it, and the effort series
     // shows the crossing against the threshold line.
-    let s = sim("immovable_box", &dir.join("imm.rrd"));
+    let fixed = crate::scenario_within_reach("immovable_box", [0.42, 0.05]);
+    let s = sim(&fixed.display().to_string(), &dir.join("imm.rrd"));
     let ev = texts(&s, "/robot1/events");
     assert!(ev.iter().any(|t| t.starts_with("overload: AL")), "{ev:?}");
     assert!(ev.iter().any(|t| t.contains("back at stance")), "{ev:?}");

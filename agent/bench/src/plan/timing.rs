@@ -150,7 +150,8 @@ mod tests {
         assert!(
             (t.sampling_us - 1.0).abs() < 1e-6 && (t.checks_us - 1.0).abs() < 1e-6 && (t.effort_us - 1.0).abs() < 1e-6
         );
-        assert_eq!((t.samples, t.accepted), (401, true));
+        // The paper's box (near face at 0.36 m) is out of reach of the contact segment: refused.
+        assert_eq!((t.samples, t.accepted), (401, false));
         assert!(t.ik_solves >= t.samples - 1 && t.clamped > 0);
     }
 }
