@@ -108,7 +108,7 @@ fn oriented_box(b: &pc::OrientedBox) -> wire::OrientedBox {
 
 /// The whole checked plan, as the `plans` topic carries it.
 pub fn plan(p: &lp::Plan) -> wire::Plan {
-    let lp::Plan { behaviour, accepted, time_delta, duration, target, key_point, legs, checks, effort } = p;
+    let lp::Plan { behaviour, accepted, time_delta, duration, target, key_point, legs, checks, effort, posing } = p;
     wire::Plan {
         behaviour: behaviour.clone(),
         accepted: *accepted,
@@ -119,6 +119,23 @@ pub fn plan(p: &lp::Plan) -> wire::Plan {
         legs: legs.iter().map(leg_plan).collect(),
         checks: checks.iter().map(check).collect(),
         effort: effort_prediction(effort),
+        posing: posing.as_ref().map(posing_wire),
+    }
+}
+
+fn posing_wire(p: &lp::Posing) -> wire::Posing {
+    let lp::Posing { pose, min_margin_m, body, support } = p;
+    wire::Posing {
+        pose: *pose,
+        min_margin_m: *min_margin_m,
+        body: body.clone(),
+        support: support
+            .iter()
+            .map(|t| {
+                let lp::SupportTrack { leg, joints } = t;
+                wire::SupportTrack { leg: *leg, joints: joints.clone() }
+            })
+            .collect(),
     }
 }
 

@@ -19,4 +19,6 @@ pub use cloud::{CloudError, PointCloud};
 pub use key_point::KeyPoint;
 pub use legs::{JointId, LegId, JOINTS_PER_LEG, LEG_COUNT};
 pub use pose::Pose;
-pub use robot::{DepthFrame, JointState, LegJointCommand, LegTipCommand, MotorStatus, RobotError, RobotIo, RobotState};
+pub use robot::{
+    BodyPose, DepthFrame, JointState, LegJointCommand, LegTipCommand, MotorStatus, RobotError, RobotIo, RobotState,
+};

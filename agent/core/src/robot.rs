@@ -85,6 +85,38 @@ pub struct LegTipCommand {
     pub tip: Pose,
 }
 
+/// Where the body stands over its feet: base_link's shift and turn from its neutral pose (centred
+/// over base_footprint at the stance clearance), in base_footprint axes, m and rad. A hexapod
+/// poses its body this way with its feet planted to reach further (OpenSHC's body posing).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct BodyPose {
+    /// Forward shift, m.
+    pub x: f64,
+    /// Leftward shift, m.
+    pub y: f64,
+    /// Turn about z, rad (counter-clockwise seen from above).
+    pub yaw: f64,
+}
+
+impl BodyPose {
+    /// The neutral pose: no shift, no turn.
+    pub const NEUTRAL: BodyPose = BodyPose { x: 0.0, y: 0.0, yaw: 0.0 };
+
+    /// All three components finite.
+    pub fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite() && self.yaw.is_finite()
+    }
+
+    /// `self` at `s` = 0, `to` at `s` = 1, componentwise.
+    pub fn lerp(&self, to: &BodyPose, s: f64) -> BodyPose {
+        BodyPose {
+            x: self.x + (to.x - self.x) * s,
+            y: self.y + (to.y - self.y) * s,
+            yaw: self.yaw + (to.yaw - self.yaw) * s,
+        }
+    }
+}
+
 /// One depth frame with where the camera was when it was taken.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DepthFrame {
@@ -135,4 +167,10 @@ pub trait RobotIo: Send {
     fn command_tips(&mut self, commands: &[LegTipCommand]) -> Result<(), RobotError>;
     /// The latest depth frame with the camera's pose in base_footprint.
     fn depth_frame(&mut self) -> Result<DepthFrame, RobotError>;
+    /// Sets the body's pose over its feet (from the next tick); legs keep their joint targets,
+    /// so the agent commands the standing legs' joints with it to keep their feet planted. A
+    /// robot that cannot pose its body refuses (the default).
+    fn command_body(&mut self, pose: BodyPose) -> Result<(), RobotError> {
+        Err(RobotError::InvalidCommand(format!("this robot cannot pose its body (asked for {pose:?})")))
+    }
 }

@@ -17,6 +17,7 @@ mod ik;
 mod leg;
 mod model;
 mod motor;
+pub mod support;
 
 pub use chain::{Chain, JointFrames};
 pub use dh::DhRow;

@@ -25,6 +25,9 @@ pub const PUSH_ASIDE_NEAR_TOML: &str = include_str!("../../behaviours/push_aside
 /// small objects close in front.
 pub const PUSH_ASIDE_FREE_TOML: &str = include_str!("../../behaviours/push_aside_free.toml");
 
+/// The built-in `push_aside_clear`: `push_aside_free` ending past the corridor's right edge.
+pub const PUSH_ASIDE_CLEAR_TOML: &str = include_str!("../../behaviours/push_aside_clear.toml");
+
 /// Where a control point is measured from. Offsets are in base_link axes, except for
 /// `key_point:N`, whose offset is in the obstacle's axes (x away from its front face, y
 /// towards its left face, z up), so it turns with the obstacle. `corridor_right:N` and
@@ -267,14 +270,15 @@ impl Behaviour {
             "dual_push" => DUAL_PUSH_TOML,
             "push_aside_near" => PUSH_ASIDE_NEAR_TOML,
             "push_aside_free" => PUSH_ASIDE_FREE_TOML,
+            "push_aside_clear" => PUSH_ASIDE_CLEAR_TOML,
             _ => return Err(BehaviourError::UnknownBuiltin(name.to_string())),
         };
         Self::from_toml_str(text)
     }
 
     /// The names [`Behaviour::builtin`] accepts.
-    pub fn builtin_names() -> [&'static str; 5] {
-        ["push_aside", "return_to_stance", "dual_push", "push_aside_near", "push_aside_free"]
+    pub fn builtin_names() -> [&'static str; 6] {
+        ["push_aside", "return_to_stance", "dual_push", "push_aside_near", "push_aside_free", "push_aside_clear"]
     }
 
     /// The behaviour a robot runs unless told otherwise: the paper's push-aside through key

@@ -41,6 +41,18 @@ pub struct PlanConfig {
     /// position by more than this fails the plan, m: the tip would not press on the obstacle
     /// where the push needs it (clamped samples elsewhere only warn, as the paper allows).
     pub contact_reach_tolerance_m: f64,
+    /// Pose the body (shift and turn it over the planted feet) when a single-leg push is
+    /// refused from the neutral stance. Off by default: the standing legs' efforts in a posed
+    /// stance are not predicted yet, and the control loop's return to stance does not yet undo
+    /// a pose (issue 13's notes).
+    pub posing: bool,
+    /// Smallest stability margin a posed body keeps (centre of mass inside the support polygon
+    /// of the standing feet), m.
+    pub posing_margin_m: f64,
+    /// Largest turn of a posed body, rad.
+    pub posing_max_yaw_rad: f64,
+    /// Largest sideways shift of a posed body, m.
+    pub posing_max_shift_m: f64,
     /// The corridor's margin each side of the body, m (where `corridor_right:N` and
     /// `corridor_left:N` points lie); default the paper's 0.10.
     pub corridor_margin_m: f64,
@@ -62,6 +74,10 @@ impl Default for PlanConfig {
             max_retime_passes: 2,
             overload_threshold_ma: None,
             contact_reach_tolerance_m: 0.01,
+            posing: false,
+            posing_margin_m: 0.03,
+            posing_max_yaw_rad: 0.6,
+            posing_max_shift_m: 0.08,
             corridor_margin_m: crate::Corridor::MARGIN_M,
         }
     }
@@ -89,6 +105,9 @@ impl PlanConfig {
         }
         if !pos(self.contact_reach_tolerance_m) {
             return bad("contact_reach_tolerance_m must be finite and > 0");
+        }
+        if !nonneg(self.posing_margin_m) || !nonneg(self.posing_max_yaw_rad) || !nonneg(self.posing_max_shift_m) {
+            return bad("posing_margin_m, posing_max_yaw_rad and posing_max_shift_m must be finite and >= 0");
         }
         if !nonneg(self.corridor_margin_m) {
             return bad("corridor_margin_m must be finite and >= 0");

@@ -30,6 +30,7 @@ pub mod motion;
 pub mod overload;
 pub mod plan;
 mod planner;
+pub mod posing;
 mod profile;
 mod sampling;
 pub mod target;
@@ -46,5 +47,6 @@ pub use plan::{
     Check, CheckStatus, DesiredPoint, EffortPrediction, KeyPointUsed, LegEffort, LegPlan, Plan, Sample, SegmentPlan,
 };
 pub use planner::{Planner, StartJoints};
+pub use posing::{Posing, SupportTrack};
 pub use profile::PlanProfile;
 pub use target::{ObstacleTarget, STANDARD_KEY_POINTS};

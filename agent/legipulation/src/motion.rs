@@ -3,7 +3,7 @@
 //! agent's control loop steps a [`Motion`] between other work; [`run_trajectory`] runs one
 //! to its end.
 
-use legi_core::{LegId, LegJointCommand, RobotError, RobotIo, RobotState, JOINTS_PER_LEG};
+use legi_core::{BodyPose, LegId, LegJointCommand, RobotError, RobotIo, RobotState, JOINTS_PER_LEG};
 
 /// Joint angles for the legs in use, one row per control tick.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -14,6 +14,9 @@ pub struct JointTrajectory {
     pub legs: Vec<LegId>,
     /// `rows[k][i]` = angles of `legs[i]` at tick k.
     pub rows: Vec<Vec<[f64; JOINTS_PER_LEG]>>,
+    /// The body's pose at each row, when the motion poses it (empty: the body is not
+    /// commanded).
+    pub body: Vec<BodyPose>,
 }
 
 impl JointTrajectory {
@@ -23,18 +26,25 @@ impl JointTrajectory {
     }
 
     /// One row per control tick; a leg whose samples end early holds its last pose. The
-    /// first sample is the start pose the legs already hold, so it is skipped.
+    /// first sample is the start pose the legs already hold, so it is skipped. A posed plan
+    /// also moves the standing legs (after the moving ones in each row) and the body.
     pub fn from_plan(plan: &crate::Plan) -> Self {
         let len = plan.legs.iter().map(|l| l.samples.len()).max().unwrap_or(0);
+        let support = plan.posing.as_ref().map_or(&[][..], |p| p.support.as_slice());
         let rows = (1..len)
             .map(|k| {
                 plan.legs
                     .iter()
                     .filter_map(|l| l.samples.get(k).or_else(|| l.samples.last()).map(|s| s.joints))
+                    .chain(support.iter().filter_map(|t| t.joints.get(k).or_else(|| t.joints.last()).copied()))
                     .collect()
             })
             .collect();
-        Self { dt: plan.time_delta, legs: plan.legs.iter().map(|l| l.leg).collect(), rows }
+        let body = plan.posing.as_ref().map_or_else(Vec::new, |p| {
+            (1..len).map(|k| p.body.get(k).or_else(|| p.body.last()).copied().unwrap_or_default()).collect()
+        });
+        let legs = plan.legs.iter().map(|l| l.leg).chain(support.iter().map(|t| t.leg)).collect();
+        Self { dt: plan.time_delta, legs, rows, body }
     }
 }
 
@@ -143,6 +153,11 @@ impl Motion {
         self.next
     }
 
+    /// The body's pose as last commanded by this motion (neutral if it does not pose it).
+    pub fn body(&self) -> BodyPose {
+        self.next.checked_sub(1).and_then(|k| self.trajectory.body.get(k)).copied().unwrap_or_default()
+    }
+
     fn report(&self, outcome: ExecOutcome) -> ExecReport {
         ExecReport { outcome, ticks: self.next, peak_effort_ma: self.peak.clone(), reached: self.reached.clone() }
     }
@@ -152,6 +167,9 @@ impl Motion {
     /// the same row again and waits the tick.
     pub fn prime<R: RobotIo + ?Sized>(&self, robot: &mut R) -> Result<bool, RobotError> {
         let Some(row) = self.trajectory.rows.first() else { return Ok(false) };
+        if let Some(b) = self.trajectory.body.first() {
+            robot.command_body(*b)?;
+        }
         let commands: Vec<LegJointCommand> =
             self.trajectory.legs.iter().zip(row).map(|(leg, q)| LegJointCommand { leg: *leg, positions: *q }).collect();
         robot.command_joints(&commands)?;
@@ -173,6 +191,9 @@ impl Motion {
         let Some(row) = self.trajectory.rows.get(k) else {
             return Ok((Step::Finished(self.report(ExecOutcome::Completed)), None));
         };
+        if let Some(b) = self.trajectory.body.get(k) {
+            robot.command_body(*b)?;
+        }
         let commands: Vec<LegJointCommand> =
             self.trajectory.legs.iter().zip(row).map(|(leg, q)| LegJointCommand { leg: *leg, positions: *q }).collect();
         robot.command_joints(&commands)?;
@@ -275,6 +296,7 @@ mod tests {
             dt: 0.01,
             legs: vec![LegId::AR],
             rows: (0..n).map(|k| vec![[0.0, k as f64 * 0.01, 0.0, 0.0, 0.0]]).collect(),
+            body: Vec::new(),
         }
     }
 

@@ -30,6 +30,9 @@ pub struct Plan {
     pub checks: Vec<Check>,
     /// Predicted peak efforts.
     pub effort: EffortPrediction,
+    /// How the body is posed for the push (None: it stays in its neutral stance).
+    #[serde(default)]
+    pub posing: Option<crate::posing::Posing>,
 }
 
 /// The key point a plan is built around, in both frames.

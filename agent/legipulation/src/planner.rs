@@ -13,7 +13,7 @@ use crate::plan::{KeyPointUsed, LegPlan, Plan};
 use crate::profile::{PlanProfile, Still, Stopwatch};
 use crate::sampling::{next_stretch, Ctx, LegRun, LegSampler};
 use crate::target::ObstacleTarget;
-use legi_core::{Clock, LegId, RobotState, LEG_COUNT};
+use legi_core::{BodyPose, Clock, LegId, RobotState, LEG_COUNT};
 use legi_kinematics::{IkOptions, JointFrames, RobotModel};
 use nalgebra::Rotation3;
 use std::sync::Mutex;
@@ -119,7 +119,10 @@ impl<'m> Planner<'m> {
         self.plan_timed(behaviour, target, start, any_legs, &Still).map(|(plan, _)| plan)
     }
 
-    /// As [`Planner::plan_from`], and where the time went by `clock` (for benchmarks).
+    /// As [`Planner::plan_from`], and where the time went by `clock` (for benchmarks). A
+    /// single-leg push refused from the neutral stance is planned again with the body posed
+    /// toward the work (see [`crate::posing`]); when no pose helps, the refused plan says so in
+    /// a failed `posing` check.
     pub fn plan_timed(
         &self,
         behaviour: &Behaviour,
@@ -127,6 +130,42 @@ impl<'m> Planner<'m> {
         start: &StartJoints,
         any_legs: &[LegId],
         clock: &dyn Clock,
+    ) -> Result<(Plan, PlanProfile), PlanError> {
+        let (mut plan, profile) = self.plan_core(behaviour, target, start, any_legs, clock, &BodyPose::NEUTRAL)?;
+        if plan.accepted || !self.config.posing {
+            return Ok((plan, profile));
+        }
+        let Some(t) = plan.target.clone() else { return Ok((plan, profile)) };
+        match self.plan_posed(behaviour, &t, start)? {
+            Some(Ok(posed)) => Ok((posed, profile)),
+            Some(Err(refusal)) => {
+                plan.checks.push(refusal);
+                Ok((plan, profile))
+            }
+            None => Ok((plan, profile)),
+        }
+    }
+
+    /// One behaviour planned as it is, in the body frame posed by `pose` (the target already
+    /// seen from that body; `pose` places the corridor), without trying to pose.
+    pub(crate) fn plan_neutral(
+        &self,
+        behaviour: &Behaviour,
+        target: Option<&ObstacleTarget>,
+        start: &StartJoints,
+        pose: &BodyPose,
+    ) -> Result<Plan, PlanError> {
+        self.plan_core(behaviour, target, start, &[], &Still, pose).map(|(p, _)| p)
+    }
+
+    fn plan_core(
+        &self,
+        behaviour: &Behaviour,
+        target: Option<&ObstacleTarget>,
+        start: &StartJoints,
+        any_legs: &[LegId],
+        clock: &dyn Clock,
+        pose: &BodyPose,
     ) -> Result<(Plan, PlanProfile), PlanError> {
         let mut watch = Stopwatch::new(clock);
         behaviour.validate()?;
@@ -153,6 +192,7 @@ impl<'m> Planner<'m> {
             rotation: target.as_ref().map(|t| t.rotation()).unwrap_or_else(Rotation3::identity),
             clearance,
             corridor_half_width: crate::Corridor::for_model(self.model, self.config.corridor_margin_m).half_width_m,
+            pose: crate::posing::pose_isometry(pose),
         };
 
         // Which legs move, each with its behaviour entry.
@@ -223,6 +263,7 @@ impl<'m> Planner<'m> {
             legs,
             checks,
             effort,
+            posing: None,
         };
         watch.lap();
         let profile = PlanProfile {

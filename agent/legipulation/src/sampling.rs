@@ -38,6 +38,9 @@ pub(crate) struct Ctx<'a> {
     pub clearance: f64,
     /// Half the corridor's width, m: where `corridor_right:N` / `corridor_left:N` put y.
     pub corridor_half_width: f64,
+    /// The body frame the plan is made in, in the neutral one (identity unless posed): the
+    /// corridor stays where the robot's path is.
+    pub pose: Isometry3<f64>,
 }
 
 impl Ctx<'_> {
@@ -45,6 +48,14 @@ impl Ctx<'_> {
         let t = self.target.ok_or_else(|| PlanError::NoTarget(self.behaviour.to_string()))?;
         let k = t.key_point(n).ok_or(PlanError::UnknownKeyPoint(n))?;
         Ok(Vector3::new(k.position[0], k.position[1], k.position[2] - self.clearance))
+    }
+
+    /// Key point `n` moved sideways onto the corridor's edge (`side` -1 right, +1 left) in the
+    /// neutral frame, `off` added there, and brought into the plan's body frame.
+    fn on_corridor_edge(&self, n: u32, side: f64, off: Vector3<f64>) -> Result<Vector3<f64>, PlanError> {
+        let k = self.pose * nalgebra::Point3::from(self.key_point(n)?);
+        let edge = nalgebra::Point3::new(k.x, side * self.corridor_half_width, k.z) + off;
+        Ok((self.pose.inverse() * edge).coords)
     }
 
     fn resolve(
@@ -60,14 +71,8 @@ impl Ctx<'_> {
             PointFrame::StanceTip => leg.stance_tip + off,
             PointFrame::Body => off,
             PointFrame::KeyPoint(n) => self.key_point(n)? + self.rotation * off,
-            PointFrame::CorridorRight(n) => {
-                let k = self.key_point(n)?;
-                Vector3::new(k.x, -self.corridor_half_width, k.z) + off
-            }
-            PointFrame::CorridorLeft(n) => {
-                let k = self.key_point(n)?;
-                Vector3::new(k.x, self.corridor_half_width, k.z) + off
-            }
+            PointFrame::CorridorRight(n) => self.on_corridor_edge(n, -1.0, off)?,
+            PointFrame::CorridorLeft(n) => self.on_corridor_edge(n, 1.0, off)?,
             PointFrame::Safe => {
                 let s = safe.ok_or_else(|| crate::error::BehaviourError::NoSafePose { leg: leg.id.to_string() })?;
                 s + off
@@ -580,6 +585,7 @@ mod tests {
                 rotation: target.rotation(),
                 clearance: model.body.clearance,
                 corridor_half_width: crate::Corridor::for_model(&model, crate::Corridor::MARGIN_M).half_width_m,
+                pose: Isometry3::identity(),
             };
             for lb in &behaviour.legs {
                 let crate::LegSelector::Leg(id) = lb.leg else { continue };

@@ -477,3 +477,76 @@ fn a_push_whose_tip_cannot_reach_the_object_is_refused() {
     // Elsewhere a clamped sample only warns, as the paper allows.
     assert_eq!(check(&plan, "reachability", LegId::AL).status, CheckStatus::Warn);
 }
+
+fn posing_planner(m: &RobotModel) -> Planner<'_> {
+    Planner::new(m, PlanConfig { posing: true, ..PlanConfig::default() }).unwrap()
+}
+
+#[test]
+fn posing_keeps_every_standing_foot_where_it_was_and_the_margin_positive() {
+    let m = RobotModel::bullet();
+    let p = posing_planner(&m);
+    // The far box (near face at 0.36 m): out of reach from the neutral stance...
+    let far = ObstacleTarget::from_box([0.51, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let b = Behaviour::builtin("push_aside_clear").unwrap();
+    let neutral = planner(&m).plan(&b, Some(&far)).unwrap();
+    assert!(!neutral.accepted);
+    // ...reached with the body turned toward it.
+    let plan = p.plan(&b, Some(&far)).unwrap();
+    assert!(plan.accepted, "{:?}", plan.failed_checks().map(|c| &c.detail).collect::<Vec<_>>());
+    let posing = plan.posing.as_ref().expect("a posed plan");
+    assert!(posing.pose.yaw < 0.0, "turned clockwise, toward the right where AL pushes: {:?}", posing.pose);
+    let leg = &plan.legs[0];
+    assert_eq!(leg.leg, legi_core::LegId::AL);
+    assert_eq!(posing.body.len(), leg.samples.len());
+    assert_eq!(posing.body.first().copied(), Some(legi_core::BodyPose::NEUTRAL));
+    assert_eq!(posing.body.last().copied(), Some(legi_core::BodyPose::NEUTRAL));
+    assert!(posing.body.contains(&posing.pose), "the pose is held while pushing");
+    assert_eq!(posing.support.len(), 5);
+    // Every standing foot stays where it stood, in the neutral frame, at every sample.
+    let mut worst_slip: f64 = 0.0;
+    let mut worst_margin = f64::INFINITY;
+    for k in 0..posing.body.len() {
+        let iso = legi_legipulation::posing::pose_isometry(&posing.body[k]);
+        let mut q_all = [[0.0; 5]; 6];
+        q_all[legi_core::LegId::AL.index()] = leg.samples[k].joints;
+        let mut feet = Vec::new();
+        for t in &posing.support {
+            let lm = m.leg(t.leg);
+            let q = t.joints[k];
+            assert!(lm.within_limits(&q), "{} at sample {k}", t.leg);
+            q_all[t.leg.index()] = q;
+            let foot = iso * nalgebra::Point3::from(lm.fk(&q).translation.vector);
+            worst_slip = worst_slip.max((foot.coords - lm.stance_tip).norm());
+            feet.push([foot.x, foot.y]);
+        }
+        let com = legi_kinematics::support::centre_of_mass(&m, &iso, &q_all);
+        let hull = legi_kinematics::support::convex_hull(&feet);
+        worst_margin = worst_margin.min(legi_kinematics::support::signed_margin(&hull, [com.x, com.y]));
+    }
+    assert!(worst_slip < 1e-3, "a standing foot moved {worst_slip} m");
+    assert!(worst_margin >= 0.03 - 1e-9, "stability margin {worst_margin}");
+    assert!((posing.min_margin_m - worst_margin).abs() < 0.01, "{} vs {worst_margin}", posing.min_margin_m);
+    // The push ends where the path is clear and the leg ends at its stance.
+    let corridor = Corridor::for_model(&m, Corridor::MARGIN_M);
+    let end = leg.samples.last().unwrap();
+    let stance = m.leg(legi_core::LegId::AL).stance_tip;
+    assert!((Vector3::from(end.reached) - stance).norm() < 2e-3, "{:?}", end.reached);
+    let sweep_end = plan.legs[0].segments.iter().find(|s| s.name == "sweep").unwrap().control_points.last().copied();
+    let iso = legi_legipulation::posing::pose_isometry(&posing.pose);
+    let e = iso * nalgebra::Point3::from(sweep_end.unwrap());
+    assert!((e.y - (-corridor.half_width_m - 0.03)).abs() < 1e-9, "the sweep ends 3 cm past the corridor: {e:?}");
+}
+
+#[test]
+fn a_key_point_out_of_reach_even_posed_is_refused_with_the_reason() {
+    let m = RobotModel::bullet();
+    // The centre-read box with the tip kept normal to the ground: the tibia meets the body
+    // and the tip falls short from every pose tried.
+    let centre = ObstacleTarget::from_box([0.36, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let plan = posing_planner(&m).plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&centre)).unwrap();
+    assert!(!plan.accepted && plan.posing.is_none());
+    let c = check(&plan, "posing", LegId::AL);
+    assert_eq!(c.status, CheckStatus::Fail);
+    assert!(c.detail.contains("no body pose") && c.failures > 10, "{}", c.detail);
+}

@@ -1,7 +1,9 @@
 //! The simulated hexapod behind [`legi_core::RobotIo`].
 //!
 //! The body is kinematic at (0, 0, clearance) above the world origin, axes aligned with the
-//! world, so base_footprint = world. Every leg's links are kinematic capsules that follow the
+//! world, so base_footprint = world, until the agent poses it ([`RobotIo::command_body`]: a shift
+//! and turn over the planted feet, which the standing legs' joint commands follow). A leg stands
+//! while it is commanded onto the floor and its tip is on it. Every leg's links are kinematic capsules that follow the
 //! servoed joint angles; every tip is a light dynamic ball held to the tip of the servoed
 //! angles (its "anchor") by a spring this module integrates. The spring's stiffness is the
 //! servos' position-loop compliance seen at the tip, K = (J_v diag(1/k_q) J_v^T)^-1, so the
@@ -17,8 +19,8 @@ use crate::servo::Servo;
 use crate::stability::{convex_hull, signed_margin, StabilityReport};
 use crate::world::{Footprint, ObjectState, World};
 use legi_core::{
-    DepthFrame, JointId, LegId, LegJointCommand, LegTipCommand, MotorStatus, Pose, RobotError, RobotIo, RobotState,
-    JOINTS_PER_LEG, LEG_COUNT,
+    BodyPose, DepthFrame, JointId, LegId, LegJointCommand, LegTipCommand, MotorStatus, Pose, RobotError, RobotIo,
+    RobotState, JOINTS_PER_LEG, LEG_COUNT,
 };
 use legi_kinematics::{IkOptions, RobotModel, TipTarget};
 use nalgebra::{Isometry3, Matrix3, Point3, SymmetricEigen, Translation3, Vector3};
@@ -38,8 +40,13 @@ pub const TIP_RADIUS_M: f64 = 0.012;
 pub const TIP_MASS_KG: f64 = 0.05;
 /// A tip command is met "pointing down" if within this of the position, m.
 const IK_POSITION_SLACK_M: f64 = 1e-3;
-/// Below this height the tip of a leg that returned to its stance counts as standing, m.
+/// A leg stands when its commanded tip is no higher than this above the floor and its actual
+/// tip no higher than this either, m.
 const STANDING_TOLERANCE_M: f64 = 0.005;
+/// Largest body shift the simulator accepts, m, and turn, rad: beyond, no leg of this size
+/// keeps its foot.
+const MAX_BODY_SHIFT_M: f64 = 0.2;
+const MAX_BODY_YAW_RAD: f64 = 0.8;
 
 /// Why a [`SimRobot`] cannot be built.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -127,6 +134,8 @@ pub struct SimReport {
     pub peak_effort_ma: [[f64; N]; LEG_COUNT],
     /// Contacts of the last control period.
     pub contacts: Vec<ContactEvent>,
+    /// The body's pose over its feet now.
+    pub body: BodyPose,
 }
 
 struct SimLeg {
@@ -150,7 +159,10 @@ pub struct SimRobot {
     legs: Vec<SimLeg>,
     camera: DepthCamera,
     rng: ChaCha8Rng,
+    /// base_link in the world now (follows `body_pose` at each tick).
     base: Isometry3<f64>,
+    body_pose: BodyPose,
+    body_box: RigidBodyHandle,
     time: f64,
     stability: StabilityReport,
     min_margin: f64,
@@ -196,7 +208,7 @@ impl SimRobot {
         let mut world = World::new(&scenario, dt);
         let base = Isometry3::translation(0.0, 0.0, model.body.clearance);
         let b = &model.body;
-        world.add_body_box(
+        let body_box = world.add_body_box(
             Vector3::new(b.length / 2.0, b.width / 2.0, b.height / 2.0),
             &(base * Translation3::new(b.center_x, 0.0, 0.0)),
         );
@@ -236,6 +248,8 @@ impl SimRobot {
             camera,
             rng: ChaCha8Rng::seed_from_u64(seed),
             base,
+            body_pose: BodyPose::NEUTRAL,
+            body_box,
             time: 0.0,
             stability: StabilityReport { com: [0.0; 3], support_polygon: Vec::new(), margin_m: 0.0 },
             min_margin: f64::INFINITY,
@@ -278,6 +292,7 @@ impl SimRobot {
             shutdowns: self.shutdowns.clone(),
             peak_effort_ma: self.peak,
             contacts: self.contacts.clone(),
+            body: self.body_pose,
         }
     }
 
@@ -317,7 +332,7 @@ impl SimRobot {
             servo: servo.into(),
             actual: actual.into(),
             tracking_error_m: (desired - actual).norm(),
-            force: leg.force.into(),
+            force: (self.base.rotation.inverse() * leg.force).into(),
             manipulating: leg.manipulating,
         }
     }
@@ -329,8 +344,8 @@ impl SimRobot {
         (self.base.inverse() * (centre - Vector3::z() * TIP_RADIUS_M)).coords
     }
 
-    /// Tip stiffness of a leg (N/m, base_link = world axes) from its joints' stiffness,
-    /// capped so that the explicit spring stays stable at the physics step.
+    /// Tip stiffness of a leg (N/m, world axes) from its joints' stiffness, capped so that the
+    /// explicit spring stays stable at the physics step.
     fn tip_stiffness(&self, id: LegId) -> Matrix3<f64> {
         let leg = &self.legs[id.index()];
         let q: [f64; N] = leg.servos.map(|s| s.position);
@@ -344,7 +359,9 @@ impl SimRobot {
         let k_max = self.k_max();
         let eig = SymmetricEigen::new(c);
         let inv = eig.eigenvalues.map(|l| 1.0 / l.max(1.0 / k_max));
-        eig.eigenvectors * Matrix3::from_diagonal(&inv) * eig.eigenvectors.transpose()
+        let k_base = eig.eigenvectors * Matrix3::from_diagonal(&inv) * eig.eigenvectors.transpose();
+        let r = self.base.rotation.to_rotation_matrix();
+        r.matrix() * k_base * r.matrix().transpose()
     }
 
     /// Stiffest spring the explicit integration tolerates with margin (omega * dt <= 0.5).
@@ -361,9 +378,9 @@ impl SimRobot {
         for (s, &g) in l.servos.iter_mut().zip(q) {
             s.set_goal(g);
         }
-        let stance = self.model.leg(leg).stance_joints();
-        let at_stance = q.iter().zip(&stance).all(|(a, b)| (a - b).abs() < 1e-3);
-        if !at_stance {
+        // A leg commanded off the floor leaves the support polygon at once.
+        let goal = self.base * Point3::from(self.model.leg(leg).fk(q).translation.vector);
+        if goal.z > STANDING_TOLERANCE_M {
             l.manipulating = true;
         }
         Ok(())
@@ -377,6 +394,14 @@ impl SimRobot {
         }
         let period = self.model.time_delta;
         let substeps = self.scenario.physics.substeps;
+        // The body moves to its commanded pose over this period (kinematic, like the links).
+        let p = self.body_pose;
+        self.base = Isometry3::from_parts(
+            Translation3::new(p.x, p.y, self.model.body.clearance),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, p.yaw),
+        );
+        let box_pose = self.base * Translation3::new(self.model.body.center_x, 0.0, 0.0);
+        self.world.move_kinematic(self.body_box, &box_pose);
         let mut targets = Vec::with_capacity(LEG_COUNT);
         for id in LegId::ALL {
             let stiffness = self.tip_stiffness(id);
@@ -469,36 +494,19 @@ impl SimRobot {
     fn update_loads(&mut self) {
         let g = self.scenario.physics.gravity;
         let gravity = Vector3::new(0.0, 0.0, -g);
-        // A commanded leg stands again once it is back at its stance on the floor.
+        // A leg stands while it is commanded onto the floor and its tip is on it.
         for id in LegId::ALL {
-            let tip = self.actual_tip_base(id);
+            let tip = self.base * Point3::from(self.actual_tip_base(id));
             let lm = self.model.leg(id);
             let leg = &mut self.legs[id.index()];
-            let at_goal_stance = leg
-                .servos
-                .iter()
-                .zip(lm.stance_joints())
-                .all(|(s, q)| (s.goal - q).abs() < 1e-3 && (s.position - q).abs() < 1e-3);
-            if leg.manipulating && at_goal_stance && (tip - lm.stance_tip).norm() < STANDING_TOLERANCE_M {
-                leg.manipulating = false;
-            }
+            let goal_q: [f64; N] = leg.servos.map(|s| s.goal);
+            let goal = self.base * Point3::from(lm.fk(&goal_q).translation.vector);
+            leg.manipulating = !(goal.z <= STANDING_TOLERANCE_M && tip.z <= STANDING_TOLERANCE_M);
         }
         // Centre of mass in world.
-        let b = &self.model.body;
-        let mut mass = b.mass;
-        let mut moment = (self.base * Point3::new(b.center_x, 0.0, 0.0)).coords * b.mass;
-        for id in LegId::ALL {
-            let lm = self.model.leg(id);
-            let q: [f64; N] = self.legs[id.index()].servos.map(|s| s.position);
-            let frames = lm.link_frames(&q);
-            mass += b.mount_mass;
-            moment += (self.base * Point3::from(frames[0].translation.vector)).coords * b.mount_mass;
-            for (c, m) in lm.link_centres(&q).iter().zip(lm.link_masses) {
-                mass += m;
-                moment += (self.base * c).coords * m;
-            }
-        }
-        let com = moment / mass.max(1e-9);
+        let q_all: [[f64; N]; LEG_COUNT] = std::array::from_fn(|i| self.legs[i].servos.map(|s| s.position));
+        let com = legi_kinematics::support::centre_of_mass(&self.model, &self.base, &q_all);
+        let mass = self.model.total_mass();
         let standing: Vec<LegId> = LegId::ALL.into_iter().filter(|id| !self.legs[id.index()].manipulating).collect();
         let tips: Vec<[f64; 2]> = standing
             .iter()
@@ -528,6 +536,8 @@ impl SimRobot {
             if let Some(k) = standing.iter().position(|s| *s == id) {
                 tip_force.z += support[k];
             }
+            // The static torques want base_link axes.
+            let tip_force = self.base.rotation.inverse() * tip_force;
             let tau = lm.static_torques(&q, tip_force, gravity);
             for (j, torque) in tau.iter().enumerate() {
                 let effort = self.model.motor.effort_ma(*torque);
@@ -667,6 +677,20 @@ impl RobotIo for SimRobot {
         for (leg, q) in solved {
             self.command_leg_joints(leg, &q)?;
         }
+        Ok(())
+    }
+
+    fn command_body(&mut self, pose: BodyPose) -> Result<(), RobotError> {
+        let within = pose.is_finite()
+            && pose.x.abs() <= MAX_BODY_SHIFT_M
+            && pose.y.abs() <= MAX_BODY_SHIFT_M
+            && pose.yaw.abs() <= MAX_BODY_YAW_RAD;
+        if !within {
+            return Err(RobotError::InvalidCommand(format!(
+                "body pose {pose:?} is not finite or beyond +-{MAX_BODY_SHIFT_M} m / +-{MAX_BODY_YAW_RAD} rad"
+            )));
+        }
+        self.body_pose = pose;
         Ok(())
     }
 

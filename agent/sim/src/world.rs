@@ -184,6 +184,13 @@ impl World {
         body
     }
 
+    /// Moves a kinematic body (the robot's body box) to `pose` over the next step.
+    pub fn move_kinematic(&mut self, body: RigidBodyHandle, pose: &Isometry3<f64>) {
+        if let Some(rb) = self.pw.bodies.get_mut(body) {
+            rb.set_next_kinematic_position(rpose(pose));
+        }
+    }
+
     /// A leg link: a kinematic capsule along the local z axis of its body, of `half_length`.
     ///
     /// Links are SENSORS: the camera sees them and their overlaps with objects are reported,

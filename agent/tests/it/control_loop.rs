@@ -592,3 +592,48 @@ fn the_second_look_sees_a_cleared_and_an_uncleared_box() {
         }
     }
 }
+
+#[test]
+fn a_posed_plan_runs_in_the_simulator_with_the_standing_feet_planted() {
+    use legi_legipulation::motion::{run_trajectory, JointTrajectory};
+    let model = model();
+    let planner =
+        legi_legipulation::Planner::new(model, legi_legipulation::PlanConfig { posing: true, ..Default::default() })
+            .unwrap();
+    let far = legi_legipulation::ObstacleTarget::from_box([0.51, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let plan = planner.plan(&Behaviour::builtin("push_aside_clear").unwrap(), Some(&far)).unwrap();
+    assert!(plan.accepted && plan.posing.is_some());
+    // On an empty floor: the feet, the body and the stability, not the push.
+    let mut sc = legi_sim::Scenario::builtin("object2_carpet").unwrap();
+    sc.objects.clear();
+    let mut robot = SimRobot::new(model.clone(), sc, 1).unwrap();
+    for _ in 0..20 {
+        robot.wait_tick().unwrap();
+    }
+    let feet0: Vec<[f64; 3]> = robot.snapshot().tips.iter().map(|t| t.actual).collect();
+    let world_tip = |r: &SimRobot, leg: LegId| {
+        let s = r.snapshot();
+        let b = legi_legipulation::posing::pose_isometry(&s.body);
+        let t = s.tips[leg.index()].actual;
+        b * nalgebra::Point3::new(t[0], t[1], t[2])
+    };
+    let mut worst_slip: f64 = 0.0;
+    let mut posed = false;
+    let traj = JointTrajectory::from_plan(&plan);
+    assert_eq!(traj.legs.len(), 6, "the standing legs are commanded too");
+    run_trajectory(&mut robot, &traj, &mut |_| None, &mut |r: &SimRobot, _| {
+        posed |= r.snapshot().body.yaw.abs() > 0.1;
+        for leg in LegId::ALL.into_iter().filter(|l| *l != LegId::AL) {
+            let f0 = feet0[leg.index()];
+            let w = world_tip(r, leg);
+            worst_slip = worst_slip.max(((w.x - f0[0]).powi(2) + (w.y - f0[1]).powi(2)).sqrt());
+        }
+    })
+    .unwrap();
+    let s = robot.snapshot();
+    assert!(posed, "the body turned");
+    assert_eq!(s.body, legi_core::BodyPose::NEUTRAL, "and came back");
+    assert!(worst_slip < 0.003, "a planted foot slipped {worst_slip} m");
+    assert!(!s.fallen && s.min_margin_m > 0.0, "margin {}", s.min_margin_m);
+    println!("posed plan: peak efforts {:?}", s.peak_effort_ma);
+}

@@ -19,7 +19,7 @@ pub mod plan;
 pub use detection::{Aabb, Detection, GroundPlane, NoTarget, OrientedBox, Plane, SearchInfo, StageCounts, StageTimes};
 pub use plan::{
     Check, CheckStatus, DesiredPoint, EffortPrediction, Join, KeyPointUsed, LegEffort, LegPlan, ObstacleTarget,
-    OrientationSpec, Plan, Sample, SegmentPlan, ThroughMethod,
+    OrientationSpec, Plan, Posing, Sample, SegmentPlan, SupportTrack, ThroughMethod,
 };
 
 #[cfg(test)]

@@ -2,7 +2,7 @@
 //! are in base_link (REP-103: the body, x forward, y left, z up), m, unless a field says
 //! otherwise; times are s from the plan's start; joint angles rad; efforts mA.
 
-use legi_core::{KeyPoint, LegId, Pose};
+use legi_core::{BodyPose, KeyPoint, LegId, Pose};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -28,6 +28,33 @@ pub struct Plan {
     pub checks: Vec<Check>,
     /// Predicted joint effort while pushing.
     pub effort: EffortPrediction,
+    /// How the body is posed over its planted feet for the push; absent when it stays in its
+    /// neutral stance.
+    #[serde(default)]
+    pub posing: Option<Posing>,
+}
+
+/// The body posed for a push: the pose held while the leg works, the smallest stability
+/// margin kept, and at every sample the body's pose and the standing legs' joints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Posing {
+    /// The pose held during contact: shift (m) and turn (rad) from neutral, base_footprint axes.
+    pub pose: BodyPose,
+    /// Smallest static stability margin over the plan, m.
+    pub min_margin_m: f64,
+    /// The body's pose at each sample.
+    pub body: Vec<BodyPose>,
+    /// The standing legs' joints at each sample.
+    pub support: Vec<SupportTrack>,
+}
+
+/// One standing leg's joints while the body is posed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SupportTrack {
+    /// The leg.
+    pub leg: LegId,
+    /// Joint angles at each sample, rad.
+    pub joints: Vec<[f64; 5]>,
 }
 
 impl Plan {
