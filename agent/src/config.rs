@@ -66,6 +66,16 @@ pub struct LegipulationSection {
     pub max_attempts: u32,
     /// Corridor margin each side of the body, m: an obstacle outside it is not in the path.
     pub corridor_margin_m: f64,
+    /// Pose the body over the planted feet when the leg cannot reach from the neutral stance
+    /// (off by default: on the Bullet proxy the standing legs' motors come within 10 % of the
+    /// overload threshold in every reaching pose; see the README).
+    pub posing: bool,
+    /// Walk to a stand-off from which the push is accepted, push, and walk back, when neither
+    /// the neutral stance nor posing lets the leg reach.
+    pub stepping: bool,
+    /// A posed body's standing legs keep their predicted efforts below this share of the
+    /// overload threshold.
+    pub posing_effort_fraction: f64,
     /// A plan waiting for approval is superseded when the obstacle's box moves more than this, m.
     pub replan_distance_m: f64,
     /// ... or turns more than this, degrees.
@@ -120,6 +130,9 @@ impl Default for LegipulationSection {
             overload_threshold_ma: None,
             max_attempts: 3,
             corridor_margin_m: legi_legipulation::Corridor::MARGIN_M,
+            posing: false,
+            stepping: true,
+            posing_effort_fraction: 0.9,
             replan_distance_m: 0.02,
             replan_yaw_deg: 5.0,
         }

@@ -134,10 +134,16 @@ pub fn judge(
     let tip_mean = if errs.is_empty() { 0.0 } else { errs.iter().sum::<f64>() / errs.len() as f64 };
     let shutdowns = snapshot.shutdowns.len();
     let overloaded = matches!(outcome, AttemptOutcome::OverloadAborted { .. });
+    // The paper's overload success is the pushing leg's motors meeting a heavy obstacle; a
+    // standing leg overloaded under a posed body is the robot's own failure.
+    let standing_overload =
+        matches!(&outcome, AttemptOutcome::OverloadAborted { leg, .. } if !manipulating.contains(leg));
     let failure = if shutdowns > 0 {
         Some(format!("{shutdowns} motor(s) shut down"))
     } else if snapshot.fallen {
         Some("the robot tipped over (stability margin < 0)".to_string())
+    } else if standing_overload {
+        Some("a standing leg's motor passed the overload threshold under the posed body".to_string())
     } else if overloaded && returned {
         None
     } else if overloaded {
@@ -160,7 +166,7 @@ pub fn judge(
         None
     };
     let first_clear = match attempts.first().map(|a| &a.outcome) {
-        Some(AttemptOutcome::OverloadAborted { .. }) => returned,
+        Some(AttemptOutcome::OverloadAborted { leg, .. }) => returned && manipulating.contains(leg),
         Some(_) => judgements.iter().find(|j| j.after_attempt == 1).map_or(path_clear, |j| j.truly_clear),
         None => path_clear,
     };

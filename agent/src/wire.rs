@@ -124,7 +124,7 @@ pub fn plan(p: &lp::Plan) -> wire::Plan {
 }
 
 fn posing_wire(p: &lp::Posing) -> wire::Posing {
-    let lp::Posing { pose, min_margin_m, body, support } = p;
+    let lp::Posing { pose, min_margin_m, body, support, steps } = p;
     wire::Posing {
         pose: *pose,
         min_margin_m: *min_margin_m,
@@ -134,6 +134,13 @@ fn posing_wire(p: &lp::Posing) -> wire::Posing {
             .map(|t| {
                 let lp::SupportTrack { leg, joints } = t;
                 wire::SupportTrack { leg: *leg, joints: joints.clone() }
+            })
+            .collect(),
+        steps: steps
+            .iter()
+            .map(|s| {
+                let lp::stepping::GaitStep { leg, start_time, duration, from, to } = s;
+                wire::GaitStep { leg: *leg, start_time: *start_time, duration: *duration, from: *from, to: *to }
             })
             .collect(),
     }

@@ -5,7 +5,7 @@
 
 use crate::RobotModel;
 use legi_core::{JOINTS_PER_LEG, LEG_COUNT};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 
 /// Convex hull of points in the plane, counter-clockwise, without collinear points
 /// (Andrew's monotone chain). Non-finite points are dropped.
@@ -84,4 +84,35 @@ pub fn centre_of_mass(
         }
     }
     moment / mass.max(1e-9)
+}
+
+/// Least-norm vertical forces at `tips` summing to `weight` with zero moment about `com`;
+/// negative shares (CoM outside the polygon) are clipped and the rest rescaled.
+pub fn support_forces(tips: &[[f64; 2]], com: [f64; 2], weight: f64) -> Vec<f64> {
+    let n = tips.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let equal = vec![weight / n as f64; n];
+    if n < 3 {
+        return equal;
+    }
+    // A (3 x n): rows 1, x - cx, y - cy; f = A^T (A A^T)^-1 [W, 0, 0].
+    let mut aat = Matrix3::zeros();
+    for t in tips {
+        let col = Vector3::new(1.0, t[0] - com[0], t[1] - com[1]);
+        aat += col * col.transpose();
+    }
+    let Some(inv) = aat.try_inverse() else { return equal };
+    let lambda = inv * Vector3::new(weight, 0.0, 0.0);
+    let mut f: Vec<f64> =
+        tips.iter().map(|t| lambda.dot(&Vector3::new(1.0, t[0] - com[0], t[1] - com[1])).max(0.0)).collect();
+    let sum: f64 = f.iter().sum();
+    if sum <= 0.0 {
+        return equal;
+    }
+    for v in &mut f {
+        *v *= weight / sum;
+    }
+    f
 }

@@ -10,6 +10,11 @@ use crate::target::ObstacleTarget;
 use legi_core::{JointId, LegId};
 use legi_kinematics::RobotModel;
 
+/// A tarsus tip's radius, standing or pushing (the Bullet proxy's), m.
+const FOOT_RADIUS_M: f64 = 0.012;
+/// Positions along the push at which the obstacle's footprint is tested against the feet.
+const PUSH_STEPS: usize = 10;
+
 struct Tally {
     failures: usize,
     first: Option<f64>,
@@ -38,6 +43,31 @@ impl Tally {
             detail,
         }
     }
+}
+
+/// How far a leg's push carries the obstacle at most, base_footprint x/y, and how many contact
+/// samples it has: along the push (first to last sample of intended contact) the obstacle moves
+/// no farther than the tip goes past the obstacle's face toward it, plus the tip's radius. None
+/// when the leg never means to touch it.
+pub(crate) fn pushed_by(leg: &crate::plan::LegPlan, t: &ObstacleTarget) -> Option<([f64; 2], usize)> {
+    let tc = leg.contact_time?;
+    let pushing: Vec<&crate::plan::Sample> = leg
+        .samples
+        .iter()
+        .filter(|s| s.time + 1e-9 >= tc && leg.segments.get(s.segment).is_some_and(|g| g.contact))
+        .collect();
+    let (a, b) = (pushing.first()?, pushing.last()?);
+    let dir = [b.tip.translation[0] - a.tip.translation[0], b.tip.translation[1] - a.tip.translation[1]];
+    let len = dir[0].hypot(dir[1]).max(1e-9);
+    let u = [dir[0] / len, dir[1] / len];
+    let fp = crate::corridor::footprint(t);
+    let face = fp.iter().map(|c| c[0] * u[0] + c[1] * u[1]).fold(f64::INFINITY, f64::min);
+    let deepest = pushing
+        .iter()
+        .map(|s| s.tip.translation[0] * u[0] + s.tip.translation[1] * u[1])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let carried = (deepest + FOOT_RADIUS_M - face).max(0.0);
+    Some(([carried * u[0], carried * u[1]], pushing.len()))
 }
 
 pub(crate) fn run(
@@ -288,6 +318,54 @@ pub(crate) fn run(
                     } else {
                         "the tarsus never comes within 5 cm of the obstacle during intended contact: the push will not move it".into()
                     },
+                });
+            }
+        }
+
+        // Where the push carries the obstacle: it must not be pushed onto a standing foot (a box
+        // pushed straight right from under the body's front meets the front-right leg).
+        if let Some((t, (d, _))) = target.and_then(|t| pushed_by(&r.plan, t).map(|p| (t, p))) {
+            {
+                let fp = crate::corridor::footprint(t);
+                let feet: Vec<(LegId, [f64; 2])> = LegId::ALL
+                    .iter()
+                    .filter(|l| !moving.contains(l))
+                    .map(|l| {
+                        let p = model.leg(*l).fk(&start.get(*l)).translation.vector;
+                        (*l, [p.x, p.y])
+                    })
+                    .collect();
+                let reach = FOOT_RADIUS_M + config.collision_margin;
+                let mut hit: Option<(LegId, f64)> = None;
+                for k in 0..=PUSH_STEPS {
+                    let f = k as f64 / PUSH_STEPS as f64;
+                    let moved: Vec<[f64; 2]> = fp.iter().map(|c| [c[0] + f * d[0], c[1] + f * d[1]]).collect();
+                    let hull = legi_kinematics::support::convex_hull(&moved);
+                    if let Some((leg, _)) =
+                        feet.iter().find(|(_, foot)| legi_kinematics::support::signed_margin(&hull, *foot) > -reach)
+                    {
+                        hit = Some((*leg, f));
+                        break;
+                    }
+                }
+                let detail = match hit {
+                    Some((leg, f)) => format!(
+                        "pushed {:.3} m the obstacle would meet {leg}'s standing foot {:.0} % of the way",
+                        d[0].hypot(d[1]),
+                        100.0 * f
+                    ),
+                    None => format!(
+                        "pushed up to {:.3} m the obstacle stays {reach:.3} m clear of every standing foot",
+                        d[0].hypot(d[1])
+                    ),
+                };
+                out.push(Check {
+                    name: "pushed_clear_of_feet".into(),
+                    leg: Some(leg_id),
+                    status: if hit.is_some() { CheckStatus::Fail } else { CheckStatus::Pass },
+                    failures: usize::from(hit.is_some()),
+                    first_failure_time: None,
+                    detail,
                 });
             }
         }

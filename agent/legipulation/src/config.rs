@@ -42,13 +42,23 @@ pub struct PlanConfig {
     /// where the push needs it (clamped samples elsewhere only warn, as the paper allows).
     pub contact_reach_tolerance_m: f64,
     /// Pose the body (shift and turn it over the planted feet) when a single-leg push is
-    /// refused from the neutral stance. Off by default: the standing legs' efforts in a posed
-    /// stance are not predicted yet, and the control loop's return to stance does not yet undo
-    /// a pose (issue 13's notes).
+    /// refused from the neutral stance. Off by default: on the Bullet proxy the standing legs'
+    /// predicted efforts pass `posing_effort_fraction` of the threshold in every reaching pose.
     pub posing: bool,
+    /// Walk (a wave gait, one foot in the air at a time) to a stand-off from which a refused
+    /// single-leg push is accepted, push there, and walk back, when posing does not help.
+    pub stepping: bool,
+    /// Longest step of the gait, m (each foot moves at most this far per cycle).
+    pub step_length_m: f64,
+    /// Farthest stand-off the robot walks to, m from where it stands.
+    pub stepping_max_distance_m: f64,
     /// Smallest stability margin a posed body keeps (centre of mass inside the support polygon
     /// of the standing feet), m.
     pub posing_margin_m: f64,
+    /// A posed body's standing legs keep their predicted efforts below this share of the
+    /// overload threshold (headroom for the push's reaction on the body and the servos'
+    /// dynamics, which the static prediction leaves out).
+    pub posing_effort_fraction: f64,
     /// Largest turn of a posed body, rad.
     pub posing_max_yaw_rad: f64,
     /// Largest sideways shift of a posed body, m.
@@ -75,7 +85,11 @@ impl Default for PlanConfig {
             overload_threshold_ma: None,
             contact_reach_tolerance_m: 0.01,
             posing: false,
+            stepping: false,
+            step_length_m: 0.05,
+            stepping_max_distance_m: 0.20,
             posing_margin_m: 0.03,
+            posing_effort_fraction: 0.9,
             posing_max_yaw_rad: 0.6,
             posing_max_shift_m: 0.08,
             corridor_margin_m: crate::Corridor::MARGIN_M,
@@ -105,6 +119,12 @@ impl PlanConfig {
         }
         if !pos(self.contact_reach_tolerance_m) {
             return bad("contact_reach_tolerance_m must be finite and > 0");
+        }
+        if !(self.posing_effort_fraction.is_finite() && self.posing_effort_fraction > 0.0) {
+            return bad("posing_effort_fraction must be finite and > 0");
+        }
+        if !(self.step_length_m.is_finite() && self.step_length_m > 0.0) || !nonneg(self.stepping_max_distance_m) {
+            return bad("step_length_m must be finite and > 0, stepping_max_distance_m finite and >= 0");
         }
         if !nonneg(self.posing_margin_m) || !nonneg(self.posing_max_yaw_rad) || !nonneg(self.posing_max_shift_m) {
             return bad("posing_margin_m, posing_max_yaw_rad and posing_max_shift_m must be finite and >= 0");

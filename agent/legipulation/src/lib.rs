@@ -9,6 +9,8 @@
 //! - [`OverloadMonitor`] and [`Planner::plan_recovery`]: stop and return to stance;
 //!   [`motion::Motion`] follows a plan on a `RobotIo` one control tick at a time (the agent's
 //!   control loop steps it).
+//! - [`posing`] and [`stepping`]: the body leans over its planted feet, or the robot walks,
+//!   when the leg cannot reach from its stance.
 //! - [`Corridor`]: what "the path is clear" means for a robot model.
 //!
 //! Frames: targets come in base_footprint; the plan is in base_link
@@ -33,6 +35,7 @@ mod planner;
 pub mod posing;
 mod profile;
 mod sampling;
+pub mod stepping;
 pub mod target;
 
 pub use behaviour::{

@@ -153,9 +153,10 @@ impl Motion {
         self.next
     }
 
-    /// The body's pose as last commanded by this motion (neutral if it does not pose it).
-    pub fn body(&self) -> BodyPose {
-        self.next.checked_sub(1).and_then(|k| self.trajectory.body.get(k)).copied().unwrap_or_default()
+    /// The body's pose as this motion last commanded it; None if it does not pose the body
+    /// (or has not started).
+    pub fn body(&self) -> Option<BodyPose> {
+        self.next.checked_sub(1).and_then(|k| self.trajectory.body.get(k)).copied()
     }
 
     fn report(&self, outcome: ExecOutcome) -> ExecReport {

@@ -121,8 +121,9 @@ impl<'m> Planner<'m> {
 
     /// As [`Planner::plan_from`], and where the time went by `clock` (for benchmarks). A
     /// single-leg push refused from the neutral stance is planned again with the body posed
-    /// toward the work (see [`crate::posing`]); when no pose helps, the refused plan says so in
-    /// a failed `posing` check.
+    /// toward the work (see [`crate::posing`]), then with the robot walking to a stand-off (see
+    /// [`crate::stepping`]), as the config allows; when neither helps, the refused plan says so
+    /// in failed `posing` and `stepping` checks.
     pub fn plan_timed(
         &self,
         behaviour: &Behaviour,
@@ -132,18 +133,25 @@ impl<'m> Planner<'m> {
         clock: &dyn Clock,
     ) -> Result<(Plan, PlanProfile), PlanError> {
         let (mut plan, profile) = self.plan_core(behaviour, target, start, any_legs, clock, &BodyPose::NEUTRAL)?;
-        if plan.accepted || !self.config.posing {
+        if plan.accepted || !(self.config.posing || self.config.stepping) {
             return Ok((plan, profile));
         }
         let Some(t) = plan.target.clone() else { return Ok((plan, profile)) };
-        match self.plan_posed(behaviour, &t, start)? {
-            Some(Ok(posed)) => Ok((posed, profile)),
-            Some(Err(refusal)) => {
-                plan.checks.push(refusal);
-                Ok((plan, profile))
+        if self.config.posing {
+            match self.plan_posed(behaviour, &t, start)? {
+                Some(Ok(posed)) => return Ok((posed, profile)),
+                Some(Err(refusal)) => plan.checks.push(refusal),
+                None => {}
             }
-            None => Ok((plan, profile)),
         }
+        if self.config.stepping {
+            match self.plan_stepped(behaviour, &t, start)? {
+                Some(Ok(stepped)) => return Ok((stepped, profile)),
+                Some(Err(refusal)) => plan.checks.push(refusal),
+                None => {}
+            }
+        }
+        Ok((plan, profile))
     }
 
     /// One behaviour planned as it is, in the body frame posed by `pose` (the target already

@@ -10,8 +10,9 @@
 //!
 //! A pose is chosen from a grid, smallest first: every standing foot reachable with the tip
 //! down and within the joint limits at every ramp sample, the centre of mass at least
-//! `posing_margin_m` inside the support polygon of the five feet, and the contact segments'
-//! plan passing every check. None found: the neutral plan is refused with a `posing` check
+//! `posing_margin_m` inside the support polygon of the five feet, every standing leg's
+//! predicted effort below `posing_effort_fraction` of the overload threshold, and the contact
+//! segments' plan passing every check. None found: the neutral plan is refused with a `posing` check
 //! saying so.
 
 use crate::behaviour::{Behaviour, LegBehaviour, LegSelector, PointFrame};
@@ -20,7 +21,7 @@ use crate::plan::{Check, CheckStatus, LegPlan, Plan, Sample, SegmentPlan};
 use crate::planner::{Planner, StartJoints};
 use crate::target::ObstacleTarget;
 use legi_core::{BodyPose, LegId, JOINTS_PER_LEG, LEG_COUNT};
-use legi_kinematics::support::{centre_of_mass, convex_hull, signed_margin};
+use legi_kinematics::support::{centre_of_mass, convex_hull, signed_margin, support_forces};
 use legi_kinematics::{IkOptions, RobotModel, TipTarget};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use schemars::JsonSchema;
@@ -42,8 +43,13 @@ pub struct Posing {
     pub min_margin_m: f64,
     /// The body's pose at each sample (the moving leg's sample times).
     pub body: Vec<BodyPose>,
-    /// The standing legs' joints at each sample, keeping their feet where they stand.
+    /// The standing legs' joints at each sample, keeping their feet where they stand (or
+    /// stepping, when the plan walks).
     pub support: Vec<SupportTrack>,
+    /// The gait's steps when the plan walks to a stand-off and back (empty: the feet stay
+    /// planted and the body only leans).
+    #[serde(default)]
+    pub steps: Vec<crate::stepping::GaitStep>,
 }
 
 /// One standing leg's joints while the body is posed.
@@ -95,8 +101,13 @@ fn split(behaviour: &Behaviour) -> Option<(LegId, Behaviour, Behaviour)> {
         legs: vec![LegBehaviour { leg: lb.leg, safe: lb.safe, segments }],
     };
     let mut work = lb.segments[k..].to_vec();
-    // Back to the safe pose (body frame) before the body turns back: up off the obstacle first.
-    work.push(crate::behaviour::SegmentSpec {
+    work.push(retreat_to_safe());
+    Some((leg, part(lb.segments[..k].to_vec(), "approach"), part(work, "posed work")))
+}
+
+/// Back to the safe pose (body frame) before the body turns back: up off the obstacle first.
+fn retreat_to_safe() -> crate::behaviour::SegmentSpec {
+    crate::behaviour::SegmentSpec {
         name: "retreat_to_safe".into(),
         curve: crate::behaviour::CurveKind::Quadratic,
         through: crate::bezier::ThroughMethod::Paper,
@@ -111,8 +122,7 @@ fn split(behaviour: &Behaviour) -> Option<(LegId, Behaviour, Behaviour)> {
         orientation: crate::behaviour::OrientationSpec::Down,
         join: crate::behaviour::Join::Position,
         contact: false,
-    });
-    Some((leg, part(lb.segments[..k].to_vec(), "approach"), part(work, "posed work")))
+    }
 }
 
 /// Candidate poses toward the side the leg works on, smallest first (neutral excluded).
@@ -122,7 +132,7 @@ fn candidates(leg: LegId, max_yaw: f64, max_shift: f64) -> Vec<BodyPose> {
     let side = if leg.name().ends_with('L') { -1.0 } else { 1.0 };
     let mut out = Vec::new();
     for iy in 0..=4 {
-        for ix in 0..=1 {
+        for ix in -2..=1 {
             for iw in 0..=6 {
                 let pose = BodyPose {
                     x: 0.03 * f64::from(ix),
@@ -163,14 +173,63 @@ fn support_joints(
 
 /// Stability margin with the body at `pose`, every leg at `q`, standing on `feet` (neutral
 /// base_link): the centre of mass's distance inside their support polygon, m.
-fn margin(model: &RobotModel, pose: &BodyPose, q: &[[f64; N]; LEG_COUNT], feet: &[(LegId, Vector3<f64>)]) -> f64 {
+pub(crate) fn margin(
+    model: &RobotModel,
+    pose: &BodyPose,
+    q: &[[f64; N]; LEG_COUNT],
+    feet: &[(LegId, Vector3<f64>)],
+) -> f64 {
     let com = centre_of_mass(model, &pose_isometry(pose), q);
     let hull = convex_hull(&feet.iter().map(|(_, f)| [f.x, f.y]).collect::<Vec<_>>());
     signed_margin(&hull, [com.x, com.y])
 }
 
+/// The largest |effort| a standing leg's motor predicts with the body at `pose` and every leg
+/// at `q`, mA: the weight shared by the feet (least-norm forces balancing the centre of mass,
+/// as the simulator shares it) through each leg's static torques and the motor model.
+fn standing_effort(
+    model: &RobotModel,
+    pose: &BodyPose,
+    q: &[[f64; N]; LEG_COUNT],
+    feet: &[(LegId, Vector3<f64>)],
+) -> f64 {
+    let com = centre_of_mass(model, &pose_isometry(pose), q);
+    let tips: Vec<[f64; 2]> = feet.iter().map(|(_, f)| [f.x, f.y]).collect();
+    let weight = model.total_mass() * -legi_kinematics::GRAVITY.z;
+    let forces = support_forces(&tips, [com.x, com.y], weight);
+    feet.iter()
+        .zip(forces)
+        .flat_map(|((leg, _), f)| {
+            let tau =
+                model.leg(*leg).static_torques(&q[leg.index()], Vector3::new(0.0, 0.0, f), legi_kinematics::GRAVITY);
+            tau.map(|t| model.motor.effort_ma(t).abs())
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Each standing leg's largest |effort| over its joints, mA (as [`standing_effort`]).
+pub(crate) fn standing_effort_by_leg(
+    model: &RobotModel,
+    pose: &BodyPose,
+    q: &[[f64; N]; LEG_COUNT],
+    feet: &[(LegId, Vector3<f64>)],
+) -> Vec<(LegId, f64)> {
+    let com = centre_of_mass(model, &pose_isometry(pose), q);
+    let tips: Vec<[f64; 2]> = feet.iter().map(|(_, f)| [f.x, f.y]).collect();
+    let weight = model.total_mass() * -legi_kinematics::GRAVITY.z;
+    let forces = support_forces(&tips, [com.x, com.y], weight);
+    feet.iter()
+        .zip(forces)
+        .map(|((leg, _), f)| {
+            let tau =
+                model.leg(*leg).static_torques(&q[leg.index()], Vector3::new(0.0, 0.0, f), legi_kinematics::GRAVITY);
+            (*leg, tau.map(|t| model.motor.effort_ma(t).abs()).into_iter().fold(0.0, f64::max))
+        })
+        .collect()
+}
+
 /// Smoothstep: 0 at 0, 1 at 1, no speed at either end.
-fn ease(s: f64) -> f64 {
+pub(crate) fn ease(s: f64) -> f64 {
     let s = s.clamp(0.0, 1.0);
     s * s * (3.0 - 2.0 * s)
 }
@@ -202,14 +261,21 @@ impl Planner<'_> {
         let mut tried = 0usize;
         let mut unstable = 0usize;
         let mut unreachable = 0usize;
-        let q_at = |p: &BodyPose, sj: &[(LegId, [f64; N])]| {
+        let all_joints = |sj: &[(LegId, [f64; N])]| {
             let mut q_all: [[f64; N]; LEG_COUNT] = std::array::from_fn(|i| start.get(LegId::ALL[i]));
             q_all[leg.index()] = q_safe;
             for (l, q) in sj {
                 q_all[l.index()] = *q;
             }
-            margin(model, p, &q_all, &feet)
+            q_all
         };
+        let q_at = |p: &BodyPose, sj: &[(LegId, [f64; N])]| margin(model, p, &all_joints(sj), &feet);
+        let effort_at = |p: &BodyPose, sj: &[(LegId, [f64; N])]| standing_effort(model, p, &all_joints(sj), &feet);
+        // The standing legs carry the body on five feet; their motors keep headroom below the
+        // overload threshold for the push's reaction and the servos' dynamics.
+        let threshold = cfg.overload_threshold_ma.unwrap_or(model.motor.overload_threshold_ma);
+        let effort_limit = cfg.posing_effort_fraction * threshold;
+        let mut loaded = 0usize;
         for pose in candidates(leg, cfg.posing_max_yaw_rad, cfg.posing_max_shift_m) {
             tried += 1;
             // Cheap tests at the held pose first: the feet, the margin, then the push itself.
@@ -219,6 +285,10 @@ impl Planner<'_> {
             };
             if q_at(&pose, &held) < cfg.posing_margin_m {
                 unstable += 1;
+                continue;
+            }
+            if effort_at(&pose, &held) > effort_limit {
+                loaded += 1;
                 continue;
             }
             // The push from the held pose first (a millisecond); only then the ramp to it.
@@ -243,7 +313,7 @@ impl Planner<'_> {
                 let Some(sj) = support_joints(model, &p, &feet, &seed, &ik) else { break };
                 let m = q_at(&p, &sj);
                 worst = worst.min(m);
-                if m < cfg.posing_margin_m {
+                if m < cfg.posing_margin_m || effort_at(&p, &sj) > effort_limit {
                     break;
                 }
                 for (l, q) in &sj {
@@ -280,7 +350,7 @@ impl Planner<'_> {
             failures: tried,
             first_failure_time: None,
             detail: format!(
-                "no body pose within +-{:.0} deg and {:.2} m lets the tip reach: of {tried} poses, {unreachable} lose a foot, {unstable} leave less than {:.3} m of stability margin, the rest fail the push's own checks",
+                "no body pose within +-{:.0} deg and {:.2} m lets the tip reach: of {tried} poses, {unreachable} lose a foot, {unstable} leave less than {:.3} m of stability margin, {loaded} load a standing leg's motor over {effort_limit:.0} mA, the rest fail the push's own checks",
                 cfg.posing_max_yaw_rad.to_degrees(),
                 cfg.posing_max_shift_m,
                 cfg.posing_margin_m
@@ -289,20 +359,117 @@ impl Planner<'_> {
     }
 }
 
+impl Planner<'_> {
+    /// The way back from a posed body, wherever a push stopped: `leg` retreats to its safe
+    /// pose (from `behaviour`), the body ramps back to neutral with the standing legs keeping
+    /// their feet, and the leg returns to stance. Always returned for the loop to run (like a
+    /// return to stance); a standing foot the ramp cannot keep holds its last joints.
+    pub fn plan_unpose(
+        &self,
+        behaviour: &Behaviour,
+        leg: LegId,
+        start: &StartJoints,
+        pose: BodyPose,
+    ) -> Result<Plan, PlanError> {
+        let model = self.model();
+        let dt = model.time_delta;
+        let safe = behaviour.legs.iter().find(|l| l.leg == LegSelector::Leg(leg)).and_then(|l| l.safe);
+        let back_to_stance = Behaviour::builtin("return_to_stance")?;
+        let Some(safe) = safe else {
+            // No safe pose to hold while the body turns back: straight to stance in the posed
+            // frame, then the ramp.
+            return self.plan_from(&back_to_stance, None, start, &[leg]);
+        };
+        let retreat = Behaviour {
+            name: "retreat_to_safe".into(),
+            description: String::new(),
+            key_point: None,
+            legs: vec![LegBehaviour {
+                leg: LegSelector::Leg(leg),
+                safe: Some(safe),
+                segments: vec![retreat_to_safe()],
+            }],
+        };
+        let first = self.plan_neutral(&retreat, None, start, &pose)?;
+        let q_safe = first.leg(leg).and_then(|l| l.samples.last()).map_or(start.get(leg), |s| s.joints);
+        let iso = pose_isometry(&pose);
+        let standing: Vec<LegId> = LegId::ALL.iter().copied().filter(|l| *l != leg).collect();
+        let feet: Vec<(LegId, Vector3<f64>)> = standing
+            .iter()
+            .map(|l| (*l, (iso * Point3::from(model.leg(*l).fk(&start.get(*l)).translation.vector)).coords))
+            .collect();
+        let ik = IkOptions { max_iterations: 60, ..IkOptions::default() };
+        let ramp_s = (pose.yaw.abs() / 0.25).max(pose.x.hypot(pose.y) / 0.05).max(0.5);
+        let ticks = (ramp_s / dt).ceil() as usize;
+        let mut seed = *start;
+        let mut ramp: Vec<(BodyPose, Vec<[f64; N]>)> = Vec::with_capacity(ticks);
+        let mut worst = f64::INFINITY;
+        for j in 1..=ticks {
+            let p = pose.lerp(&BodyPose::NEUTRAL, ease(j as f64 / ticks as f64));
+            let inv = pose_isometry(&p).inverse();
+            let mut qs = Vec::with_capacity(feet.len());
+            for (l, foot) in &feet {
+                let lm = model.leg(*l);
+                let target = TipTarget::pointing_down((inv * Point3::from(*foot)).coords);
+                let q = lm.ik(&target, &seed.get(*l), &ik).map_or(seed.get(*l), |sol| sol.q);
+                seed.set(*l, q);
+                qs.push(q);
+            }
+            let mut q_all: [[f64; N]; LEG_COUNT] = std::array::from_fn(|i| seed.get(LegId::ALL[i]));
+            q_all[leg.index()] = q_safe;
+            worst = worst.min(margin(model, &p, &q_all, &feet));
+            ramp.push((p, qs));
+        }
+        let mut at_safe = seed;
+        at_safe.set(leg, q_safe);
+        let back = self.plan_from(&back_to_stance, None, &at_safe, &[leg])?;
+        let posed_support: Vec<[f64; N]> = standing.iter().map(|l| start.get(*l)).collect();
+        let neutral_support: Vec<[f64; N]> = standing.iter().map(|l| seed.get(*l)).collect();
+        let mut b = Builder {
+            dt,
+            samples: Vec::new(),
+            segments: Vec::new(),
+            body: Vec::new(),
+            support: vec![Vec::new(); standing.len()],
+            contact_time: None,
+        };
+        let (Some(l1), Some(l3)) = (first.leg(leg), back.leg(leg)) else { return Ok(first) };
+        b.phase(l1, pose, &posed_support);
+        b.ramp("unpose_body", &ramp);
+        b.phase(l3, BodyPose::NEUTRAL, &neutral_support);
+        let mut checks: Vec<Check> = first.checks.clone();
+        checks.extend(back.checks.iter().cloned());
+        let support = standing.iter().zip(b.support).map(|(l, joints)| SupportTrack { leg: *l, joints }).collect();
+        Ok(Plan {
+            behaviour: format!("{} from a posed body", back.behaviour),
+            accepted: checks.iter().all(|c| c.status != CheckStatus::Fail),
+            time_delta: dt,
+            duration: b.samples.last().map_or(0.0, |s| s.time),
+            target: None,
+            key_point: None,
+            legs: vec![LegPlan { leg, segments: b.segments, samples: b.samples, contact_time: None }],
+            checks,
+            effort: back.effort.clone(),
+            posing: Some(Posing { pose, min_margin_m: worst, body: b.body, support, steps: Vec::new() }),
+        })
+    }
+}
+
 /// A plan being put together phase after phase, one sample per control tick.
-struct Builder {
-    dt: f64,
-    samples: Vec<Sample>,
-    segments: Vec<SegmentPlan>,
-    body: Vec<BodyPose>,
-    support: Vec<Vec<[f64; N]>>,
-    contact_time: Option<f64>,
+pub(crate) struct Builder {
+    pub(crate) dt: f64,
+    pub(crate) samples: Vec<Sample>,
+    pub(crate) segments: Vec<SegmentPlan>,
+    pub(crate) body: Vec<BodyPose>,
+    /// The standing legs' joints, one track per leg other than the moving one, in leg order.
+    pub(crate) support: Vec<Vec<[f64; N]>>,
+    pub(crate) contact_time: Option<f64>,
 }
 
 impl Builder {
     /// Appends a phase planned on its own: its samples after its first (the previous phase's
     /// end), unless it is the first phase, with the body and the standing legs held.
-    fn phase(&mut self, lp: &LegPlan, body_at: BodyPose, support_q: &[[f64; N]]) {
+    pub(crate) fn phase(&mut self, lp: &LegPlan, body_at: BodyPose, support_q: &[[f64; N]]) {
         let skip = usize::from(!self.samples.is_empty());
         let t0 = self.samples.last().map_or(0.0, |s| s.time + self.dt);
         let base_t = lp.samples.get(skip).map_or(0.0, |s| s.time);
@@ -323,7 +490,7 @@ impl Builder {
     }
 
     /// Appends a body ramp: the leg holds its last sample, the body and standing legs move.
-    fn ramp(&mut self, name: &str, poses: &[(BodyPose, Vec<[f64; N]>)]) {
+    pub(crate) fn ramp(&mut self, name: &str, poses: &[(BodyPose, Vec<[f64; N]>)]) {
         let Some(hold) = self.samples.last().cloned() else { return };
         let t0 = hold.time + self.dt;
         self.segments.push(SegmentPlan {
@@ -418,6 +585,6 @@ fn compose(
         legs: vec![LegPlan { leg, segments: b.segments, samples: b.samples, contact_time: b.contact_time }],
         checks,
         effort: work.effort.clone(),
-        posing: Some(Posing { pose, min_margin_m: min_margin, body: b.body, support }),
+        posing: Some(Posing { pose, min_margin_m: min_margin, body: b.body, support, steps: Vec::new() }),
     }
 }

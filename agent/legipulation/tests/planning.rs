@@ -478,8 +478,11 @@ fn a_push_whose_tip_cannot_reach_the_object_is_refused() {
     assert_eq!(check(&plan, "reachability", LegId::AL).status, CheckStatus::Warn);
 }
 
+/// Posing on, the standing motors allowed up to 115 % of the threshold: the Bullet proxy's come
+/// within 10 % of it in every reaching pose (`at_the_default_threshold_...` below), and these
+/// tests are about the feet, the body and the reach.
 fn posing_planner(m: &RobotModel) -> Planner<'_> {
-    Planner::new(m, PlanConfig { posing: true, ..PlanConfig::default() }).unwrap()
+    Planner::new(m, PlanConfig { posing: true, posing_effort_fraction: 1.15, ..PlanConfig::default() }).unwrap()
 }
 
 #[test]
@@ -541,12 +544,155 @@ fn posing_keeps_every_standing_foot_where_it_was_and_the_margin_positive() {
 #[test]
 fn a_key_point_out_of_reach_even_posed_is_refused_with_the_reason() {
     let m = RobotModel::bullet();
-    // The centre-read box with the tip kept normal to the ground: the tibia meets the body
-    // and the tip falls short from every pose tried.
-    let centre = ObstacleTarget::from_box([0.36, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
-    let plan = posing_planner(&m).plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&centre)).unwrap();
+    // A box whose near face is 0.25 m beyond the far box's: no pose in the search (body shifted
+    // at most 0.03 m forward) brings a front tip to it.
+    let beyond = ObstacleTarget::from_box([0.76, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let plan = posing_planner(&m).plan(&Behaviour::builtin("push_aside_clear").unwrap(), Some(&beyond)).unwrap();
     assert!(!plan.accepted && plan.posing.is_none());
     let c = check(&plan, "posing", LegId::AL);
     assert_eq!(c.status, CheckStatus::Fail);
     assert!(c.detail.contains("no body pose") && c.failures > 10, "{}", c.detail);
+}
+
+#[test]
+fn at_the_default_threshold_no_pose_keeps_the_standing_motors_within_their_headroom() {
+    // Measured, not wished: on five feet the Bullet proxy's standing legs predict 2840-3100 mA
+    // in the poses that reach the far box, above 90 % of the 3200 mA threshold.
+    let m = RobotModel::bullet();
+    let p = Planner::new(&m, PlanConfig { posing: true, ..PlanConfig::default() }).unwrap();
+    let far = ObstacleTarget::from_box([0.51, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let plan = p.plan(&Behaviour::builtin("push_aside_clear").unwrap(), Some(&far)).unwrap();
+    assert!(!plan.accepted);
+    let c = check(&plan, "posing", LegId::AL);
+    assert_eq!(c.status, CheckStatus::Fail);
+    assert!(c.detail.contains("load a standing leg's motor over 2880 mA"), "{}", c.detail);
+}
+
+fn limits(m: &RobotModel) -> legi_legipulation::stepping::WalkLimits {
+    legi_legipulation::stepping::WalkLimits::from_config(m, &PlanConfig::default())
+}
+
+/// Each foot's position in the start frame at every sample of a stepped plan.
+fn feet_in_start_frame(m: &RobotModel, plan: &Plan) -> Vec<[Vector3<f64>; 6]> {
+    let posing = plan.posing.as_ref().unwrap();
+    let leg = &plan.legs[0];
+    (0..leg.samples.len())
+        .map(|k| {
+            let iso = legi_legipulation::posing::pose_isometry(&posing.body[k]);
+            let mut q = [[0.0; 5]; 6];
+            q[leg.leg.index()] = leg.samples[k].joints;
+            for t in &posing.support {
+                q[t.leg.index()] = t.joints[k];
+            }
+            std::array::from_fn(|i| {
+                let p = m.leg(LegId::ALL[i]).fk(&q[i]).translation.vector;
+                (iso * nalgebra::Point3::from(p)).coords
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn a_gait_moves_the_body_by_the_planned_amount_with_no_slipping_foot() {
+    let m = RobotModel::bullet();
+    let q0: [[f64; 5]; 6] = std::array::from_fn(|i| m.leg(LegId::ALL[i]).stance_joints());
+    let to = legi_core::BodyPose { x: 0.03, y: -0.12, yaw: 0.0 };
+    let w = legi_legipulation::stepping::walk(&m, legi_core::BodyPose::NEUTRAL, to, &q0, &limits(&m), &[]).unwrap();
+    assert_eq!(w.body.last().copied(), Some(to), "the body ends where planned");
+    // 0.124 m in cycles of at most 0.05 m: three cycles, six steps each.
+    assert_eq!(w.steps.len(), 18);
+    assert!(w.min_margin_m >= 0.03, "{}", w.min_margin_m);
+    let dt = m.time_delta;
+    for (i, leg) in LegId::ALL.iter().enumerate() {
+        let lm = m.leg(*leg);
+        let mut placed = lm.stance_tip;
+        for (k, q) in w.joints.iter().enumerate() {
+            let iso = legi_legipulation::posing::pose_isometry(&w.body[k]);
+            let foot = (iso * nalgebra::Point3::from(lm.fk(&q[i]).translation.vector)).coords;
+            let t = k as f64 * dt;
+            let swinging = w
+                .steps
+                .iter()
+                .find(|s| s.leg == *leg && t > s.start_time + 1e-9 && t < s.start_time + s.duration + 1e-9);
+            match swinging {
+                Some(s) => {
+                    if (t - (s.start_time + s.duration)).abs() < 1e-9 {
+                        placed = foot;
+                        assert!((foot.x - s.to[0]).abs() < 1e-3 && (foot.y - s.to[1]).abs() < 1e-3);
+                    } else {
+                        assert!(foot.z > placed.z, "{leg} lifts while it swings");
+                    }
+                }
+                None => {
+                    assert!((foot - placed).norm() < 1e-3, "{leg} slipped {} m at {t:.2} s", (foot - placed).norm())
+                }
+            }
+        }
+        // Every foot ends at its stance under the moved body.
+        let end = legi_legipulation::posing::pose_isometry(&to) * nalgebra::Point3::from(lm.stance_tip);
+        assert!((placed - end.coords).norm() < 1e-3, "{leg}");
+    }
+    // One foot in the air at a time.
+    for a in &w.steps {
+        for b in &w.steps {
+            if a != b {
+                assert!(
+                    a.start_time + a.duration <= b.start_time + 1e-9
+                        || b.start_time + b.duration <= a.start_time + 1e-9
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn a_foothold_on_the_obstacle_refuses_the_walk() {
+    let m = RobotModel::bullet();
+    let q0: [[f64; 5]; 6] = std::array::from_fn(|i| m.leg(LegId::ALL[i]).stance_joints());
+    // A box where AR's foot would be put down after a step to the right.
+    let ar = m.leg(LegId::AR).stance_tip;
+    let fp = vec![
+        [ar.x - 0.05, ar.y - 0.10],
+        [ar.x + 0.05, ar.y - 0.10],
+        [ar.x + 0.05, ar.y - 0.03],
+        [ar.x - 0.05, ar.y - 0.03],
+    ];
+    let to = legi_core::BodyPose { x: 0.0, y: -0.05, yaw: 0.0 };
+    let e = legi_legipulation::stepping::walk(&m, legi_core::BodyPose::NEUTRAL, to, &q0, &limits(&m), &[fp]);
+    assert_eq!(e.err(), Some(legi_legipulation::stepping::WalkError::Obstacle(LegId::AR)));
+}
+
+#[test]
+fn a_key_point_out_of_reach_gives_a_stepped_plan_that_walks_there_and_back() {
+    let m = RobotModel::bullet();
+    let p = Planner::new(&m, PlanConfig { stepping: true, ..PlanConfig::default() }).unwrap();
+    // The centre-read Table 1 box: push_aside_near's tip falls short from the stance.
+    let centre = ObstacleTarget::from_box([0.36, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let b = Behaviour::builtin("push_aside_near").unwrap();
+    assert!(!planner(&m).plan(&b, Some(&centre)).unwrap().accepted);
+    let plan = p.plan(&b, Some(&centre)).unwrap();
+    assert!(plan.accepted, "{:?}", plan.failed_checks().map(|c| &c.detail).collect::<Vec<_>>());
+    let posing = plan.posing.as_ref().expect("a stepped plan");
+    assert!(posing.pose.y < 0.0, "walks right, toward where AL pushes: {:?}", posing.pose);
+    assert!(!posing.steps.is_empty());
+    assert_eq!(check(&plan, "stepping", LegId::AL).status, CheckStatus::Pass);
+    assert_eq!(posing.body.first().copied(), Some(legi_core::BodyPose::NEUTRAL));
+    assert_eq!(posing.body.last().copied(), Some(legi_core::BodyPose::NEUTRAL));
+    assert!(posing.body.contains(&posing.pose), "the push runs from the stand-off");
+    // Every foot back where it stood, the walk's footholds off the box, and contact meant.
+    let feet = feet_in_start_frame(&m, &plan);
+    for (i, leg) in LegId::ALL.iter().enumerate() {
+        let stance = m.leg(*leg).stance_tip;
+        assert!((feet[0][i] - stance).norm() < 1e-3 && (feet.last().unwrap()[i] - stance).norm() < 1e-3, "{leg}");
+    }
+    let fp = legi_legipulation::corridor::footprint(&centre);
+    let hull = legi_kinematics::support::convex_hull(&fp);
+    for s in &posing.steps {
+        assert!(legi_kinematics::support::signed_margin(&hull, s.from) < 0.0);
+        assert!(legi_kinematics::support::signed_margin(&hull, s.to) < 0.0);
+    }
+    assert!(plan.legs[0].contact_time.is_some());
+    // The steps travel with the plan (agent plan --json, the fleet's plan topic).
+    let back: Plan = serde_json::from_str(&serde_json::to_string(&plan).unwrap()).unwrap();
+    assert_eq!(back.posing.unwrap().steps.len(), posing.steps.len());
 }

@@ -22,6 +22,7 @@ use legi_core::{
     BodyPose, DepthFrame, JointId, LegId, LegJointCommand, LegTipCommand, MotorStatus, Pose, RobotError, RobotIo,
     RobotState, JOINTS_PER_LEG, LEG_COUNT,
 };
+use legi_kinematics::support::support_forces;
 use legi_kinematics::{IkOptions, RobotModel, TipTarget};
 use nalgebra::{Isometry3, Matrix3, Point3, SymmetricEigen, Translation3, Vector3};
 use rand::SeedableRng;
@@ -43,9 +44,9 @@ const IK_POSITION_SLACK_M: f64 = 1e-3;
 /// A leg stands when its commanded tip is no higher than this above the floor and its actual
 /// tip no higher than this either, m.
 const STANDING_TOLERANCE_M: f64 = 0.005;
-/// Largest body shift the simulator accepts, m, and turn, rad: beyond, no leg of this size
-/// keeps its foot.
-const MAX_BODY_SHIFT_M: f64 = 0.2;
+/// Largest body shift from where the robot started the simulator accepts, m (a walk to a
+/// stand-off and back; the camera's scene is modelled around the start), and turn, rad.
+const MAX_BODY_SHIFT_M: f64 = 1.0;
 const MAX_BODY_YAW_RAD: f64 = 0.8;
 
 /// Why a [`SimRobot`] cannot be built.
@@ -583,37 +584,6 @@ fn damping(k: &Matrix3<f64>, m: f64) -> Matrix3<f64> {
     let eig = SymmetricEigen::new(*k);
     let c = eig.eigenvalues.map(|l| 2.0 * (l.max(0.0) * m).sqrt());
     eig.eigenvectors * Matrix3::from_diagonal(&c) * eig.eigenvectors.transpose()
-}
-
-/// Least-norm vertical forces at `tips` summing to `weight` with zero moment about `com`;
-/// negative shares (CoM outside the polygon) are clipped and the rest rescaled.
-fn support_forces(tips: &[[f64; 2]], com: [f64; 2], weight: f64) -> Vec<f64> {
-    let n = tips.len();
-    if n == 0 {
-        return Vec::new();
-    }
-    let equal = vec![weight / n as f64; n];
-    if n < 3 {
-        return equal;
-    }
-    // A (3 x n): rows 1, x - cx, y - cy; f = A^T (A A^T)^-1 [W, 0, 0].
-    let mut aat = Matrix3::zeros();
-    for t in tips {
-        let col = Vector3::new(1.0, t[0] - com[0], t[1] - com[1]);
-        aat += col * col.transpose();
-    }
-    let Some(inv) = aat.try_inverse() else { return equal };
-    let lambda = inv * Vector3::new(weight, 0.0, 0.0);
-    let mut f: Vec<f64> =
-        tips.iter().map(|t| lambda.dot(&Vector3::new(1.0, t[0] - com[0], t[1] - com[1])).max(0.0)).collect();
-    let sum: f64 = f.iter().sum();
-    if sum <= 0.0 {
-        return equal;
-    }
-    for v in &mut f {
-        *v *= weight / sum;
-    }
-    f
 }
 
 impl RobotIo for SimRobot {

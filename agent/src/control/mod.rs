@@ -109,6 +109,12 @@ pub struct ControlLoop<'m, R: RobotIo> {
     motion: Option<ActiveMotion>,
     /// The obstacle and plan of the last push, for the return to stance after it.
     last_target: Option<ObstacleTarget>,
+    /// The body's pose as the last motion left it (a posed push stopped midway leaves it posed).
+    body_pose: legi_core::BodyPose,
+    /// The leg the last push moved (the one to bring back from a posed body).
+    last_leg: Option<legi_core::LegId>,
+    /// The last push walked to a stand-off (its way back is a walk, not a body ramp).
+    last_stepped: bool,
     last_plan_id: String,
     attempt: Option<AttemptUnderWay>,
     last_attempt: Option<AttemptReport>,
@@ -127,6 +133,11 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
     pub fn new(p: LoopParts<'m, R>) -> Result<Self, ControlError> {
         let plan_config = legi_legipulation::PlanConfig {
             corridor_margin_m: p.config.legipulation.corridor_margin_m,
+            posing: p.config.legipulation.posing,
+            stepping: p.config.legipulation.stepping,
+            posing_effort_fraction: p.config.legipulation.posing_effort_fraction,
+            // The planner's effort checks judge against the threshold the monitor watches.
+            overload_threshold_ma: p.config.legipulation.overload_threshold_ma,
             ..Default::default()
         };
         let planner = Planner::new(p.model, plan_config)?;
@@ -151,6 +162,9 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             plans: PlanStore::default(),
             motion: None,
             last_target: None,
+            body_pose: legi_core::BodyPose::NEUTRAL,
+            last_leg: None,
+            last_stepped: false,
             last_plan_id: "stance".into(),
             attempt: None,
             last_attempt: None,

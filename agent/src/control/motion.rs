@@ -41,6 +41,8 @@ impl<R: RobotIo> ControlLoop<'_, R> {
         };
         let trajectory = JointTrajectory::from_plan(&rec.plan);
         let target = rec.target.clone();
+        self.last_leg = rec.plan.legs.first().map(|l| l.leg);
+        self.last_stepped = rec.plan.posing.as_ref().is_some_and(|p| !p.steps.is_empty());
         let motion = Motion::start(&mut self.robot, trajectory)?;
         self.last_target = Some(target.clone());
         self.last_plan_id = plan_id.to_string();
@@ -95,6 +97,20 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             }
         };
         let start = StartJoints::measured(&self.robot.joint_states()?);
+        if self.body_pose != legi_core::BodyPose::NEUTRAL && self.last_stepped {
+            // A stepped push stopped at or near its stand-off: the legs off the floor back to
+            // stance there, then the walk back to where the robot stood.
+            let plan = self.planner.plan_walk_back(&start, self.body_pose, target.as_ref())?;
+            return self.start_recovery_motion(plan_id, target, &plan);
+        }
+        if self.body_pose != legi_core::BodyPose::NEUTRAL {
+            // A posed push stopped midway: its leg back to its safe pose, the body back over
+            // the planted feet, then the leg to stance (the standing legs never lift).
+            if let Some(leg) = self.last_leg {
+                let plan = self.planner.plan_unpose(&self.behaviour, leg, &start, self.body_pose)?;
+                return self.start_recovery_motion(plan_id, target, &plan);
+            }
+        }
         if legs.is_empty() {
             let now = self.robot.time();
             let out = self.sup.stance_reached(now);
@@ -102,7 +118,16 @@ impl<R: RobotIo> ControlLoop<'_, R> {
         }
         let alternative = if after_overload { self.alternative.as_ref() } else { None };
         let plan = self.planner.plan_recovery(&legs, &start, alternative, target.as_ref())?;
-        let motion = Motion::start(&mut self.robot, JointTrajectory::from_plan(&plan))?;
+        self.start_recovery_motion(plan_id, target, &plan)
+    }
+
+    fn start_recovery_motion(
+        &mut self,
+        plan_id: String,
+        target: Option<ObstacleTarget>,
+        plan: &legi_legipulation::Plan,
+    ) -> Result<(), ControlError> {
+        let motion = Motion::start(&mut self.robot, JointTrajectory::from_plan(plan))?;
         if motion.prime(&mut self.robot)? {
             self.motion_started(&plan_id, MotionPhase::Recovery);
         }
@@ -205,6 +230,9 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             };
             m.motion.step(&mut self.robot, &mut check)?
         };
+        if let Some(b) = m.motion.body() {
+            self.body_pose = b;
+        }
         if let Some(r) = &record {
             self.record_tick(&mut m, r);
         }

@@ -597,9 +597,13 @@ fn the_second_look_sees_a_cleared_and_an_uncleared_box() {
 fn a_posed_plan_runs_in_the_simulator_with_the_standing_feet_planted() {
     use legi_legipulation::motion::{run_trajectory, JointTrajectory};
     let model = model();
-    let planner =
-        legi_legipulation::Planner::new(model, legi_legipulation::PlanConfig { posing: true, ..Default::default() })
-            .unwrap();
+    let planner = legi_legipulation::Planner::new(
+        model,
+        // The feet and the body here, not the motors' headroom (their own test is in
+        // legipulation's planning tests).
+        legi_legipulation::PlanConfig { posing: true, posing_effort_fraction: 1.15, ..Default::default() },
+    )
+    .unwrap();
     let far = legi_legipulation::ObstacleTarget::from_box([0.51, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
     let plan = planner.plan(&Behaviour::builtin("push_aside_clear").unwrap(), Some(&far)).unwrap();
     assert!(plan.accepted && plan.posing.is_some());
@@ -636,4 +640,108 @@ fn a_posed_plan_runs_in_the_simulator_with_the_standing_feet_planted() {
     assert!(worst_slip < 0.003, "a planted foot slipped {worst_slip} m");
     assert!(!s.fallen && s.min_margin_m > 0.0, "margin {}", s.min_margin_m);
     println!("posed plan: peak efforts {:?}", s.peak_effort_ma);
+}
+
+#[test]
+fn a_stepped_plan_walks_pushes_and_walks_back_in_the_simulator_with_no_slipping_foot() {
+    use legi_legipulation::motion::{run_trajectory, JointTrajectory};
+    let model = model();
+    let planner =
+        legi_legipulation::Planner::new(model, legi_legipulation::PlanConfig { stepping: true, ..Default::default() })
+            .unwrap();
+    // The centre-read Table 1 box: out of push_aside_near's reach from the stance.
+    let sc = legi_sim::Scenario::builtin("object2_carpet").unwrap();
+    let centre = legi_legipulation::ObstacleTarget::from_box([0.36, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let plan = planner.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&centre)).unwrap();
+    let steps = plan.posing.as_ref().map(|p| p.steps.clone()).unwrap_or_default();
+    assert!(plan.accepted && !steps.is_empty(), "a stepped plan");
+    let mut robot = SimRobot::new(model.clone(), sc, 1).unwrap();
+    for _ in 0..20 {
+        robot.wait_tick().unwrap();
+    }
+    let box0 = robot.object_states()[0].pose.translation;
+    let world_tip = |r: &SimRobot, leg: LegId| {
+        let s = r.snapshot();
+        let b = legi_legipulation::posing::pose_isometry(&s.body);
+        let t = s.tips[leg.index()].actual;
+        b * nalgebra::Point3::new(t[0], t[1], t[2])
+    };
+    let mut placed: Vec<nalgebra::Point3<f64>> = LegId::ALL.iter().map(|l| world_tip(&robot, *l)).collect();
+    let mut worst_slip: f64 = 0.0;
+    let mut worst_at = (LegId::AL, 0.0);
+    let mut farthest: f64 = 0.0;
+    let traj = JointTrajectory::from_plan(&plan);
+    let mut k = 0usize;
+    // The pushing leg is off the floor from the end of the walk there to the walk back.
+    let seg = |name: &str| plan.legs[0].segments.iter().find(|g| g.name == name).unwrap().clone();
+    let (there, home) = (seg("walk_to_standoff"), seg("walk_back"));
+    let pushing_from = there.start_time + there.duration;
+    let report = run_trajectory(&mut robot, &traj, &mut |_| None, &mut |r: &SimRobot, _| {
+        k += 1;
+        let t = k as f64 * plan.time_delta;
+        farthest = farthest.max(r.snapshot().body.y.abs());
+        for leg in LegId::ALL {
+            // The pushing leg from its lift for the push until it is back in stance.
+            let pushing = leg == LegId::AL && t > pushing_from && t < home.start_time + 0.15;
+            // The servos follow a few ticks behind the commands.
+            let swinging =
+                steps.iter().any(|s| s.leg == leg && t > s.start_time && t < s.start_time + s.duration + 0.15);
+            let w = world_tip(r, leg);
+            if swinging || pushing {
+                placed[leg.index()] = w;
+            } else {
+                let p = placed[leg.index()];
+                let slip = ((w.x - p.x).powi(2) + (w.y - p.y).powi(2)).sqrt();
+                if slip > worst_slip {
+                    worst_slip = slip;
+                    worst_at = (leg, t);
+                }
+            }
+        }
+    })
+    .unwrap();
+    assert!(
+        matches!(report.outcome, legi_legipulation::motion::ExecOutcome::Completed),
+        "{:?} after {} ticks",
+        report.outcome,
+        report.ticks
+    );
+    let s = robot.snapshot();
+    let pose = plan.posing.as_ref().unwrap().pose;
+    assert!((farthest - pose.y.abs()).abs() < 1e-6, "the body walked {farthest} m, planned {}", pose.y.abs());
+    assert_eq!(s.body, legi_core::BodyPose::NEUTRAL, "and walked back");
+    assert!(worst_slip < 0.003, "a planted foot slipped {worst_slip} m ({worst_at:?})");
+    assert!(!s.fallen && s.min_margin_m > 0.0 && s.shutdowns.is_empty(), "margin {}", s.min_margin_m);
+    for leg in LegId::ALL {
+        let stance = model.leg(leg).stance_tip;
+        let a = s.tips[leg.index()].actual;
+        assert!(((a[0] - stance.x).powi(2) + (a[1] - stance.y).powi(2)).sqrt() < 0.005, "{leg} back at stance: {a:?}");
+    }
+    let box1 = robot.object_states()[0].pose.translation;
+    assert!(box1[1] < box0[1] - 0.03, "the box was pushed right: {box0:?} -> {box1:?}");
+    println!("stepped plan: box {box0:?} -> {box1:?}, peak efforts {:?}, slip {worst_slip}", s.peak_effort_ma);
+}
+
+#[test]
+fn a_posed_push_stopped_midway_unposes_before_the_leg_goes_back() {
+    // Posing on (its motors' headroom relaxed: the way back is the subject), the far box, the
+    // clear-the-path push: the body turns toward it. Stopped while posed (by the overload
+    // monitor on a standing leg, or else an abort), the leg retreats to its safe pose, the body
+    // turns back over the planted feet and the leg returns to stance: no standing leg lifts.
+    let sc = legi_sim::Scenario::builtin("object2_carpet_far").unwrap();
+    let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside_clear").unwrap(), |c| {
+        c.legipulation.posing = true;
+        c.legipulation.posing_effort_fraction = 1.15;
+        c.legipulation.max_attempts = 1;
+    });
+    r.run_until(5.0, |r| r.state() == State::Executing);
+    r.run_until(15.0, |r| r.lp.robot().snapshot().body.yaw.abs() > 0.2 || r.state() != State::Executing);
+    if r.state() == State::Executing {
+        r.cmd("ann", Command::Abort);
+    }
+    r.run_until(40.0, |r| r.state() == State::Idle && !r.lp.attempt_under_way());
+    let s = r.lp.robot().snapshot();
+    assert_eq!(s.body, legi_core::BodyPose::NEUTRAL, "the body turned back");
+    assert!(r.leg_at_stance(LegId::AL, model()), "the leg is back at stance");
+    assert!(!s.fallen && s.shutdowns.is_empty(), "margin {} shutdowns {:?}", s.min_margin_m, s.shutdowns);
 }

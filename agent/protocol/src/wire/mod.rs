@@ -18,8 +18,8 @@ pub mod plan;
 
 pub use detection::{Aabb, Detection, GroundPlane, NoTarget, OrientedBox, Plane, SearchInfo, StageCounts, StageTimes};
 pub use plan::{
-    Check, CheckStatus, DesiredPoint, EffortPrediction, Join, KeyPointUsed, LegEffort, LegPlan, ObstacleTarget,
-    OrientationSpec, Plan, Posing, Sample, SegmentPlan, SupportTrack, ThroughMethod,
+    Check, CheckStatus, DesiredPoint, EffortPrediction, GaitStep, Join, KeyPointUsed, LegEffort, LegPlan,
+    ObstacleTarget, OrientationSpec, Plan, Posing, Sample, SegmentPlan, SupportTrack, ThroughMethod,
 };
 
 #[cfg(test)]

@@ -46,6 +46,26 @@ pub struct Posing {
     pub body: Vec<BodyPose>,
     /// The standing legs' joints at each sample.
     pub support: Vec<SupportTrack>,
+    /// The gait's steps when the plan walks to a stand-off and back; empty when the feet stay
+    /// planted.
+    #[serde(default)]
+    pub steps: Vec<GaitStep>,
+}
+
+/// One foot's step of a walk; footholds in base_footprint where the robot stood when the plan
+/// began.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct GaitStep {
+    /// The leg that steps.
+    pub leg: LegId,
+    /// When it lifts, s from the plan's start.
+    pub start_time: f64,
+    /// How long the swing takes, s.
+    pub duration: f64,
+    /// Where the foot stood, x/y m.
+    pub from: [f64; 2],
+    /// Where it is put down, x/y m.
+    pub to: [f64; 2],
 }
 
 /// One standing leg's joints while the body is posed.
