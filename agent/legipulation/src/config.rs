@@ -50,7 +50,9 @@ pub struct PlanConfig {
     pub stepping: bool,
     /// Longest step of the gait, m (each foot moves at most this far per cycle).
     pub step_length_m: f64,
-    /// Farthest stand-off the robot walks to, m from where it stands.
+    /// Farthest stand-off the robot walks to, m from where it stands: bounds the search (each
+    /// stand-off tried costs a plan of the push, about a millisecond, and the nearest that works
+    /// is taken); 0.40 m is two thirds of the Bullet proxy's body length.
     pub stepping_max_distance_m: f64,
     /// Smallest stability margin a posed body keeps (centre of mass inside the support polygon
     /// of the standing feet), m.
@@ -87,7 +89,7 @@ impl Default for PlanConfig {
             posing: false,
             stepping: false,
             step_length_m: 0.05,
-            stepping_max_distance_m: 0.20,
+            stepping_max_distance_m: 0.40,
             posing_margin_m: 0.03,
             posing_effort_fraction: 0.9,
             posing_max_yaw_rad: 0.6,

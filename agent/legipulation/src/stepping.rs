@@ -42,6 +42,9 @@ const SHIFT_S: f64 = 0.6;
 const FOOT_RADIUS_M: f64 = 0.012;
 /// A planted foot may drift this far from where it was placed (IK tolerance), m.
 const PLANTED_TOLERANCE_M: f64 = 1e-3;
+/// Where a foot may be put instead of its stance when that is not safe, m along the body's x,
+/// in the order tried.
+const FOOTHOLD_SHIFTS_M: [f64; 7] = [0.0, -0.04, -0.08, -0.12, -0.16, 0.04, 0.08];
 /// The wave gait's order: rear to front on the right, then on the left.
 const WAVE: [LegId; LEG_COUNT] = [LegId::CR, LegId::BR, LegId::AR, LegId::CL, LegId::BL, LegId::AL];
 
@@ -180,6 +183,34 @@ pub fn walk(
     Ok(g.out)
 }
 
+/// How a swinging foot goes from where it lifts to where it is put down.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SwingPath {
+    /// Straight there.
+    Direct,
+    /// Along the body's x first, then sideways (around an obstacle's corner).
+    AlongFirst,
+    /// Sideways first, then along the body's x.
+    SidewaysFirst,
+}
+
+impl SwingPath {
+    const ALL: [SwingPath; 3] = [SwingPath::Direct, SwingPath::AlongFirst, SwingPath::SidewaysFirst];
+
+    /// Where the foot is (before the lift's height) a share `s` of the way, eased.
+    fn at(self, lift: Vector3<f64>, put: Vector3<f64>, axis: &Vector3<f64>, s: f64) -> Vector3<f64> {
+        let d = put - lift;
+        let along = axis * d.dot(axis);
+        let sideways = d - along;
+        let (first, second) = match self {
+            SwingPath::Direct => return lift + d * ease(s),
+            SwingPath::AlongFirst => (along, sideways),
+            SwingPath::SidewaysFirst => (sideways, along),
+        };
+        lift + first * ease(2.0 * s) + second * ease(2.0 * s - 1.0)
+    }
+}
+
 /// A walk being sampled.
 struct Gait<'m> {
     model: &'m RobotModel,
@@ -232,11 +263,46 @@ impl Gait<'_> {
         Ok(())
     }
 
-    /// One foot from where it stands to its stance under `target_body`, the body at `body`.
+    /// One foot from where it stands to its stance under `target_body`, the body at `body`; when
+    /// that foothold (or the swing to it) is not safe, the nearest safe one along the body's x
+    /// (behind first: a box pushed aside from under the body's front sits where a front foot
+    /// stands). The foot stays there until its next step.
     fn step(&mut self, leg: LegId, body: &BodyPose, target_body: &BodyPose, ticks: usize) -> Result<(), WalkError> {
+        let nominal = (pose_isometry(target_body) * Point3::from(self.model.leg(leg).stance_tip)).coords;
+        let axis = pose_isometry(target_body) * Vector3::x();
+        let mut first_error = None;
+        for (dx, path) in FOOTHOLD_SHIFTS_M.iter().flat_map(|dx| SwingPath::ALL.map(|p| (*dx, p))) {
+            let put = nominal + axis * dx;
+            let (q, feet, n, steps) = (self.q, self.feet, self.out.body.len(), self.out.steps.len());
+            match self.swing(leg, body, put, path, &axis, ticks) {
+                Ok(()) => return Ok(()),
+                Err(e) => {
+                    // Back to before this try.
+                    self.q = q;
+                    self.feet = feet;
+                    self.out.body.truncate(n);
+                    self.out.joints.truncate(n);
+                    self.out.steps.truncate(steps);
+                    first_error.get_or_insert(e);
+                }
+            }
+        }
+        Err(first_error.unwrap_or(WalkError::Unreachable(leg)))
+    }
+
+    /// One foot's swing to `put`, the body at `body`.
+    #[allow(clippy::too_many_arguments)]
+    fn swing(
+        &mut self,
+        leg: LegId,
+        body: &BodyPose,
+        put: Vector3<f64>,
+        path: SwingPath,
+        axis: &Vector3<f64>,
+        ticks: usize,
+    ) -> Result<(), WalkError> {
         let i = leg.index();
         let lift = self.feet[i];
-        let put = (pose_isometry(target_body) * Point3::from(self.model.leg(leg).stance_tip)).coords;
         if (put - lift).norm() < 1e-6 {
             return Ok(());
         }
@@ -246,7 +312,7 @@ impl Gait<'_> {
         let t_lift = (self.out.body.len() - 1) as f64 * self.model.time_delta;
         for k in 1..=ticks {
             let s = k as f64 / ticks as f64;
-            let mut p = lift + (put - lift) * ease(s);
+            let mut p = path.at(lift, put, axis, s);
             p.z += SWING_HEIGHT_M * (std::f64::consts::PI * s).sin();
             if !self.clear_of_obstacle(&p) {
                 return Err(WalkError::Obstacle(leg));
@@ -286,7 +352,8 @@ fn standoffs(leg: LegId, max_m: f64) -> Vec<BodyPose> {
     // the obstacle; a right leg the mirror image.
     let side = if leg.name().ends_with('L') { -1.0 } else { 1.0 };
     let mut out = Vec::new();
-    for iy in 0..=10 {
+    let n = (max_m / 0.02).ceil() as i32;
+    for iy in 0..=n {
         for x in [0.0, 0.05, 0.10, -0.05] {
             let pose = BodyPose { x, y: side * 0.02 * f64::from(iy), yaw: 0.0 };
             if pose != BodyPose::NEUTRAL && pose.x.hypot(pose.y) <= max_m + 1e-9 {
@@ -367,13 +434,16 @@ impl Planner<'_> {
         let [lb] = behaviour.legs.as_slice() else { return Ok(None) };
         let LegSelector::Leg(leg) = lb.leg else { return Ok(None) };
         let stance = StartJoints::stance(model);
-        let in_stance = LegId::ALL.iter().all(|l| {
+        // The walk starts from where the feet stand (a foot an earlier walk put off its stance
+        // included); every one must be on the floor.
+        let on_floor = LegId::ALL.iter().all(|l| {
             let lm = model.leg(*l);
-            (lm.fk(&start.get(*l)).translation.vector - lm.stance_tip).norm() < 5e-3
+            (lm.fk(&start.get(*l)).translation.vector.z - lm.stance_tip.z).abs() < 5e-3
         });
-        if !in_stance {
+        if !on_floor {
             return Ok(None);
         }
+        let q_start: [[f64; N]; LEG_COUNT] = std::array::from_fn(|i| start.get(LegId::ALL[i]));
         let q_stance: [[f64; N]; LEG_COUNT] = std::array::from_fn(|i| stance.get(LegId::ALL[i]));
         let before = vec![crate::corridor::footprint(target).to_vec()];
         let limits = WalkLimits::from_config(model, cfg);
@@ -387,7 +457,7 @@ impl Planner<'_> {
                 refused += 1;
                 continue;
             }
-            let there = match walk(model, BodyPose::NEUTRAL, pose, &q_stance, &limits, &before) {
+            let there = match walk(model, BodyPose::NEUTRAL, pose, &q_start, &limits, &before) {
                 Ok(w) => w,
                 Err(e) => {
                     no_walk += 1;
@@ -395,15 +465,34 @@ impl Planner<'_> {
                     continue;
                 }
             };
+            // Where the walk left the feet (one may stand off its stance): the push from there.
+            let Some(q_there) = there.joints.last().copied() else { continue };
+            let mut at_standoff = stance;
+            for l in LegId::ALL {
+                at_standoff.set(l, q_there[l.index()]);
+            }
+            let push = if at_standoff == stance {
+                push
+            } else {
+                let p = self.plan_neutral(behaviour, Some(&seen), &at_standoff, &pose)?;
+                if !p.accepted {
+                    refused += 1;
+                    continue;
+                }
+                p
+            };
             let Some(lp) = push.leg(leg) else { continue };
             let Some(q_end) = lp.samples.last().map(|s| s.joints) else { continue };
-            let mut at_end = stance;
+            let mut at_end = at_standoff;
             at_end.set(leg, q_end);
             let back = self.plan_from(&Behaviour::builtin("return_to_stance")?, None, &at_end, &[leg])?;
             if !back.accepted {
                 refused += 1;
                 continue;
             }
+            let mut q_home = q_there;
+            q_home[leg.index()] =
+                back.leg(leg).and_then(|l| l.samples.last()).map_or(q_stance[leg.index()], |s| s.joints);
             // Walking back, the obstacle is somewhere along its push: the feet keep off the
             // whole swept footprint (seen from the stand-off, put back in the start frame).
             let iso = pose_isometry(&pose);
@@ -420,7 +509,7 @@ impl Planner<'_> {
                 }
                 None => before[0].clone(),
             };
-            let home = match walk(model, pose, BodyPose::NEUTRAL, &q_stance, &limits, &[swept]) {
+            let home = match walk(model, pose, BodyPose::NEUTRAL, &q_home, &limits, &[swept]) {
                 Ok(w) => w,
                 Err(e) => {
                     no_walk += 1;
@@ -457,7 +546,12 @@ fn compose(
 ) -> Plan {
     let dt = model.time_delta;
     let standing: Vec<LegId> = LegId::ALL.iter().copied().filter(|l| *l != leg).collect();
-    let stance_support: Vec<[f64; N]> = standing.iter().map(|l| model.leg(*l).stance_joints()).collect();
+    let at_standoff = there
+        .joints
+        .last()
+        .copied()
+        .unwrap_or_else(|| std::array::from_fn(|i| model.leg(LegId::ALL[i]).stance_joints()));
+    let stance_support: Vec<[f64; N]> = standing.iter().map(|l| at_standoff[l.index()]).collect();
     let mut b = Builder {
         dt,
         samples: Vec::new(),

@@ -145,13 +145,18 @@ impl<R: RobotIo> ControlLoop<'_, R> {
     /// Legs whose tip is away from its stance, with their joint angles.
     pub(super) fn legs_away_from_stance(&mut self) -> Result<Vec<(LegId, [f64; 5])>, ControlError> {
         let s = self.robot.joint_states()?;
+        let stepped = self.last_stepped;
         Ok(LegId::ALL
             .iter()
             .map(|l| (*l, s.leg_positions(*l)))
             .filter(|(l, q)| {
                 let leg = self.model.leg(*l);
-                (leg.fk(q).translation.vector - leg.fk(&leg.stance_joints()).translation.vector).norm()
-                    > AWAY_FROM_STANCE_M
+                let tip = leg.fk(q).translation.vector;
+                let stance = leg.fk(&leg.stance_joints()).translation.vector;
+                // A foot a walk put down off its stance (its stance taken by the pushed
+                // obstacle) stays where it stands: a return to stance would step onto it.
+                let placed_by_walk = stepped && (tip.z - stance.z).abs() < AWAY_FROM_STANCE_M;
+                (tip - stance).norm() > AWAY_FROM_STANCE_M && !placed_by_walk
             })
             .collect())
     }

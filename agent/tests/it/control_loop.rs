@@ -414,9 +414,12 @@ fn every_attempt_ends_with_a_report_of_how() {
 
 #[test]
 fn a_plan_that_fails_its_checks_ends_the_attempt_and_moves_nothing() {
-    // Object 1 with the tarsus held normal to the ground: the tibia meets the body's corner.
+    // Object 1 with the tarsus held normal to the ground: the tibia meets the body's corner
+    // (from the stance; stepping off, which would look for a stand-off).
     let sc = legi_sim::Scenario::builtin("object1_carpet").unwrap();
-    let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside_near").unwrap(), |_| {});
+    let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside_near").unwrap(), |c| {
+        c.legipulation.stepping = false
+    });
     let y0 = r.object_y();
     match r.until_attempt_ends(3.0) {
         AttemptOutcome::PlanRejected { failed } => {
@@ -498,10 +501,13 @@ fn a_behaviour_from_a_file_runs_on_the_other_leg_and_pushes_the_other_way() {
 #[test]
 fn a_push_the_leg_cannot_reach_is_refused_and_moves_nothing() {
     // Key point 5 of the Table 1 box is ~0.14 m out of the Bullet proxy leg's reach: the plan
-    // is refused (contact_reach) instead of running a sweep whose clamped tip never meets it.
+    // is refused (contact_reach) instead of running a sweep whose clamped tip never meets it
+    // (stepping off: the refusal from the stance is the subject).
     for name in ["object2_carpet", "object2_carpet_far"] {
         let sc = legi_sim::Scenario::builtin(name).unwrap();
-        let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside").unwrap(), |_| {});
+        let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside").unwrap(), |c| {
+            c.legipulation.stepping = false
+        });
         let y0 = r.object_y();
         match r.until_attempt_ends(3.0) {
             AttemptOutcome::PlanRejected { failed } => {
