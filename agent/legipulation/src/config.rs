@@ -125,7 +125,7 @@ impl PlanConfig {
         if !(self.posing_effort_fraction.is_finite() && self.posing_effort_fraction > 0.0) {
             return bad("posing_effort_fraction must be finite and > 0");
         }
-        if !(self.step_length_m.is_finite() && self.step_length_m > 0.0) || !nonneg(self.stepping_max_distance_m) {
+        if !(self.step_length_m.is_finite() && self.step_length_m > 0.0 && nonneg(self.stepping_max_distance_m)) {
             return bad("step_length_m must be finite and > 0, stepping_max_distance_m finite and >= 0");
         }
         if !nonneg(self.posing_margin_m) || !nonneg(self.posing_max_yaw_rad) || !nonneg(self.posing_max_shift_m) {

@@ -404,8 +404,9 @@ impl Builder {
             contact: false,
             control_points: samples.iter().map(|s| s.reached).take(1).collect(),
             desired_points: Vec::new(),
-            start_time: t0 + skip as f64 * self.dt,
-            duration: (w.body.len() - skip) as f64 * self.dt,
+            // From where the previous phase ended (or 0) to the walk's last sample.
+            start_time: t0,
+            duration: w.body.len().saturating_sub(1) as f64 * self.dt,
             retimed: false,
         });
         let standing: Vec<LegId> = LegId::ALL.iter().copied().filter(|l| *l != leg).collect();

@@ -646,20 +646,42 @@ fn a_gait_moves_the_body_by_the_planned_amount_with_no_slipping_foot() {
 }
 
 #[test]
-fn a_foothold_on_the_obstacle_refuses_the_walk() {
+fn a_foothold_on_the_obstacle_is_moved_off_it_or_the_walk_refused() {
     let m = RobotModel::bullet();
     let q0: [[f64; 5]; 6] = std::array::from_fn(|i| m.leg(LegId::ALL[i]).stance_joints());
-    // A box where AR's foot would be put down after a step to the right.
+    let to = legi_core::BodyPose { x: 0.0, y: -0.05, yaw: 0.0 };
     let ar = m.leg(LegId::AR).stance_tip;
-    let fp = vec![
+    // A box where AR's foot would be put down after a step to the right: the foot goes down
+    // behind or ahead of it instead (the first safe foothold along the body's x), clear of it.
+    let small = vec![
         [ar.x - 0.05, ar.y - 0.10],
         [ar.x + 0.05, ar.y - 0.10],
         [ar.x + 0.05, ar.y - 0.03],
         [ar.x - 0.05, ar.y - 0.03],
     ];
-    let to = legi_core::BodyPose { x: 0.0, y: -0.05, yaw: 0.0 };
-    let e = legi_legipulation::stepping::walk(&m, legi_core::BodyPose::NEUTRAL, to, &q0, &limits(&m), &[fp]);
-    assert_eq!(e.err(), Some(legi_legipulation::stepping::WalkError::Obstacle(LegId::AR)));
+    let w = legi_legipulation::stepping::walk(
+        &m,
+        legi_core::BodyPose::NEUTRAL,
+        to,
+        &q0,
+        &limits(&m),
+        std::slice::from_ref(&small),
+    )
+    .unwrap();
+    let step = w.steps.iter().find(|s| s.leg == LegId::AR).unwrap();
+    assert!((step.to[0] - ar.x).abs() >= 0.04 - 1e-9 && (step.to[1] - (ar.y - 0.05)).abs() < 1e-9, "{:?}", step.to);
+    let hull = legi_kinematics::support::convex_hull(&small);
+    assert!(legi_kinematics::support::signed_margin(&hull, step.to) < -0.017);
+    // A wall along the right side, from well behind AR to well ahead of it: no foothold along
+    // the body's x is free (for the first right leg that steps onto it).
+    let wall = vec![
+        [ar.x - 0.40, ar.y - 0.10],
+        [ar.x + 0.40, ar.y - 0.10],
+        [ar.x + 0.40, ar.y - 0.03],
+        [ar.x - 0.40, ar.y - 0.03],
+    ];
+    let e = legi_legipulation::stepping::walk(&m, legi_core::BodyPose::NEUTRAL, to, &q0, &limits(&m), &[wall]);
+    assert!(matches!(e, Err(legi_legipulation::stepping::WalkError::Obstacle(LegId::AR | LegId::BR))), "{e:?}");
 }
 
 #[test]

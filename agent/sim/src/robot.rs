@@ -302,6 +302,12 @@ impl SimRobot {
         &self.contact_log
     }
 
+    /// The body's pose from where the robot started (a posed or walking body), cheaper than a
+    /// snapshot.
+    pub fn body_pose(&self) -> BodyPose {
+        self.body_pose
+    }
+
     /// Static stability at the last tick: centre of mass, support polygon of the standing tips,
     /// margin.
     pub fn stability(&self) -> &StabilityReport {

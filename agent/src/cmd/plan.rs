@@ -45,6 +45,15 @@ pub struct Args {
     /// Print the whole plan as JSON.
     #[arg(long)]
     pub json: bool,
+    /// When the leg cannot reach from the stance, pose the body over the planted feet
+    /// (the planner config's `posing`).
+    #[arg(long)]
+    pub posing: bool,
+    /// When the leg cannot reach from the stance (and posing does not help), walk to a
+    /// stand-off, push from there and walk back (the planner config's `stepping`; the agent's
+    /// own default).
+    #[arg(long)]
+    pub stepping: bool,
 }
 
 fn read(path: &Path, what: &str) -> anyhow::Result<String> {
@@ -124,7 +133,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         (None, None) => None,
     };
     let model = load_model(args.model.as_deref())?;
-    let config = load_plan_config(args.config.as_deref())?;
+    let mut config = load_plan_config(args.config.as_deref())?;
+    config.posing |= args.posing;
+    config.stepping |= args.stepping;
     let behaviour = Behaviour::resolve(&args.behaviour)?;
     let planner = Planner::new(&model, config)?;
     let plan = planner
@@ -167,6 +178,31 @@ fn print_human(plan: &Plan, every: usize) {
             v3(&k.position_base_footprint),
             v3(&k.position_base_link)
         );
+    }
+    if let Some(p) = &plan.posing {
+        let (x, y, yaw) = (p.pose.x, p.pose.y, p.pose.yaw.to_degrees());
+        if p.steps.is_empty() {
+            println!("  body posed by ({x:.3} m, {y:.3} m, {yaw:.1} deg) over its planted feet; stability margin at least {:.3} m", p.min_margin_m);
+        } else {
+            println!(
+                "  walks to a stand-off at ({x:.3} m, {y:.3} m) and back in {} steps; stability margin at least {:.3} m",
+                p.steps.len(),
+                p.min_margin_m
+            );
+            for s in &p.steps {
+                println!(
+                    "    step {} {:.2}-{:.2} s: ({:.3}, {:.3}) -> ({:.3}, {:.3}) (base_footprint at the start)",
+                    s.leg,
+                    s.start_time,
+                    s.start_time + s.duration,
+                    s.from[0],
+                    s.from[1],
+                    s.to[0],
+                    s.to[1]
+                );
+            }
+        }
+        println!("  the leg's samples below are in the body's frame where the body is at each sample");
     }
     println!("  positions below in base_link, m; joints coxa, coxat, femur, tibia, tarsus, rad");
     for leg in &plan.legs {

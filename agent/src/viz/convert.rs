@@ -14,7 +14,7 @@ use nalgebra::Vector3;
 /// One control tick for Rerun, as the loop hands it over: every leg's joint angles and the
 /// manipulating legs' commanded and actual tips and efforts (the logging thread draws them).
 pub fn tick_viz(robot: &SimRobot, tick: &TickRecord) -> TickViz {
-    let mut v = TickViz { time: tick.time, ..TickViz::default() };
+    let mut v = TickViz { time: tick.time, body: robot.body_pose(), ..TickViz::default() };
     for (i, leg) in LegId::ALL.into_iter().enumerate() {
         v.joints[i] = tick.state.leg_positions(leg);
         let tr = robot.tip_report(leg);
@@ -106,23 +106,34 @@ pub fn frame_viz(
 /// base_link; everything is moved to base_footprint by raising it `clearance` (the body
 /// clearance, m).
 pub fn plan_viz(plan: &Plan, plan_id: &str, time: f64, clearance: f64) -> PlanViz {
-    let up = |p: &[f64; 3]| [p[0], p[1], p[2] + clearance];
+    // A posed or walking plan's samples are in the body's frame where it is at that sample;
+    // drawn where the robot stood when the plan began.
+    let body_at = |k: usize| {
+        let pose = plan.posing.as_ref().and_then(|p| p.body.get(k)).copied().unwrap_or_default();
+        legi_legipulation::posing::pose_isometry(&pose)
+    };
+    let place = |iso: &nalgebra::Isometry3<f64>, p: &[f64; 3]| {
+        let q = iso * nalgebra::Point3::new(p[0], p[1], p[2]);
+        [q.x, q.y, q.z + clearance]
+    };
     let mut segments = Vec::new();
     let mut failed = Vec::new();
     for leg in &plan.legs {
         for (k, seg) in leg.segments.iter().enumerate() {
-            let samples: Vec<_> = leg.samples.iter().filter(|s| s.segment == k).collect();
+            let samples: Vec<(usize, _)> = leg.samples.iter().enumerate().filter(|(_, s)| s.segment == k).collect();
+            let seg_body = body_at(samples.first().map_or(0, |(i, _)| *i));
             segments.push(SegmentViz {
-                points: samples.iter().map(|s| up(&s.tip.translation)).collect(),
-                control: seg.control_points.iter().map(up).collect(),
-                desired: seg.desired_points.iter().map(|d| up(&d.position)).collect(),
+                points: samples.iter().map(|(i, s)| place(&body_at(*i), &s.tip.translation)).collect(),
+                control: seg.control_points.iter().map(|p| place(&seg_body, p)).collect(),
+                desired: seg.desired_points.iter().map(|d| place(&seg_body, &d.position)).collect(),
                 orientation: samples
                     .iter()
                     .step_by(10)
-                    .map(|s| {
+                    .map(|(i, s)| {
                         // The tip frame's x axis is the direction the tarsus points.
-                        let d = s.tip.to_isometry().rotation * Vector3::x();
-                        (up(&s.tip.translation), [d.x, d.y, d.z])
+                        let iso = body_at(*i);
+                        let d = iso.rotation * (s.tip.to_isometry().rotation * Vector3::x());
+                        (place(&iso, &s.tip.translation), [d.x, d.y, d.z])
                     })
                     .collect(),
             });
@@ -133,12 +144,14 @@ pub fn plan_viz(plan: &Plan, plan_id: &str, time: f64, clearance: f64) -> PlanVi
             }
             let at = c
                 .first_failure_time
-                .and_then(|t| leg.samples.iter().find(|s| s.time >= t - 1e-9))
-                .map(|s| up(&s.tip.translation));
+                .and_then(|t| leg.samples.iter().enumerate().find(|(_, s)| s.time >= t - 1e-9))
+                .map(|(i, s)| place(&body_at(i), &s.tip.translation));
             if let Some(p) = at {
                 failed.push((c.name.clone(), p));
             }
         }
     }
-    PlanViz { time, plan_id: plan_id.to_string(), segments, failed }
+    let footholds =
+        plan.posing.as_ref().map_or_else(Vec::new, |p| p.steps.iter().map(|s| [s.to[0], s.to[1], 0.0]).collect());
+    PlanViz { time, plan_id: plan_id.to_string(), segments, failed, footholds }
 }

@@ -77,6 +77,8 @@ pub struct PlanViz {
     pub segments: Vec<SegmentViz>,
     /// Failed checks: name and where along the plan.
     pub failed: Vec<(String, [f64; 3])>,
+    /// Where a walking plan puts its feet down, in step order.
+    pub footholds: Vec<[f64; 3]>,
 }
 
 /// One control tick as the loop hands it over: plain joint angles and tip reports, no geometry.
@@ -89,6 +91,8 @@ pub struct TickViz {
     pub joints: [[f64; 5]; 6],
     /// Per leg (LegId order), while it manipulates: its tips and efforts.
     pub manipulating: [Option<LegTickViz>; 6],
+    /// The body's pose from where the robot started (posed or walking).
+    pub body: legi_core::BodyPose,
 }
 
 /// A manipulating leg's tick: tips in base_link (as the robot reports them), efforts in mA.
@@ -107,6 +111,8 @@ pub struct LegTickViz {
 pub(super) struct Scene {
     model: legi_kinematics::RobotModel,
     body: Vec<Vec<[f32; 3]>>,
+    /// The body pose last logged as `ROBOT/robot`'s transform.
+    logged_body: std::cell::Cell<legi_core::BodyPose>,
 }
 
 impl Scene {
@@ -120,7 +126,7 @@ impl Scene {
         for (x, y) in [(x0, y0), (x1, y0), (x1, y1), (x0, y1)] {
             body.push(vec![[x, y, z0], [x, y, z1]]);
         }
-        Self { model, body }
+        Self { model, body, logged_body: std::cell::Cell::new(legi_core::BodyPose::NEUTRAL) }
     }
 }
 
@@ -341,6 +347,12 @@ fn log_plan(rec: &rerun::RecordingStream, robot: &str, p: &PlanViz) {
     )
     .with_origins(arrows.iter().map(|(o, _)| p32(o)));
     warn_on_error(rec.log(format!("{robot}/plan/orientation"), &arch));
+    if !p.footholds.is_empty() {
+        let feet = rerun::Points3D::new(p.footholds.iter().map(p32))
+            .with_colors([rerun::Color::from_rgb(255, 200, 0)])
+            .with_radii([0.012f32]);
+        warn_on_error(rec.log(format!("{robot}/plan/footholds"), &feet));
+    }
     if !p.failed.is_empty() {
         let arch = rerun::Points3D::new(p.failed.iter().map(|(_, q)| p32(q)))
             .with_labels(p.failed.iter().map(|(n, _)| n.clone()))
@@ -359,6 +371,21 @@ fn log_ticks(rec: &rerun::RecordingStream, robot: &str, scene: &Scene, ticks: &[
         return;
     }
     let times = || TimeColumn::new_duration_secs("robot_time", ticks.iter().map(|t| t.time));
+    // The whole robot (body, legs, tips) moves with the body's pose; logged only while it
+    // changes (a posed or walking body), one row per such tick.
+    for t in ticks {
+        if t.body != scene.logged_body.get() {
+            set_time(rec, t.time);
+            let b = legi_legipulation::posing::pose_isometry(&t.body);
+            let q = b.rotation.into_inner();
+            let tf = rerun::Transform3D::from_translation_rotation(
+                [b.translation.x as f32, b.translation.y as f32, 0.0],
+                rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]),
+            );
+            warn_on_error(rec.log(format!("{robot}/robot"), &tf));
+            scene.logged_body.set(t.body);
+        }
+    }
     let lift = scene.model.body.clearance;
     let up = |v: &[f64; 3]| [v[0] as f32, v[1] as f32, (v[2] + lift) as f32];
     let send =

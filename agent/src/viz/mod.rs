@@ -24,6 +24,8 @@
 //! | `ROBOT/plan/control_points`, `.../desired_points` | Points3D | per plan |
 //! | `ROBOT/plan/orientation` | Arrows3D (tip direction along the plan) | per plan |
 //! | `ROBOT/plan/failed_checks` | Points3D labelled with the check | per plan |
+//! | `ROBOT/plan/footholds` | Points3D, where a walking plan puts its feet down | per plan that walks |
+//! | `ROBOT/robot` | Transform3D, the body's pose from where it started | per tick while it changes |
 //! | `ROBOT/robot/body` | LineStrips3D, the body box's edges | once, static |
 //! | `ROBOT/robot/legs` | LineStrips3D from forward kinematics | per tick |
 //! | `ROBOT/robot/tip_commanded`, `.../tip_actual` | Points3D | per tick |

@@ -107,10 +107,11 @@ fn sim_recording_has_every_documented_entity() {
     // The body is rigid in base_footprint: logged once, static (on no timeline).
     assert_eq!(rows("/robot1/robot/body"), 1);
     assert!(entities["/robot1/robot/body"]["t_min"].is_null(), "static: {}", entities["/robot1/robot/body"]);
-    // The manipulating leg's joints, for the ticks it was away from stance.
+    // The manipulating leg's joints, for the ticks it was off the floor: at least a push's
+    // approach and sweep (4 s at 100 Hz), not the ticks it stood (a walk lifts it briefly).
     for j in ["coxa", "coxat", "femur", "tibia", "tarsus"] {
         let n = rows(&format!("/robot1/effort/AL/{j}"));
-        assert!(n > ticks / 2 && n <= ticks, "effort/AL/{j}: {n} of {ticks}");
+        assert!(n >= 400 && n < ticks, "effort/AL/{j}: {n} of {ticks}");
     }
     assert!(rows("/robot1/events") >= 3, "executing, back at stance, verdict");
     // Geometry in base_footprint (x forward, z up, floor at 0), whichever thread computed it.
@@ -381,18 +382,20 @@ fn a_rejected_plan_and_an_overload_are_shown_where_and_when_they_happened() {
     }
     let dir = std::env::temp_dir().join(format!("legi-rec-fail-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
-    let sim = |scenario: &str, rrd: &std::path::Path| {
+    let sim = |scenario: &str, rrd: &std::path::Path, extra: &[&str]| {
         let out = Command::new(env!("CARGO_BIN_EXE_agent"))
             .args(["sim", "--scenario", scenario, "--rerun"])
             .arg(format!("save:{}", rrd.display()))
+            .args(extra)
             .output()
             .expect("run agent sim");
         assert!(out.status.code().is_some_and(|c| c <= 1), "{scenario}: {}", String::from_utf8_lossy(&out.stderr));
         summary_of(rrd)
     };
 
-    // Object 1: the plan fails its reach and body-collision checks; the recording marks where.
-    let s = sim("object1_carpet", &dir.join("o1.rrd"));
+    // Object 1 from the stance (stepping off): the plan fails its reach and body-collision
+    // checks; the recording marks where.
+    let s = sim("object1_carpet", &dir.join("o1.rrd"), &["--no-stepping"]);
     assert_eq!(rows(&s, "/robot1/plan/failed_checks"), 1, "{s}");
     assert_eq!(texts(&s, "/robot1/plan/failed_checks"), ["contact_reach", "collision_body"]);
     let at = &s["entities"]["/robot1/plan/failed_checks"]["xyz_min"];
@@ -409,7 +412,7 @@ fn a_rejected_plan_and_an_overload_are_shown_where_and_when_they_happened() {
     // The immovable box: the push overloads AL, the monitor abandons it, and the effort series
     // shows the crossing against the threshold line.
     let fixed = crate::scenario_within_reach("immovable_box", [0.42, 0.05]);
-    let s = sim(&fixed.display().to_string(), &dir.join("imm.rrd"));
+    let s = sim(&fixed.display().to_string(), &dir.join("imm.rrd"), &[]);
     let ev = texts(&s, "/robot1/events");
     assert!(ev.iter().any(|t| t.starts_with("overload: AL")), "{ev:?}");
     assert!(ev.iter().any(|t| t.contains("back at stance")), "{ev:?}");
@@ -423,5 +426,13 @@ fn a_rejected_plan_and_an_overload_are_shown_where_and_when_they_happened() {
     assert!((3200.0..3500.0).contains(&peak), "peak |effort| {peak} mA: over the threshold, under shutdown");
     assert_eq!(s["entities"]["/robot1/effort/limits/threshold"]["scalar_max"].as_f64(), Some(3200.0));
     assert_eq!(s["entities"]["/robot1/effort/limits/-shutdown"]["scalar_min"].as_f64(), Some(-3500.0));
+
+    // The main job: the robot walks to stand-offs to the right; the recording has the
+    // footholds of every walking plan and the robot's transform while its body moves.
+    let s = sim("object2_carpet", &dir.join("walk.rrd"), &[]);
+    assert!(rows(&s, "/robot1/plan/footholds") >= 1, "{s}");
+    let lo = s["entities"]["/robot1/plan/footholds"]["xyz_min"][1].as_f64().unwrap_or(0.0);
+    assert!(lo < -0.38, "the right feet step out to the right: lowest y {lo}");
+    assert!(rows(&s, "/robot1/robot") > 100, "the body's pose while it walks: {s}");
     std::fs::remove_dir_all(&dir).ok();
 }
