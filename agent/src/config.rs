@@ -73,6 +73,8 @@ pub struct LegipulationSection {
     /// Walk to a stand-off from which the push is accepted, push, and walk back, when neither
     /// the neutral stance nor posing lets the leg reach.
     pub stepping: bool,
+    /// Stepped pushes one plan may chain while the obstacle is predicted to stay in the path.
+    pub max_strokes: usize,
     /// A posed body's standing legs keep their predicted efforts below this share of the
     /// overload threshold.
     pub posing_effort_fraction: f64,
@@ -132,6 +134,7 @@ impl Default for LegipulationSection {
             corridor_margin_m: legi_legipulation::Corridor::MARGIN_M,
             posing: false,
             stepping: true,
+            max_strokes: 4,
             posing_effort_fraction: 0.9,
             replan_distance_m: 0.02,
             replan_yaw_deg: 5.0,
@@ -222,6 +225,9 @@ impl AgentConfig {
                     &format!("must be in (0, {shutdown}): the motors shut down at {shutdown} mA"),
                 );
             }
+        }
+        if self.legipulation.max_strokes == 0 {
+            return bad("legipulation.max_strokes", "0".into(), "must be >= 1: a plan has at least its one push");
         }
         if self.legipulation.max_attempts == 0 {
             return bad("legipulation.max_attempts", "0".into(), "must be >= 1: with none the robot never pushes");

@@ -48,6 +48,10 @@ pub struct PlanConfig {
     /// Walk (a wave gait, one foot in the air at a time) to a stand-off from which a refused
     /// single-leg push is accepted, push there, and walk back, when posing does not help.
     pub stepping: bool,
+    /// Stepped pushes one plan may chain while the obstacle is predicted to stay in the path
+    /// (1: one push per plan; see [`crate::strokes`]). Bounds the plan's length: a stroke with
+    /// its walks takes 20-35 s.
+    pub max_strokes: usize,
     /// Longest step of the gait, m (each foot moves at most this far per cycle).
     pub step_length_m: f64,
     /// Farthest stand-off the robot walks to, m from where it stands: bounds the search (each
@@ -88,6 +92,7 @@ impl Default for PlanConfig {
             contact_reach_tolerance_m: 0.01,
             posing: false,
             stepping: false,
+            max_strokes: 1,
             step_length_m: 0.05,
             stepping_max_distance_m: 0.40,
             posing_margin_m: 0.03,
@@ -124,6 +129,9 @@ impl PlanConfig {
         }
         if !(self.posing_effort_fraction.is_finite() && self.posing_effort_fraction > 0.0) {
             return bad("posing_effort_fraction must be finite and > 0");
+        }
+        if self.max_strokes == 0 {
+            return bad("max_strokes must be >= 1");
         }
         if !(self.step_length_m.is_finite() && self.step_length_m > 0.0 && nonneg(self.stepping_max_distance_m)) {
             return bad("step_length_m must be finite and > 0, stepping_max_distance_m finite and >= 0");

@@ -36,6 +36,7 @@ pub mod posing;
 mod profile;
 mod sampling;
 pub mod stepping;
+pub mod strokes;
 pub mod target;
 
 pub use behaviour::{

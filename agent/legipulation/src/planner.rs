@@ -146,7 +146,7 @@ impl<'m> Planner<'m> {
         }
         if self.config.stepping {
             match self.plan_stepped(behaviour, &t, start)? {
-                Some(Ok(stepped)) => return Ok((stepped, profile)),
+                Some(Ok(stepped)) => return Ok((self.plan_strokes(behaviour, &t, start, stepped)?, profile)),
                 Some(Err(refusal)) => plan.checks.push(refusal),
                 None => {}
             }

@@ -718,3 +718,41 @@ fn a_key_point_out_of_reach_gives_a_stepped_plan_that_walks_there_and_back() {
     let back: Plan = serde_json::from_str(&serde_json::to_string(&plan).unwrap()).unwrap();
     assert_eq!(back.posing.unwrap().steps.len(), posing.steps.len());
 }
+
+#[test]
+fn strokes_are_chained_until_the_obstacle_is_predicted_clear_of_the_path() {
+    let m = RobotModel::bullet();
+    let centre = ObstacleTarget::from_box([0.36, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let b = Behaviour::builtin("push_aside_near").unwrap();
+    let one = Planner::new(&m, PlanConfig { stepping: true, ..PlanConfig::default() })
+        .unwrap()
+        .plan(&b, Some(&centre))
+        .unwrap();
+    let p = Planner::new(&m, PlanConfig { stepping: true, max_strokes: 4, ..PlanConfig::default() }).unwrap();
+    let plan = p.plan(&b, Some(&centre)).unwrap();
+    assert!(plan.accepted);
+    // One stroke leaves the box in the path (as predicted); the chain leaves it clear.
+    let corridor = Corridor::for_model(&m, Corridor::MARGIN_M);
+    let after_one = legi_legipulation::strokes::predicted_after(&one, &centre).unwrap();
+    assert!(corridor.blocked_by_box(&after_one), "{after_one:?}");
+    let c = check(&plan, "strokes", LegId::AL);
+    assert!(c.detail.contains("predicted clear of the path"), "{}", c.detail);
+    let walks = plan.legs[0].segments.iter().filter(|s| s.name == "walk_to_standoff").count();
+    let sweeps = plan.legs[0].segments.iter().filter(|s| s.contact).count();
+    assert!(walks >= 2 && walks == sweeps && walks <= 4, "{walks} walks, {sweeps} sweeps");
+    // One sample per tick all through, the body and the standing legs with every sample.
+    let leg = &plan.legs[0];
+    let posing = plan.posing.as_ref().unwrap();
+    assert_eq!(posing.body.len(), leg.samples.len());
+    assert!(posing.support.iter().all(|t| t.joints.len() == leg.samples.len()));
+    assert!(leg.samples.windows(2).all(|w| (w[1].time - w[0].time - plan.time_delta).abs() < 1e-9));
+    assert!((plan.duration - leg.samples.last().unwrap().time).abs() < 1e-9);
+    assert!(posing.steps.windows(2).all(|w| w[1].start_time >= w[0].start_time + w[0].duration - 1e-9));
+    // Each stroke ends with every foot on the floor and the body back where it started.
+    let feet = feet_in_start_frame(&m, &plan);
+    for (i, l) in LegId::ALL.iter().enumerate() {
+        let f = feet.last().unwrap()[i];
+        assert!((f.z - m.leg(*l).stance_tip.z).abs() < 1e-3, "{l} on the floor");
+    }
+    assert_eq!(posing.body.last().copied(), Some(legi_core::BodyPose::NEUTRAL));
+}

@@ -135,6 +135,7 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             corridor_margin_m: p.config.legipulation.corridor_margin_m,
             posing: p.config.legipulation.posing,
             stepping: p.config.legipulation.stepping,
+            max_strokes: p.config.legipulation.max_strokes,
             posing_effort_fraction: p.config.legipulation.posing_effort_fraction,
             // The planner's effort checks judge against the threshold the monitor watches.
             overload_threshold_ma: p.config.legipulation.overload_threshold_ma,

@@ -90,6 +90,26 @@ fn supervised_run_without_an_operator_moves_nothing() {
 }
 
 #[test]
+fn the_main_job_clears_the_path_at_the_first_attempt() {
+    // The README's first command, its default scenario and seed: the centre-read Table 1 box,
+    // out of reach from the stance; the robot walks to stand-offs and pushes it in strokes.
+    let out = agent().args(["sim", "--no-rerun", "--json"]).output().expect("run agent sim");
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("no JSON ({e}): {}", String::from_utf8_lossy(&out.stderr)));
+    assert!(out.status.success(), "{r}");
+    assert_eq!(r["scenario"], "object2_carpet");
+    assert_eq!(r["path_clear"], true, "{r}");
+    assert_eq!(r["first_attempt_success"], true, "{r}");
+    assert_eq!(r["motor_shutdowns"], 0);
+    assert_eq!(r["fallen"], false);
+    assert_eq!(
+        r["judgements"][0]["robot_says_clear"], r["judgements"][0]["truly_clear"],
+        "the second look agrees: {r}"
+    );
+    assert!(r["tip_error_max_m"].as_f64().unwrap_or(1.0) < 0.02, "{r}");
+}
+
+#[test]
 fn bad_scenario_file_is_a_clear_error() {
     let path = std::env::temp_dir().join(format!("legi-bad-{}.toml", std::process::id()));
     std::fs::write(&path, "name = \"x\"\nsurface = \"lava\"\n").expect("write");
