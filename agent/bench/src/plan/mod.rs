@@ -84,6 +84,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         plan_cases.push(time_plans(&planner, &behaviour, case.object, runs, || case.target.clone(), &clock)?.into());
     }
 
+    // The agent's own defaults on the Table 1 box read as its centre (the default scenario): out
+    // of reach from the stance, so the planner walks to stand-offs and chains strokes.
+    let stepping = Planner::new(&model, PlanConfig { stepping: true, max_strokes: 4, ..PlanConfig::default() })?;
+    let centre = legi_legipulation::ObstacleTarget::from_box([0.36, -0.03, 0.0575], [0.30, 0.224, 0.115], 0.0);
+    let near = Behaviour::builtin("push_aside_near")?;
+    let object = "Table 1 box at its centre reading, stepping and strokes on";
+    // Each plan tries stand-offs and walks: far slower than a push from the stance, fewer runs.
+    plan_cases.push(time_plans(&stepping, &near, object, runs.min(21), || centre.clone(), &clock)?.into());
+
     if let Some((path, d)) = &detection {
         let behaviour = Behaviour::builtin("push_aside")?;
         let target = || legi_agent::control::obstacle_target(black_box(d));
