@@ -193,21 +193,12 @@ fn standing_effort(
     q: &[[f64; N]; LEG_COUNT],
     feet: &[(LegId, Vector3<f64>)],
 ) -> f64 {
-    let com = centre_of_mass(model, &pose_isometry(pose), q);
-    let tips: Vec<[f64; 2]> = feet.iter().map(|(_, f)| [f.x, f.y]).collect();
-    let weight = model.total_mass() * -legi_kinematics::GRAVITY.z;
-    let forces = support_forces(&tips, [com.x, com.y], weight);
-    feet.iter()
-        .zip(forces)
-        .flat_map(|((leg, _), f)| {
-            let tau =
-                model.leg(*leg).static_torques(&q[leg.index()], Vector3::new(0.0, 0.0, f), legi_kinematics::GRAVITY);
-            tau.map(|t| model.motor.effort_ma(t).abs())
-        })
-        .fold(0.0, f64::max)
+    standing_effort_by_leg(model, pose, q, feet).into_iter().map(|(_, e)| e).fold(0.0, f64::max)
 }
 
-/// Each standing leg's largest |effort| over its joints, mA (as [`standing_effort`]).
+/// Each standing leg's largest |effort| over its joints, mA: the weight shared by the feet
+/// (least-norm forces balancing the centre of mass, as the simulator shares it) through each
+/// leg's static torques and the motor model.
 pub(crate) fn standing_effort_by_leg(
     model: &RobotModel,
     pose: &BodyPose,
@@ -425,14 +416,7 @@ impl Planner<'_> {
         let back = self.plan_from(&back_to_stance, None, &at_safe, &[leg])?;
         let posed_support: Vec<[f64; N]> = standing.iter().map(|l| start.get(*l)).collect();
         let neutral_support: Vec<[f64; N]> = standing.iter().map(|l| seed.get(*l)).collect();
-        let mut b = Builder {
-            dt,
-            samples: Vec::new(),
-            segments: Vec::new(),
-            body: Vec::new(),
-            support: vec![Vec::new(); standing.len()],
-            contact_time: None,
-        };
+        let mut b = Builder::new(dt, standing.len());
         let (Some(l1), Some(l3)) = (first.leg(leg), back.leg(leg)) else { return Ok(first) };
         b.phase(l1, pose, &posed_support);
         b.ramp("unpose_body", &ramp);
@@ -467,6 +451,18 @@ pub(crate) struct Builder {
 }
 
 impl Builder {
+    /// An empty plan at control period `dt` with `standing` other legs.
+    pub(crate) fn new(dt: f64, standing: usize) -> Self {
+        Builder {
+            dt,
+            samples: Vec::new(),
+            segments: Vec::new(),
+            body: Vec::new(),
+            support: vec![Vec::new(); standing],
+            contact_time: None,
+        }
+    }
+
     /// Appends a phase planned on its own: its samples after its first (the previous phase's
     /// end), unless it is the first phase, with the body and the standing legs held.
     pub(crate) fn phase(&mut self, lp: &LegPlan, body_at: BodyPose, support_q: &[[f64; N]]) {
@@ -538,14 +534,7 @@ fn compose(
     let posed_support = ramp_in.last().map(|(_, q)| q.clone()).unwrap_or_else(|| stance_support.clone());
     let mut ramp_out: Vec<(BodyPose, Vec<[f64; N]>)> = ramp_in.iter().rev().skip(1).cloned().collect();
     ramp_out.push((BodyPose::NEUTRAL, stance_support.clone()));
-    let mut b = Builder {
-        dt,
-        samples: Vec::new(),
-        segments: Vec::new(),
-        body: Vec::new(),
-        support: vec![Vec::new(); standing.len()],
-        contact_time: None,
-    };
+    let mut b = Builder::new(dt, standing.len());
     let (Some(l1), Some(l3), Some(l5)) = (first.leg(leg), work.leg(leg), back.leg(leg)) else { return first.clone() };
     b.phase(l1, BodyPose::NEUTRAL, &stance_support);
     b.ramp("pose_body", &ramp_in);

@@ -422,8 +422,8 @@ impl Builder {
 }
 
 impl Planner<'_> {
-    /// The stepped version of a refused single-leg push from the stance, or None when stepping
-    /// does not apply (another shape of behaviour, legs not in stance). `Err` only for bad input.
+    /// The stepped version of a refused single-leg push, or None when stepping does not apply
+    /// (another shape of behaviour, a foot off the floor). `Err` only for bad input.
     pub(crate) fn plan_stepped(
         &self,
         behaviour: &Behaviour,
@@ -553,14 +553,7 @@ fn compose(
         .copied()
         .unwrap_or_else(|| std::array::from_fn(|i| model.leg(LegId::ALL[i]).stance_joints()));
     let stance_support: Vec<[f64; N]> = standing.iter().map(|l| at_standoff[l.index()]).collect();
-    let mut b = Builder {
-        dt,
-        samples: Vec::new(),
-        segments: Vec::new(),
-        body: Vec::new(),
-        support: vec![Vec::new(); standing.len()],
-        contact_time: None,
-    };
+    let mut b = Builder::new(dt, standing.len());
     let (Some(lp), Some(lb)) = (push.leg(leg), back.leg(leg)) else { return push.clone() };
     let mut steps = b.walk("walk_to_standoff", model, leg, there);
     b.phase(lp, pose, &stance_support);
@@ -647,14 +640,7 @@ impl Planner<'_> {
         let leg = lifted.first().copied().unwrap_or(LegId::AL);
         let home = walk(model, pose, BodyPose::NEUTRAL, &q, &WalkLimits::from_config(model, cfg), &avoid);
         let standing: Vec<LegId> = LegId::ALL.iter().copied().filter(|l| *l != leg).collect();
-        let mut b = Builder {
-            dt: model.time_delta,
-            samples: Vec::new(),
-            segments: Vec::new(),
-            body: Vec::new(),
-            support: vec![Vec::new(); standing.len()],
-            contact_time: None,
-        };
+        let mut b = Builder::new(model.time_delta, standing.len());
         let mut checks = Vec::new();
         // The legs off the floor back to stance first (in practice one: the gait lifts one
         // foot at a time and the push is the only other), the others holding.
