@@ -281,7 +281,9 @@ fn connect_sink_streams_the_run_to_a_viewer_with_the_depth_image() {
     ]);
     wait_listening(port);
     let out = Command::new(env!("CARGO_BIN_EXE_agent"))
-        .args(["sim", "--json", "--rerun-depth", "--rerun"])
+        // One push from the stance and a refused second look (stepping off): the stream is the
+        // subject, and a minute of walking would only lengthen it.
+        .args(["sim", "--json", "--no-stepping", "--rerun-depth", "--rerun"])
         .arg(format!("connect:rerun+http://127.0.0.1:{port}/proxy"))
         .arg("--scenario")
         .arg(crate::scenario_within_reach("object2_carpet", [0.42, 0.05]))
@@ -308,7 +310,8 @@ fn serve_sink_lets_a_viewer_attach_while_the_robot_runs() {
     let rrd = dir.join("attached.rrd");
     let port = free_port();
     let agent = Command::new(env!("CARGO_BIN_EXE_agent"))
-        .args(["sim", "--json", "--realtime", "--rerun"])
+        // Paced to the wall clock: stepping off keeps the run to one push from the stance.
+        .args(["sim", "--json", "--realtime", "--no-stepping", "--rerun"])
         .arg(format!("serve:{port},64MB"))
         .arg("--scenario")
         .arg(crate::scenario_within_reach("object2_carpet", [0.42, 0.05]))
