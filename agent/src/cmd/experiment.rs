@@ -106,17 +106,8 @@ pub struct Args {
     /// Behaviour: a built-in name or a behaviour TOML file.
     #[arg(long, default_value = Behaviour::DEFAULT)]
     behaviour: String,
-    /// Pose the body over the planted feet when the leg cannot reach from the neutral stance
-    /// (`legipulation.posing`; off by default, see the README's "Reach").
-    #[arg(long)]
-    posing: bool,
-    /// Do not walk to a stand-off when the leg cannot reach (`legipulation.stepping`, on by
-    /// default).
-    #[arg(long)]
-    no_stepping: bool,
-    /// Share of the overload threshold a posed body's standing legs may be predicted to reach.
-    #[arg(long, default_value_t = 0.9)]
-    posing_effort_fraction: f64,
+    #[command(flatten)]
+    reach: super::reach::ReachArgs,
     /// Trials run at once (default: one per core).
     #[arg(long)]
     jobs: Option<usize>,
@@ -409,9 +400,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         AgentConfig { robot_id: super::sim::SIM_ROBOT_ID.into(), mode: Mode::Autonomous, ..AgentConfig::default() };
     config.robot.realtime = false;
     config.legipulation.behaviour = args.behaviour.clone();
-    config.legipulation.posing = args.posing;
-    config.legipulation.stepping = !args.no_stepping;
-    config.legipulation.posing_effort_fraction = args.posing_effort_fraction;
+    args.reach.apply(&mut config.legipulation);
     config.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let mut bases = Vec::new();

@@ -50,17 +50,8 @@ pub struct Args {
     /// Corridor margin on each side of the body, m.
     #[arg(long, default_value_t = Corridor::MARGIN_M)]
     corridor_margin: f64,
-    /// Pose the body over the planted feet when the leg cannot reach from the neutral stance
-    /// (`legipulation.posing`; off by default, see the README's "Reach").
-    #[arg(long)]
-    posing: bool,
-    /// Do not walk to a stand-off when the leg cannot reach (`legipulation.stepping`, on by
-    /// default).
-    #[arg(long)]
-    no_stepping: bool,
-    /// Share of the overload threshold a posed body's standing legs may be predicted to reach.
-    #[arg(long, default_value_t = 0.9)]
-    posing_effort_fraction: f64,
+    #[command(flatten)]
+    reach: super::reach::ReachArgs,
     /// Pace the simulation to the wall clock, to watch it live (`--rerun connect:URL`).
     #[arg(long)]
     realtime: bool,
@@ -93,9 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     config.robot.realtime = args.realtime;
     config.legipulation.behaviour = args.behaviour.clone();
     config.legipulation.corridor_margin_m = args.corridor_margin;
-    config.legipulation.posing = args.posing;
-    config.legipulation.stepping = !args.no_stepping;
-    config.legipulation.posing_effort_fraction = args.posing_effort_fraction;
+    args.reach.apply(&mut config.legipulation);
     config.validate()?;
     let sinks = if args.no_rerun {
         Vec::new()
