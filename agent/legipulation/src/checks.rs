@@ -45,11 +45,10 @@ impl Tally {
     }
 }
 
-/// How far a leg's push carries the obstacle at most, base_footprint x/y, and how many contact
-/// samples it has: along the push (first to last sample of intended contact) the obstacle moves
+/// How far a leg's push carries the obstacle at most, base_footprint x/y: along the push (first to last sample of intended contact) the obstacle moves
 /// no farther than the tip goes past the obstacle's face toward it, plus the tip's radius. None
 /// when the leg never means to touch it.
-pub(crate) fn pushed_by(leg: &crate::plan::LegPlan, t: &ObstacleTarget) -> Option<([f64; 2], usize)> {
+pub(crate) fn pushed_by(leg: &crate::plan::LegPlan, t: &ObstacleTarget) -> Option<[f64; 2]> {
     let tc = leg.contact_time?;
     let pushing: Vec<&crate::plan::Sample> = leg
         .samples
@@ -67,7 +66,7 @@ pub(crate) fn pushed_by(leg: &crate::plan::LegPlan, t: &ObstacleTarget) -> Optio
         .map(|s| s.tip.translation[0] * u[0] + s.tip.translation[1] * u[1])
         .fold(f64::NEG_INFINITY, f64::max);
     let carried = (deepest + FOOT_RADIUS_M - face).max(0.0);
-    Some(([carried * u[0], carried * u[1]], pushing.len()))
+    Some([carried * u[0], carried * u[1]])
 }
 
 pub(crate) fn run(
@@ -324,7 +323,7 @@ pub(crate) fn run(
 
         // Where the push carries the obstacle: it must not be pushed onto a standing foot (a box
         // pushed straight right from under the body's front meets the front-right leg).
-        if let Some((t, (d, _))) = target.and_then(|t| pushed_by(&r.plan, t).map(|p| (t, p))) {
+        if let Some((t, d)) = target.and_then(|t| pushed_by(&r.plan, t).map(|d| (t, d))) {
             {
                 let fp = crate::corridor::footprint(t);
                 let feet: Vec<(LegId, [f64; 2])> = LegId::ALL

@@ -495,21 +495,11 @@ impl Planner<'_> {
             q_home[leg.index()] =
                 back.leg(leg).and_then(|l| l.samples.last()).map_or(q_stance[leg.index()], |s| s.joints);
             // Walking back, the obstacle is somewhere along its push: the feet keep off the
-            // whole swept footprint (seen from the stand-off, put back in the start frame).
-            let iso = pose_isometry(&pose);
-            let swept = match crate::checks::pushed_by(lp, &seen) {
-                Some((d, _)) => {
-                    let fp = crate::corridor::footprint(&seen);
-                    fp.iter()
-                        .flat_map(|c| [*c, [c[0] + d[0], c[1] + d[1]]])
-                        .map(|c| {
-                            let p = iso * Point3::new(c[0], c[1], 0.0);
-                            [p.x, p.y]
-                        })
-                        .collect()
-                }
-                None => before[0].clone(),
-            };
+            // whole swept footprint, where it stood and where the push leaves it.
+            let mut swept = before[0].clone();
+            if let Some(moved) = crate::strokes::pushed_from(lp, target, &pose) {
+                swept.extend(crate::corridor::footprint(&moved));
+            }
             let home = match walk(model, pose, BodyPose::NEUTRAL, &q_home, &limits, &[swept]) {
                 Ok(w) => w,
                 Err(e) => {

@@ -11,18 +11,24 @@ use crate::behaviour::Behaviour;
 use crate::checks::pushed_by;
 use crate::corridor::Corridor;
 use crate::error::PlanError;
-use crate::plan::{Check, LegEffort, Plan, SegmentPlan};
+use crate::plan::{Check, LegEffort, LegPlan, Plan, SegmentPlan};
 use crate::planner::{Planner, StartJoints};
 use crate::posing::target_seen_from;
 use crate::target::ObstacleTarget;
+use legi_core::BodyPose;
 
 /// Where a stepped plan's push is predicted to leave `target` (the plan's own obstacle, in the
 /// frame the robot stood in when it began); None when the plan does not walk or never pushes.
 pub fn predicted_after(plan: &Plan, target: &ObstacleTarget) -> Option<ObstacleTarget> {
     let posing = plan.posing.as_ref().filter(|p| !p.steps.is_empty())?;
-    let seen = target_seen_from(target, &posing.pose);
-    let (d, _) = pushed_by(plan.legs.first()?, &seen)?;
-    let (c, s) = (posing.pose.yaw.cos(), posing.pose.yaw.sin());
+    pushed_from(plan.legs.first()?, target, &posing.pose)
+}
+
+/// Where `leg`'s push, planned with the body at `pose` (its samples in that body's frame),
+/// leaves `target` (given in the frame the robot stood in): moved by the carried distance.
+pub(crate) fn pushed_from(leg: &LegPlan, target: &ObstacleTarget, pose: &BodyPose) -> Option<ObstacleTarget> {
+    let d = pushed_by(leg, &target_seen_from(target, pose))?;
+    let (c, s) = (pose.yaw.cos(), pose.yaw.sin());
     let moved = [target.centre[0] + c * d[0] - s * d[1], target.centre[1] + s * d[0] + c * d[1], target.centre[2]];
     Some(ObstacleTarget::from_box(moved, target.extents, target.yaw).with_standard_key_points())
 }
