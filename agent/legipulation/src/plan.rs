@@ -193,4 +193,10 @@ impl Plan {
     pub fn failed_checks(&self) -> impl Iterator<Item = &Check> {
         self.checks.iter().filter(|c| c.status == CheckStatus::Fail)
     }
+
+    /// Its checks with `part: ` before each detail, for a plan made of several (a posed or
+    /// stepped plan's phases, a chain's strokes).
+    pub(crate) fn checks_of_part<'a>(&'a self, part: &'a str) -> impl Iterator<Item = Check> + 'a {
+        self.checks.iter().map(move |c| Check { detail: format!("{part}: {}", c.detail), ..c.clone() })
+    }
 }

@@ -544,10 +544,7 @@ fn compose(
     b.phase(l5, BodyPose::NEUTRAL, &stance_support);
     let mut checks: Vec<Check> = Vec::new();
     for (phase, p) in [("approach", first), ("posed work", work), ("return", back)] {
-        checks.extend(p.checks.iter().cloned().map(|mut c| {
-            c.detail = format!("{phase}: {}", c.detail);
-            c
-        }));
+        checks.extend(p.checks_of_part(phase));
     }
     checks.push(Check {
         name: "posing".into(),

@@ -551,10 +551,7 @@ fn compose(
     steps.extend(b.walk("walk_back", model, leg, home));
     let mut checks: Vec<Check> = Vec::new();
     for (phase, p) in [("from the stand-off", push), ("return", back)] {
-        checks.extend(p.checks.iter().cloned().map(|mut c| {
-            c.detail = format!("{phase}: {}", c.detail);
-            c
-        }));
+        checks.extend(p.checks_of_part(phase));
     }
     let min_margin = there.min_margin_m.min(home.min_margin_m);
     checks.push(Check {

@@ -131,10 +131,7 @@ fn join(mut a: Plan, b: Plan, n: usize) -> Plan {
         pa.min_margin_m = pa.min_margin_m.min(pb.min_margin_m);
         pa.pose = pb.pose;
     }
-    a.checks.extend(b.checks.into_iter().map(|mut c| {
-        c.detail = format!("stroke {n}: {}", c.detail);
-        c
-    }));
+    a.checks.extend(b.checks_of_part(&format!("stroke {n}")));
     for eb in &b.effort.legs {
         match a.effort.legs.iter_mut().find(|e| e.leg == eb.leg) {
             Some(ea) => merge_effort(ea, eb, offset),
