@@ -11,6 +11,7 @@
 //! margin), and the closed form is also some twenty times cheaper.
 
 use crate::target::ObstacleTarget;
+use legi_core::{LegId, JOINTS_PER_LEG, LEG_COUNT};
 use legi_kinematics::{JointFrames, LegModel, RobotModel};
 use nalgebra::{Point3, Vector3};
 use parry3d::math::{Pose, Vector};
@@ -149,6 +150,40 @@ pub(crate) fn link_near(a: &LinkShape, b: &LinkShape, margin: f64) -> Option<f64
     }
     let axes = query::details::distance_segment_segment(&Pose::IDENTITY, &a.capsule().segment, &b.capsule().segment);
     Some((axes as f64 - a.radius - b.radius).max(0.0))
+}
+
+/// Where legs at joints `q` (every leg, base_link) meet: the first of `moving` whose links beyond
+/// the coxa come within `margin` of another leg's or of the body box, with what it meets
+/// (`None` for the body). `None` when all are clear. The coxa links are mounted on the body and
+/// meet each other inside it, so they are left out, as in the plan checks.
+pub(crate) fn leg_meets(
+    model: &RobotModel,
+    q: &[[f64; JOINTS_PER_LEG]; LEG_COUNT],
+    moving: &[LegId],
+    margin: f64,
+) -> Option<(LegId, Option<LegId>)> {
+    let shapes: [[LinkShape; 5]; LEG_COUNT] = std::array::from_fn(|i| {
+        let leg = model.leg(LegId::ALL[i]);
+        leg_shapes(leg, leg.chain(&q[i]).frames())
+    });
+    let bounds: [LinksBound; LEG_COUNT] = std::array::from_fn(|i| LinksBound::of(&shapes[i][1..]));
+    let body = BoxShape::body(model);
+    for &m in moving {
+        let mine = &shapes[m.index()][1..];
+        if mine.iter().any(|l| body.near(l, margin).is_some_and(|d| d <= margin)) {
+            return Some((m, None));
+        }
+        for other in LegId::ALL.into_iter().filter(|o| *o != m) {
+            if !bounds[m.index()].overlaps(&bounds[other.index()], margin) {
+                continue;
+            }
+            let theirs = &shapes[other.index()][1..];
+            if mine.iter().any(|a| theirs.iter().any(|b| link_near(a, b, margin).is_some_and(|d| d <= margin))) {
+                return Some((m, Some(other)));
+            }
+        }
+    }
+    None
 }
 
 /// Exact distance from the segment a-b to the solid box |x_i| <= h_i (all in the box's
@@ -293,5 +328,32 @@ mod tests {
         assert_eq!(link_near(&a, &c, 1.0), Some(0.0));
         let far = LinkShape::new(p(5.0, 5.0, 5.0), p(6.0, 5.0, 5.0), 0.02);
         assert_eq!(link_near(&a, &far, 0.005), None);
+    }
+
+    /// Every leg at stance, then AR's coxa turned step by step each way within its limits:
+    /// the first meeting each way, as (angle offset, what AR meets).
+    fn ar_turned(model: &RobotModel) -> [Option<(f64, Option<LegId>)>; 2] {
+        let mut q: [[f64; JOINTS_PER_LEG]; LEG_COUNT] =
+            std::array::from_fn(|i| model.leg(LegId::ALL[i]).stance_joints());
+        let lim = model.leg(LegId::AR).limits[0];
+        let q0 = q[LegId::AR.index()][0];
+        [1.0, -1.0].map(|sign| {
+            (1..200).map(|k| sign * k as f64 * 0.01).take_while(|d| lim.contains(q0 + d)).find_map(|d| {
+                q[LegId::AR.index()][0] = q0 + d;
+                leg_meets(model, &q, &[LegId::AR], 0.005).map(|(_, other)| (d, other))
+            })
+        })
+    }
+
+    #[test]
+    fn legs_at_stance_are_clear_and_a_front_leg_turned_back_meets_the_middle_one() {
+        let model = RobotModel::bullet();
+        let q: [[f64; JOINTS_PER_LEG]; LEG_COUNT] = std::array::from_fn(|i| model.leg(LegId::ALL[i]).stance_joints());
+        assert_eq!(leg_meets(&model, &q, &LegId::ALL, 0.005), None);
+        let turned = ar_turned(&model);
+        println!("AR's coxa turned each way first meets: {turned:?}");
+        assert!(turned.iter().flatten().any(|(_, other)| *other == Some(LegId::BR)), "{turned:?}");
+        // Nothing is met by a small turn.
+        assert!(turned.iter().flatten().all(|(d, _)| d.abs() > 0.05), "{turned:?}");
     }
 }

@@ -16,6 +16,7 @@
 //! saying so.
 
 use crate::behaviour::{Behaviour, LegBehaviour, LegSelector, PointFrame};
+use crate::collision::leg_meets;
 use crate::error::PlanError;
 use crate::plan::{Check, CheckStatus, LegPlan, Plan, Sample, SegmentPlan};
 use crate::planner::{Planner, StartJoints};
@@ -267,6 +268,7 @@ impl Planner<'_> {
         let threshold = cfg.overload_threshold_ma.unwrap_or(model.motor.overload_threshold_ma);
         let effort_limit = cfg.posing_effort_fraction * threshold;
         let mut loaded = 0usize;
+        let mut collide = 0usize;
         for pose in candidates(leg, cfg.posing_max_yaw_rad, cfg.posing_max_shift_m) {
             tried += 1;
             // Cheap tests at the held pose first: the feet, the margin, then the push itself.
@@ -299,6 +301,7 @@ impl Planner<'_> {
             let mut ramp: Vec<RampSample> = Vec::with_capacity(ticks);
             let mut seed = *start;
             let mut worst = f64::INFINITY;
+            let mut met = false;
             for j in 1..=ticks {
                 let p = BodyPose::NEUTRAL.lerp(&pose, ease(j as f64 / ticks as f64));
                 let Some(sj) = support_joints(model, &p, &feet, &seed, &ik) else { break };
@@ -307,10 +310,19 @@ impl Planner<'_> {
                 if m < cfg.posing_margin_m || effort_at(&p, &sj) > effort_limit {
                     break;
                 }
+                // The standing legs move under the body: their links keep clear of each other's.
+                if leg_meets(model, &all_joints(&sj), &LegId::ALL, cfg.collision_margin).is_some() {
+                    met = true;
+                    break;
+                }
                 for (l, q) in &sj {
                     seed.set(*l, *q);
                 }
                 ramp.push((p, sj));
+            }
+            if met {
+                collide += 1;
+                continue;
             }
             if ramp.len() < ticks {
                 unstable += 1;
@@ -341,7 +353,7 @@ impl Planner<'_> {
             failures: tried,
             first_failure_time: None,
             detail: format!(
-                "no body pose within +-{:.0} deg and {:.2} m lets the tip reach: of {tried} poses, {unreachable} lose a foot, {unstable} leave less than {:.3} m of stability margin, {loaded} load a standing leg's motor over {effort_limit:.0} mA, the rest fail the push's own checks",
+                "no body pose within +-{:.0} deg and {:.2} m lets the tip reach: of {tried} poses, {unreachable} lose a foot, {unstable} leave less than {:.3} m of stability margin, {loaded} load a standing leg's motor over {effort_limit:.0} mA, {collide} bring two legs' links together on the way, the rest fail the push's own checks",
                 cfg.posing_max_yaw_rad.to_degrees(),
                 cfg.posing_max_shift_m,
                 cfg.posing_margin_m

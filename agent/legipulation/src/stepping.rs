@@ -11,12 +11,13 @@
 //!
 //! Every sample of a walk is checked: each foot reached with the tip down within the joint
 //! limits, planted feet where they were placed, the centre of mass at least `posing_margin_m`
-//! inside the support polygon of the feet on the floor, footholds and swinging feet clear of the
-//! obstacle's footprint (before the push; its swept footprint after it). The stand-off is the
+//! inside the support polygon of the feet on the floor, every leg's links clear of the other
+//! legs' and of the body, footholds and swinging feet clear of the obstacle's footprint (before the push; its swept footprint after it). The stand-off is the
 //! nearest on a grid toward the push's side from which the push passes every check: the leg's
 //! workspace, as the checks measure it, decides how far the robot walks.
 
 use crate::behaviour::{Behaviour, LegSelector};
+use crate::collision::leg_meets;
 use crate::error::PlanError;
 use crate::plan::{Check, CheckStatus, KeyPointUsed, LegPlan, Plan, Sample, SegmentPlan};
 use crate::planner::{Planner, StartJoints};
@@ -90,6 +91,8 @@ pub enum WalkError {
     /// A standing leg's motor (first) would pass the effort limit, mA, while a leg (second)
     /// is lifted or the body shifts.
     Loaded(LegId, f64, LegId),
+    /// A leg's links would come within the clearance of another leg's (or, `None`, of the body).
+    Collision(LegId, Option<LegId>),
 }
 
 impl std::fmt::Display for WalkError {
@@ -99,6 +102,8 @@ impl std::fmt::Display for WalkError {
             WalkError::Unstable(l, m) => write!(f, "stability margin {m:.3} m while {l} steps"),
             WalkError::Obstacle(l) => write!(f, "{l}'s foot would meet the obstacle"),
             WalkError::Loaded(l, e, w) => write!(f, "{l}'s motor at {e:.0} mA while {w} steps"),
+            WalkError::Collision(l, Some(o)) => write!(f, "{l}'s links would meet {o}'s"),
+            WalkError::Collision(l, None) => write!(f, "{l}'s links would meet the body"),
         }
     }
 }
@@ -242,7 +247,9 @@ impl Gait<'_> {
         }
     }
 
-    /// Stability and the standing motors at one sample, then the sample kept.
+    /// Stability, the standing motors and the legs' clearance at one sample, then the sample
+    /// kept. Only the lifted leg moves relative to the body while a foot swings; every leg does
+    /// while the body shifts or a foot is put down.
     fn keep(&mut self, body: BodyPose, lifted: Option<LegId>) -> Result<(), WalkError> {
         let support: Vec<(LegId, Vector3<f64>)> =
             LegId::ALL.iter().filter(|l| Some(**l) != lifted).map(|l| (*l, self.feet[l.index()])).collect();
@@ -257,6 +264,17 @@ impl Gait<'_> {
             .find(|(_, e)| *e > self.limits.effort_ma)
         {
             return Err(WalkError::Loaded(leg, e, who));
+        }
+        let one;
+        let moving: &[LegId] = match lifted {
+            Some(l) => {
+                one = [l];
+                &one
+            }
+            None => &LegId::ALL,
+        };
+        if let Some((leg, other)) = leg_meets(self.model, &self.q, moving, self.limits.clearance_m) {
+            return Err(WalkError::Collision(leg, other));
         }
         self.out.body.push(body);
         self.out.joints.push(self.q);
