@@ -1,0 +1,138 @@
+//! Clouds from the D435's ROS 2 topics: a `PointCloud2` of any field layout (ordered or not,
+//! either byte order, float32 or float64 coordinates), or a depth image (`16UC1` mm or `32FC1`
+//! m) with its `CameraInfo`. Points stay in the camera's optical frame (x right, y down, z
+//! forward). An ordered cloud keeps its layout with invalid returns in place (NaN, or (0,0,0)
+//! as librealsense writes for no depth), as legi's `PointCloud` holds them and perception drops
+//! them; an unordered cloud drops them here.
+
+use crate::error::Ros2Error;
+use crate::msg::{CameraInfo, Image, PointCloud2, PointField};
+use legi_core::PointCloud;
+
+fn bad(detail: String) -> Ros2Error {
+    Ros2Error::Cloud(detail)
+}
+
+/// Where a coordinate sits in a point and how it is stored.
+#[derive(Debug, Clone, Copy)]
+struct Coord {
+    offset: usize,
+    float64: bool,
+}
+
+fn coord(msg: &PointCloud2<'_>, name: &str) -> Result<Coord, Ros2Error> {
+    let f = msg.fields.iter().find(|f| f.name == name).ok_or_else(|| {
+        let names: Vec<&str> = msg.fields.iter().map(|f| f.name.as_str()).collect();
+        bad(format!("PointCloud2 has no '{name}' field (fields: {names:?})"))
+    })?;
+    let float64 = match f.datatype {
+        PointField::FLOAT32 => false,
+        PointField::FLOAT64 => true,
+        t => {
+            return Err(bad(format!(
+                "PointCloud2 field '{name}' has datatype {t}; x, y, z must be FLOAT32 (7) or FLOAT64 (8)"
+            )))
+        }
+    };
+    if f.count == 0 {
+        return Err(bad(format!("PointCloud2 field '{name}' has count 0")));
+    }
+    let size = if float64 { 8 } else { 4 };
+    if f.offset as u64 + size > msg.point_step as u64 {
+        return Err(bad(format!(
+            "PointCloud2 field '{name}' at offset {} ({size} bytes) runs past point_step {}",
+            f.offset, msg.point_step
+        )));
+    }
+    Ok(Coord { offset: f.offset as usize, float64 })
+}
+
+/// The cloud a `PointCloud2` holds.
+pub fn from_point_cloud2(msg: &PointCloud2<'_>) -> Result<PointCloud, Ros2Error> {
+    let [x, y, z] = [coord(msg, "x")?, coord(msg, "y")?, coord(msg, "z")?];
+    let (w, h) = (msg.width as u64, msg.height as u64);
+    let (step, row) = (msg.point_step as u64, msg.row_step as u64);
+    if w * step > row && h > 0 {
+        return Err(bad(format!("PointCloud2 row_step {row} is less than width {w} x point_step {step}")));
+    }
+    let needed = if h == 0 || w == 0 { 0 } else { (h - 1) * row + w * step };
+    let data: &[u8] = &msg.data.0;
+    if (data.len() as u64) < needed {
+        return Err(bad(format!(
+            "PointCloud2 of {w}x{h} points ({step} bytes each, rows of {row}) needs {needed} bytes of data, has {}",
+            data.len()
+        )));
+    }
+    let be = msg.is_bigendian;
+    let read = |p: &[u8], c: Coord| -> f32 {
+        let o = c.offset;
+        match (c.float64, be) {
+            (false, false) => f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]),
+            (false, true) => f32::from_be_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]),
+            (true, _) => {
+                let mut b = [0u8; 8];
+                b.copy_from_slice(&p[o..o + 8]);
+                (if be { f64::from_be_bytes(b) } else { f64::from_le_bytes(b) }) as f32
+            }
+        }
+    };
+    let (w, h, step, row) = (w as usize, h as usize, step as usize, row as usize);
+    let mut points = Vec::with_capacity(w * h);
+    for r in 0..h {
+        let line = &data[r * row..r * row + w * step];
+        points.extend(line.chunks_exact(step.max(1)).take(w).map(|p| [read(p, x), read(p, y), read(p, z)]));
+    }
+    if h > 1 {
+        PointCloud::organised(msg.width, msg.height, points).map_err(|e| bad(e.to_string()))
+    } else {
+        points.retain(PointCloud::is_valid_point);
+        Ok(PointCloud::unorganised(points))
+    }
+}
+
+/// The ordered cloud a depth image makes through its camera's intrinsics (`K`: the image is
+/// rectified, as `depth/image_rect_raw` is). Pixels with no depth (0, NaN) stay in place as NaN.
+pub fn from_depth_image(image: &Image<'_>, info: &CameraInfo) -> Result<PointCloud, Ros2Error> {
+    if (image.width, image.height) != (info.width, info.height) {
+        return Err(bad(format!(
+            "depth image is {}x{} but its camera_info is for {}x{}",
+            image.width, image.height, info.width, info.height
+        )));
+    }
+    let (fx, fy, cx, cy) = (info.k[0], info.k[4], info.k[2], info.k[5]);
+    if !(fx.is_finite() && fy.is_finite() && fx > 0.0 && fy > 0.0 && cx.is_finite() && cy.is_finite()) {
+        return Err(bad(format!("camera_info K has no usable focal lengths (fx {fx}, fy {fy}, cx {cx}, cy {cy})")));
+    }
+    let (bytes, metres_per_unit): (usize, f64) = match image.encoding.as_str() {
+        "16UC1" | "mono16" => (2, 1e-3),
+        "32FC1" => (4, 1.0),
+        e => return Err(bad(format!("depth image encoding '{e}' is neither 16UC1 (mm) nor 32FC1 (m)"))),
+    };
+    let (w, h, step) = (image.width as usize, image.height as usize, image.step as usize);
+    if step < w * bytes || image.data.0.len() < step * h {
+        return Err(bad(format!(
+            "depth image {w}x{h} ({bytes} bytes a pixel) has step {step} and {} bytes of data",
+            image.data.0.len()
+        )));
+    }
+    let be = image.is_bigendian != 0;
+    let mut points = Vec::with_capacity(w * h);
+    for v in 0..h {
+        let line = &image.data.0[v * step..v * step + w * bytes];
+        for (u, px) in line.chunks_exact(bytes).enumerate() {
+            let raw = match (bytes, be) {
+                (2, false) => u16::from_le_bytes([px[0], px[1]]) as f64,
+                (2, true) => u16::from_be_bytes([px[0], px[1]]) as f64,
+                (_, false) => f32::from_le_bytes([px[0], px[1], px[2], px[3]]) as f64,
+                (_, true) => f32::from_be_bytes([px[0], px[1], px[2], px[3]]) as f64,
+            };
+            let z = raw * metres_per_unit;
+            points.push(if z.is_finite() && z > 0.0 {
+                [((u as f64 - cx) * z / fx) as f32, ((v as f64 - cy) * z / fy) as f32, z as f32]
+            } else {
+                [f32::NAN; 3]
+            });
+        }
+    }
+    PointCloud::organised(image.width, image.height, points).map_err(|e| bad(e.to_string()))
+}
