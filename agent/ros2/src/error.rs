@@ -33,6 +33,9 @@ pub enum Ros2Error {
     /// An rmw_zenoh attachment of the wrong shape.
     #[error("rmw_zenoh attachment: {0}")]
     Attachment(String),
+    /// Joint states that do not give all 30 joints.
+    #[error("joint states: {0}")]
+    Joints(String),
     /// A cloud or image that cannot be made into points.
     #[error("{0}")]
     Cloud(String),

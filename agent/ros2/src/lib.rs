@@ -1,15 +1,19 @@
 //! ROS 2 on Zenoh without a ROS installation: the messages legi exchanges with OpenSHC and a
 //! RealSense D435 (CDR, as rmw_zenoh and zenoh-bridge-ros2dds carry them), and their
-//! conversion into legi's types. Pure: no I/O here; the Zenoh session lives in the robot
-//! driver that uses it.
+//! conversion into legi's types (pure), and a robot behind `RobotIo` on them (`robot`, the thin
+//! shell with the Zenoh session and the clock).
 
 #![warn(missing_docs)]
 
 pub mod attachment;
 pub mod cdr;
 pub mod cloud;
+pub mod config;
 pub mod error;
+pub mod joints;
 pub mod keys;
 pub mod msg;
+pub mod remote;
+pub mod robot;
 
 pub use error::Ros2Error;

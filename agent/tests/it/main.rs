@@ -7,7 +7,9 @@
 
 mod commands;
 mod control_loop;
+mod fake_shc;
 mod recording;
+mod ros2_robot;
 
 /// Built-in scenario `name` with its object's centre moved to `xy` (m), written to a file the
 /// agent binary can be given with `--scenario`: where a front leg reaches the object with no
@@ -22,4 +24,9 @@ fn scenario_within_reach(name: &str, xy: [f64; 2]) -> std::path::PathBuf {
     let path = dir.join(format!("{name}_within_reach.toml"));
     std::fs::write(&path, toml::to_string(&sc).unwrap()).unwrap();
     path
+}
+
+/// A port nobody listens on right now (on 127.0.0.1).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free port")
 }

@@ -2,6 +2,7 @@
 //! official Python reader (rerun-sdk, a reader no one here wrote) finds every documented
 //! entity with the counts and time ranges the run reported.
 
+use crate::free_port;
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -183,10 +184,6 @@ fn sigterm_mid_push_returns_to_stance_and_leaves_a_complete_recording() {
     );
     assert!(s["entities"]["/robot1/events"]["rows"].as_i64().unwrap_or(0) >= 3, "stop and verdict logged");
     std::fs::remove_dir_all(&dir).ok();
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free port")
 }
 
 /// The Rerun CLI that ships with the Python rerun-sdk, receiving a gRPC stream into a file.

@@ -1,0 +1,623 @@
+//! A robot running OpenSHC, with a D435, behind legi's `RobotIo`, over ROS 2 on its own Zenoh
+//! session (rmw_zenoh keys and attachments, or zenoh-bridge-ros2dds's bare keys).
+//!
+//! - Joints: `/joint_states` as the motors report them (effort in mA); nothing for
+//!   `stale_periods` control periods is `Disconnected`, and the manipulating legs are handed
+//!   back to OpenSHC's walking stance first (the leg made safe).
+//! - Legs: OpenSHC moves a leg only while it is MANUAL, to an absolute tip position in
+//!   base_link. A leg commanded away from its stance is selected (primary, then secondary),
+//!   toggled MANUAL, and the call returns once OpenSHC has it (its tip lifted and still for
+//!   0.1 s, at least `manual_transition_s` after the toggle); from then its commanded joints are streamed as tip positions
+//!   (forward kinematics) every tick. No tip pose is sent before the leg is MANUAL: OpenSHC
+//!   applies a pose it stored earlier at once. A leg commanded back to its stance and standing
+//!   there for 0.2 s is toggled back to WALKING.
+//! - Camera: `PointCloud2` (or a depth image with its camera_info), the camera's pose from the
+//!   model's mount with the body at its neutral pose. A look waits up to `frame_wait_s` for a
+//!   frame newer than the last one it returned.
+//! - The body: OpenSHC poses and walks its body itself; `command_body` is refused (run the
+//!   agent with stepping and posing off).
+
+use crate::attachment::{gid_of_token, Attachment};
+use crate::cdr::{decode, encode};
+use crate::cloud::{from_depth_image, from_point_cloud2};
+use crate::config::RosConfig;
+use crate::joints::robot_state;
+use crate::keys::{EntityKind, KeyStyle, NodeIdentity, Qos, TopicKey};
+use crate::msg::{CameraInfo, Image, Int8, JointState, Point, PointCloud2, Pose, Quaternion, RosMessage};
+use crate::remote::{Remote, Slot};
+use legi_core::{
+    DepthFrame, LegId, LegJointCommand, LegTipCommand, PointCloud, Pose as CorePose, RobotError, RobotIo, RobotState,
+};
+use legi_kinematics::RobotModel;
+use nalgebra::{Isometry3, Translation3, Vector3};
+use serde::Serialize;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use zenoh::Wait;
+
+/// A tip farther than this from its stance is away from it, m.
+const AWAY_M: f64 = 0.005;
+/// A leg back at its stance this long is handed back to walking, s.
+const HOME_S: f64 = 0.2;
+/// How far OpenSHC lifts a leg turning MANUAL that legi waits for, m (it raises the tip by its
+/// swing height, several centimetres).
+const LIFTED_M: f64 = 0.01;
+/// A leg turning MANUAL has arrived when its tip stays within this of where it was, m ...
+const SETTLED_M: f64 = 0.001;
+/// ... for this long, s.
+const SETTLED_S: f64 = 0.1;
+/// syropod_remote's publishing rate, Hz: the remote interface is repeated at it.
+const REMOTE_HZ: f64 = 10.0;
+/// Longest wait for the first joint states, s.
+const CONNECT_TIMEOUT_S: f64 = 10.0;
+/// Longest wait for a fresh camera frame, s.
+const FRAME_WAIT_S: f64 = 0.5;
+
+fn z(e: impl std::fmt::Display) -> RobotError {
+    RobotError::Disconnected(format!("zenoh: {e}"))
+}
+
+/// What the subscribers last received (written from Zenoh's threads).
+#[derive(Default)]
+struct Inbox {
+    joints: Option<(Instant, RobotState)>,
+    cloud: Option<(Instant, PointCloud)>,
+    frames: u64,
+    camera_info: Option<CameraInfo>,
+    /// Samples refused (wrong type, malformed), and why the last one was.
+    refused: u64,
+    last_refusal: Option<String>,
+}
+
+impl Inbox {
+    fn refuse(&mut self, why: String) {
+        self.refused += 1;
+        self.last_refusal = Some(why);
+    }
+}
+
+/// A publisher of one topic, with rmw_zenoh's attachment when the style wants it.
+struct RosPublisher {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    style: KeyStyle,
+    seq: i64,
+    gid: [u8; 16],
+    _token: Option<zenoh::liveliness::LivelinessToken>,
+}
+
+impl RosPublisher {
+    fn put<M: RosMessage + Serialize>(&mut self, msg: &M) -> Result<(), RobotError> {
+        let put = self.publisher.put(encode(msg));
+        let put = if self.style == KeyStyle::RmwZenoh {
+            self.seq += 1;
+            let ts = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
+            let a = Attachment { sequence_number: self.seq, source_timestamp_ns: ts, gid: self.gid };
+            put.attachment(a.to_bytes().to_vec())
+        } else {
+            put
+        };
+        put.wait().map_err(z)
+    }
+}
+
+/// A leg OpenSHC has MANUAL for legi.
+#[derive(Debug, Clone, Copy)]
+struct Manual {
+    leg: LegId,
+    /// The tip position streamed, base_link.
+    target: Vector3<f64>,
+    /// Since when the leg has stood at its stance with its target there, robot time.
+    home_since: Option<f64>,
+    /// Toggled back to walking at this robot time; the slot frees `manual_transition_s` later.
+    leaving_since: Option<f64>,
+}
+
+/// The remote interface's six publishers.
+struct RemotePubs {
+    system_state: RosPublisher,
+    robot_state: RosPublisher,
+    selection: [RosPublisher; 2],
+    leg_state: [RosPublisher; 2],
+}
+
+/// OpenSHC and a D435 over ROS 2.
+pub struct RosRobot {
+    model: RobotModel,
+    cfg: RosConfig,
+    inbox: Arc<Mutex<Inbox>>,
+    remote: Remote,
+    remote_pubs: RemotePubs,
+    tip_pubs: [RosPublisher; 2],
+    manual: [Option<Manual>; 2],
+    start: Instant,
+    period: f64,
+    ticks: u64,
+    next_remote_at: f64,
+    last_frame: u64,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _node_token: zenoh::liveliness::LivelinessToken,
+    session: zenoh::Session,
+}
+
+/// Declares the publisher of `topic` carrying `M`, with its liveliness token (rmw_zenoh).
+fn publisher<M: RosMessage>(
+    session: &zenoh::Session,
+    cfg: &RosConfig,
+    node: &NodeIdentity,
+    entity: &mut u64,
+    topic: &str,
+    qos: Qos,
+) -> Result<RosPublisher, RobotError> {
+    let style = cfg.key_style().map_err(RobotError::Fault)?;
+    let distro = cfg.distro().map_err(RobotError::Fault)?;
+    let key = TopicKey::of::<M>(topic, distro).map_err(|e| RobotError::Fault(e.to_string()))?;
+    let ke = key.data_key(style, cfg.domain_id).map_err(|e| RobotError::Fault(e.to_string()))?;
+    *entity += 1;
+    let token_key =
+        node.entity_token(EntityKind::Publisher, *entity, &key, qos).map_err(|e| RobotError::Fault(e.to_string()))?;
+    let token = if style == KeyStyle::RmwZenoh {
+        Some(session.liveliness().declare_token(token_key.clone()).wait().map_err(z)?)
+    } else {
+        None
+    };
+    let publisher = session.declare_publisher(ke).wait().map_err(z)?;
+    Ok(RosPublisher { publisher, style, seq: 0, gid: gid_of_token(&token_key), _token: token })
+}
+
+/// Subscribes to `topic` carrying `M`: every sample under the topic is checked against the type
+/// and hash expected (a mismatch is refused, naming both), decoded, and handed to `on`.
+fn subscribe<M, F>(
+    session: &zenoh::Session,
+    cfg: &RosConfig,
+    topic: &str,
+    inbox: &Arc<Mutex<Inbox>>,
+    on: F,
+) -> Result<zenoh::pubsub::Subscriber<()>, RobotError>
+where
+    M: RosMessage,
+    F: Fn(&[u8], &mut Inbox) -> Result<(), crate::Ros2Error> + Send + Sync + 'static,
+{
+    let style = cfg.key_style().map_err(RobotError::Fault)?;
+    let distro = cfg.distro().map_err(RobotError::Fault)?;
+    let key = TopicKey::of::<M>(topic, distro).map_err(|e| RobotError::Fault(e.to_string()))?;
+    let bare = key.data_key(KeyStyle::Bridge, cfg.domain_id).map_err(|e| RobotError::Fault(e.to_string()))?;
+    // rmw_zenoh: any type under the topic, so that a wrong type hash is reported, not unheard.
+    let ke = match style {
+        KeyStyle::RmwZenoh => format!("{}/{bare}/*/*", cfg.domain_id),
+        KeyStyle::Bridge => bare,
+    };
+    let domain = cfg.domain_id;
+    let inbox = Arc::clone(inbox);
+    session
+        .declare_subscriber(ke)
+        .callback(move |sample| {
+            let Ok(mut ib) = inbox.lock() else { return };
+            let checked = key.check_received(sample.key_expr().as_str(), domain);
+            let payload = sample.payload().to_bytes();
+            if let Err(e) = checked.and_then(|()| on(&payload, &mut ib)) {
+                ib.refuse(format!("{}: {e}", key.topic));
+            }
+        })
+        .wait()
+        .map_err(z)
+}
+
+impl RosRobot {
+    /// Opens the session, declares the node, its publishers and subscriptions, and waits (up
+    /// to 10 s, repeating the remote interface so OpenSHC comes up to RUNNING) for the first
+    /// joint states.
+    pub fn connect(model: RobotModel, cfg: RosConfig) -> Result<RosRobot, RobotError> {
+        cfg.validate().map_err(RobotError::Fault)?;
+        let options = legi_link::ZenohOptions {
+            listen: Vec::new(),
+            connect: cfg.connect.clone(),
+            zenoh_config: cfg.zenoh_config.clone(),
+            multicast_scouting: false,
+        };
+        let zc = options.to_config(legi_link::Role::Peer).map_err(|e| RobotError::Fault(e.to_string()))?;
+        let session = zenoh::open(zc).wait().map_err(z)?;
+        let node = NodeIdentity {
+            domain: cfg.domain_id,
+            zid: session.zid().to_string(),
+            node_id: 0,
+            namespace: cfg.namespace.clone(),
+            name: cfg.node_name.clone(),
+        };
+        let node_token = session.liveliness().declare_token(node.node_token()).wait().map_err(z)?;
+        let mut entity = 0u64;
+        let t = cfg.topics.clone();
+        let mut int8 = |topic: &str| publisher::<Int8>(&session, &cfg, &node, &mut entity, topic, Qos::DEFAULT);
+        let remote_pubs = RemotePubs {
+            system_state: int8(&t.system_state)?,
+            robot_state: int8(&t.robot_state)?,
+            selection: [int8(&t.primary_leg_selection)?, int8(&t.secondary_leg_selection)?],
+            leg_state: [int8(&t.primary_leg_state)?, int8(&t.secondary_leg_state)?],
+        };
+        let tip_pubs = [
+            publisher::<Pose>(&session, &cfg, &node, &mut entity, &t.primary_tip_pose, Qos::DEFAULT)?,
+            publisher::<Pose>(&session, &cfg, &node, &mut entity, &t.secondary_tip_pose, Qos::DEFAULT)?,
+        ];
+        let inbox = Arc::new(Mutex::new(Inbox::default()));
+        let mut subscribers = Vec::new();
+        let jcfg = cfg.clone();
+        subscribers.push(subscribe::<JointState, _>(&session, &cfg, &t.joint_states, &inbox, move |p, ib| {
+            let msg: JointState = decode(p)?;
+            let state = robot_state(&msg, &jcfg, 0.0)?;
+            ib.joints = Some((Instant::now(), state));
+            Ok(())
+        })?);
+        if t.cloud.is_empty() {
+            subscribers.push(subscribe::<CameraInfo, _>(&session, &cfg, &t.camera_info, &inbox, |p, ib| {
+                ib.camera_info = Some(decode(p)?);
+                Ok(())
+            })?);
+            subscribers.push(subscribe::<Image, _>(&session, &cfg, &t.depth_image, &inbox, |p, ib| {
+                let img: Image = decode(p)?;
+                let Some(info) = &ib.camera_info else {
+                    return Err(crate::Ros2Error::Cloud("a depth image before any camera_info".into()));
+                };
+                let cloud = from_depth_image(&img, info)?;
+                ib.cloud = Some((Instant::now(), cloud));
+                ib.frames += 1;
+                Ok(())
+            })?);
+        } else {
+            subscribers.push(subscribe::<PointCloud2, _>(&session, &cfg, &t.cloud, &inbox, |p, ib| {
+                let cloud = from_point_cloud2(&decode::<PointCloud2>(p)?)?;
+                ib.cloud = Some((Instant::now(), cloud));
+                ib.frames += 1;
+                Ok(())
+            })?);
+        }
+        let period = model.time_delta;
+        let mut robot = RosRobot {
+            model,
+            cfg,
+            inbox,
+            remote: Remote::default(),
+            remote_pubs,
+            tip_pubs,
+            manual: [None, None],
+            start: Instant::now(),
+            period,
+            ticks: 0,
+            next_remote_at: 0.0,
+            last_frame: 0,
+            _subscribers: subscribers,
+            _node_token: node_token,
+            session,
+        };
+        let deadline = Instant::now() + Duration::from_secs_f64(CONNECT_TIMEOUT_S);
+        while robot.latest_joints().is_none() {
+            if Instant::now() > deadline {
+                return Err(RobotError::Disconnected(format!(
+                    "no joint states on {} within {CONNECT_TIMEOUT_S} s{}",
+                    robot.cfg.topics.joint_states,
+                    robot.refusal_note()
+                )));
+            }
+            robot.publish_remote_if_due(true)?;
+            std::thread::sleep(Duration::from_secs_f64(period));
+        }
+        Ok(robot)
+    }
+
+    /// The Zenoh session (the same process may share it for the fleet).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    /// Samples refused so far and why the last one was.
+    pub fn refusals(&self) -> (u64, Option<String>) {
+        self.inbox.lock().map_or((0, None), |ib| (ib.refused, ib.last_refusal.clone()))
+    }
+
+    /// The legs OpenSHC has MANUAL for legi now (leaving ones included).
+    pub fn manual_legs(&self) -> Vec<LegId> {
+        self.manual.iter().flatten().map(|m| m.leg).collect()
+    }
+
+    fn refusal_note(&self) -> String {
+        match self.refusals() {
+            (0, _) => String::new(),
+            (n, why) => format!(" ({n} samples refused; last: {})", why.unwrap_or_default()),
+        }
+    }
+
+    fn now(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    fn latest_joints(&self) -> Option<(Instant, RobotState)> {
+        self.inbox.lock().ok().and_then(|ib| ib.joints.clone())
+    }
+
+    /// The latest joint states if they are fresh; stale ones make the legs safe first.
+    fn fresh_joints(&mut self) -> Result<RobotState, RobotError> {
+        let limit = Duration::from_secs_f64(self.period * self.cfg.stale_periods as f64);
+        match self.latest_joints() {
+            Some((at, mut s)) if at.elapsed() <= limit => {
+                s.time = self.now();
+                Ok(s)
+            }
+            last => {
+                let age = last.map_or("never".to_owned(), |(at, _)| format!("{:.3} s ago", at.elapsed().as_secs_f64()));
+                let released = self.make_safe();
+                Err(RobotError::Disconnected(format!(
+                    "no joint states on {} for {} control periods (last {age}){}{}",
+                    self.cfg.topics.joint_states,
+                    self.cfg.stale_periods,
+                    released,
+                    self.refusal_note()
+                )))
+            }
+        }
+    }
+
+    /// Hands every manipulating leg back to OpenSHC's walking stance (a toggle each, once);
+    /// says which legs are going back.
+    fn make_safe(&mut self) -> String {
+        let now = self.now();
+        let mut legs = Vec::new();
+        for slot in Slot::BOTH {
+            if let Some(m) = self.manual[slot.index()].as_mut() {
+                if m.leaving_since.is_none() {
+                    m.leaving_since = Some(now);
+                    self.remote.toggle(slot);
+                }
+                // Named while it goes back, also to a caller asking again after the first error.
+                legs.push(m.leg.name());
+            }
+        }
+        if legs.is_empty() {
+            return String::new();
+        }
+        let sent = self.publish_remote_if_due(true);
+        format!(
+            "; {} handed back to OpenSHC's walking stance{}",
+            legs.join(" and "),
+            if sent.is_ok() { "" } else { " (the request could not be sent)" }
+        )
+    }
+
+    fn publish_remote_if_due(&mut self, now_anyway: bool) -> Result<(), RobotError> {
+        let now = self.now();
+        if !now_anyway && now < self.next_remote_at {
+            return Ok(());
+        }
+        self.next_remote_at = now + 1.0 / REMOTE_HZ;
+        let m = self.remote.messages();
+        let p = &mut self.remote_pubs;
+        p.system_state.put(&Int8 { data: m.system_state })?;
+        p.robot_state.put(&Int8 { data: m.robot_state })?;
+        for i in 0..2 {
+            p.selection[i].put(&Int8 { data: m.selection[i] })?;
+            p.leg_state[i].put(&Int8 { data: m.leg_state[i] })?;
+        }
+        Ok(())
+    }
+
+    /// One round of the driver's own work: the remote interface when due, the manual legs' tip
+    /// positions, legs home handed back, left legs' slots freed.
+    fn service(&mut self) -> Result<(), RobotError> {
+        let state = self.fresh_joints()?;
+        let now = self.now();
+        let mut toggled = false;
+        for slot in Slot::BOTH {
+            let Some(m) = self.manual[slot.index()].as_mut() else { continue };
+            if let Some(since) = m.leaving_since {
+                if now - since >= self.cfg.manual_transition_s {
+                    self.manual[slot.index()] = None;
+                    self.remote.select(slot, None);
+                    toggled = true;
+                }
+                continue;
+            }
+            let lm = self.model.leg(m.leg);
+            let stance = lm.stance_tip;
+            let actual = lm.fk(&state.leg_positions(m.leg)).translation.vector;
+            if (m.target - stance).norm() < AWAY_M && (actual - stance).norm() < 2.0 * AWAY_M {
+                let since = *m.home_since.get_or_insert(now);
+                if now - since >= HOME_S {
+                    m.leaving_since = Some(now);
+                    self.remote.toggle(slot);
+                    toggled = true;
+                    continue;
+                }
+            } else {
+                m.home_since = None;
+            }
+            let t = m.target;
+            let pose = Pose { position: Point { x: t.x, y: t.y, z: t.z }, orientation: Quaternion::default() };
+            self.tip_pubs[slot.index()].put(&pose)?;
+        }
+        self.publish_remote_if_due(toggled)
+    }
+
+    fn slot_of(&self, leg: LegId) -> Option<Slot> {
+        Slot::BOTH
+            .into_iter()
+            .find(|s| self.manual[s.index()].is_some_and(|m| m.leg == leg && m.leaving_since.is_none()))
+    }
+
+    /// Sleeps `seconds` of robot time serving the legs.
+    fn serve_for(&mut self, seconds: f64) -> Result<(), RobotError> {
+        let until = self.now() + seconds;
+        while self.now() < until {
+            std::thread::sleep(Duration::from_secs_f64(self.period.min(until - self.now()).max(0.0)));
+            self.service()?;
+        }
+        Ok(())
+    }
+
+    /// Selects `leg`, toggles it MANUAL and waits until OpenSHC has it: at least
+    /// `manual_transition_s`, and its tip lifted. Fails after three times that.
+    fn enter_manual(&mut self, leg: LegId) -> Result<Slot, RobotError> {
+        // A leg being handed back finishes that first.
+        while self.manual.iter().flatten().any(|m| m.leg == leg) {
+            self.serve_for(self.period)?;
+        }
+        let Some(slot) = Slot::BOTH.into_iter().find(|s| self.manual[s.index()].is_none()) else {
+            return Err(RobotError::InvalidCommand(format!(
+                "{leg}: OpenSHC manipulates at most two legs at once ({} are)",
+                self.manual_legs().iter().map(|l| l.name()).collect::<Vec<_>>().join(", ")
+            )));
+        };
+        self.remote.select(slot, Some(leg));
+        self.publish_remote_if_due(true)?;
+        // OpenSHC takes the selection from syropod_remote's stream: give it two rounds.
+        self.serve_for(2.0 / REMOTE_HZ)?;
+        self.remote.toggle(slot);
+        self.publish_remote_if_due(true)?;
+        let stance_z = self.model.leg(leg).stance_tip.z;
+        let t0 = self.now();
+        // OpenSHC raises the leg along a timed trajectory and has it MANUAL when that ends: the
+        // tip lifted and still for SETTLED_S.
+        let mut still_since: Option<(f64, Vector3<f64>)> = None;
+        loop {
+            let state = self.fresh_joints()?;
+            let tip = self.model.leg(leg).fk(&state.leg_positions(leg)).translation.vector;
+            let now = self.now();
+            let waited = now - t0;
+            let still = match still_since {
+                Some((since, at)) if (tip - at).norm() < SETTLED_M => now - since >= SETTLED_S,
+                _ => {
+                    still_since = Some((now, tip));
+                    false
+                }
+            };
+            if waited >= self.cfg.manual_transition_s && tip.z > stance_z + LIFTED_M && still {
+                self.manual[slot.index()] = Some(Manual { leg, target: tip, home_since: None, leaving_since: None });
+                return Ok(slot);
+            }
+            if waited > 3.0 * self.cfg.manual_transition_s + 1.0 {
+                // Undo the toggle: the leg is OpenSHC's again.
+                self.remote.toggle(slot);
+                self.remote.select(slot, None);
+                let _ = self.publish_remote_if_due(true);
+                return Err(RobotError::Fault(format!(
+                    "OpenSHC did not turn {leg} MANUAL within {waited:.1} s (its tip at z {:.3} m, stance {:.3} m): is it RUNNING?",
+                    tip.z, stance_z
+                )));
+            }
+            self.serve_for(self.period)?;
+        }
+    }
+
+    /// Tip targets for legs, base_link: a leg not manipulated yet stays OpenSHC's unless asked to
+    /// move; one that is asked is made MANUAL first (the whole batch checked before).
+    fn command_tip_positions(&mut self, targets: &[(LegId, Vector3<f64>)]) -> Result<(), RobotError> {
+        if let Some((leg, p)) = targets.iter().find(|(_, p)| !p.iter().all(|v| v.is_finite())) {
+            return Err(RobotError::InvalidCommand(format!("{leg}: non-finite tip target {p:?}")));
+        }
+        // A leg is taken from OpenSHC only when asked to move: away from its stance and from
+        // where it stands (holding a walking leg where it is, as a freeze does, leaves it be).
+        let state = self.fresh_joints()?;
+        let entering: Vec<LegId> = targets
+            .iter()
+            .filter(|(leg, p)| {
+                let lm = self.model.leg(*leg);
+                let here = lm.fk(&state.leg_positions(*leg)).translation.vector;
+                self.slot_of(*leg).is_none() && (p - lm.stance_tip).norm() >= AWAY_M && (p - here).norm() >= AWAY_M
+            })
+            .map(|(leg, _)| *leg)
+            .collect();
+        let busy = self.manual.iter().flatten().filter(|m| !entering.contains(&m.leg)).count();
+        if busy + entering.len() > 2 {
+            return Err(RobotError::InvalidCommand(format!(
+                "OpenSHC manipulates at most two legs at once; asked for {} more with {busy} manual",
+                entering.len()
+            )));
+        }
+        for leg in entering {
+            self.enter_manual(leg)?;
+        }
+        for (leg, p) in targets {
+            if let Some(slot) = self.slot_of(*leg) {
+                if let Some(m) = self.manual[slot.index()].as_mut() {
+                    m.target = *p;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl RobotIo for RosRobot {
+    fn control_period(&self) -> f64 {
+        self.period
+    }
+
+    fn time(&self) -> f64 {
+        self.now()
+    }
+
+    fn wait_tick(&mut self) -> Result<f64, RobotError> {
+        self.ticks += 1;
+        let due = self.start + Duration::from_secs_f64(self.ticks as f64 * self.period);
+        if let Some(d) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+        self.service()?;
+        Ok(self.now())
+    }
+
+    fn joint_states(&mut self) -> Result<RobotState, RobotError> {
+        self.fresh_joints()
+    }
+
+    fn command_joints(&mut self, commands: &[LegJointCommand]) -> Result<(), RobotError> {
+        if let Some(c) = commands.iter().find(|c| !c.positions.iter().all(|v| v.is_finite())) {
+            return Err(RobotError::InvalidCommand(format!("{}: non-finite joint target {:?}", c.leg, c.positions)));
+        }
+        let targets: Vec<(LegId, Vector3<f64>)> =
+            commands.iter().map(|c| (c.leg, self.model.leg(c.leg).fk(&c.positions).translation.vector)).collect();
+        self.command_tip_positions(&targets)
+    }
+
+    fn command_tips(&mut self, commands: &[LegTipCommand]) -> Result<(), RobotError> {
+        let targets: Vec<(LegId, Vector3<f64>)> =
+            commands.iter().map(|c| (c.leg, Vector3::from(c.tip.translation))).collect();
+        self.command_tip_positions(&targets)
+    }
+
+    fn depth_frame(&mut self) -> Result<DepthFrame, RobotError> {
+        let deadline = Instant::now() + Duration::from_secs_f64(FRAME_WAIT_S);
+        loop {
+            let fresh = self.inbox.lock().ok().and_then(|ib| {
+                (ib.frames > self.last_frame)
+                    .then(|| (ib.frames, ib.cloud.clone()))
+                    .and_then(|(n, c)| c.map(|c| (n, c)))
+            });
+            if let Some((n, (at, cloud))) = fresh {
+                self.last_frame = n;
+                let age = at.elapsed().as_secs_f64();
+                let base_link = Isometry3::from_parts(
+                    Translation3::new(0.0, 0.0, self.model.body.clearance),
+                    nalgebra::UnitQuaternion::identity(),
+                );
+                let pose = base_link * self.model.camera_mount.to_isometry();
+                return Ok(DepthFrame { time: self.now() - age, cloud, camera_pose: CorePose::from_isometry(&pose) });
+            }
+            if Instant::now() > deadline {
+                return Err(RobotError::NoFrame(format!(
+                    "no new frame on {} within {FRAME_WAIT_S} s{}",
+                    if self.cfg.topics.cloud.is_empty() {
+                        &self.cfg.topics.depth_image
+                    } else {
+                        &self.cfg.topics.cloud
+                    },
+                    self.refusal_note()
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+}
+
+impl Drop for RosRobot {
+    fn drop(&mut self) {
+        // Legs still manipulated go back to OpenSHC's walking stance.
+        let _ = self.make_safe();
+    }
+}

@@ -1,0 +1,186 @@
+//! The agent driving OpenSHC over ROS 2 on Zenoh (`legi_ros2::robot::RosRobot`), against a fake
+//! OpenSHC on the simulator (`fake_shc`) through a Zenoh router on loopback: the same push as on
+//! the simulator directly, and a stalled joint-state stream.
+
+use crate::fake_shc::FakeShc;
+use legi_agent::config::AgentConfig;
+use legi_agent::control::{AttemptOutcome, AttemptReport, ChannelOutbox, ControlLoop, Inbound, LoopParts, Outgoing};
+use legi_agent::supervisor::Mode;
+use legi_core::{LegId, ManualClock, RobotIo};
+use legi_kinematics::RobotModel;
+use legi_legipulation::Behaviour;
+use legi_perception::{Detector, PerceptionConfig};
+use legi_ros2::config::RosConfig;
+use legi_ros2::robot::RosRobot;
+use legi_sim::{Scenario, SimRobot};
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+fn model() -> &'static RobotModel {
+    Box::leak(Box::new(RobotModel::bullet()))
+}
+
+/// Object 2 where the front leg reaches it from the stance (OpenSHC walks and poses its body
+/// itself: the agent runs with stepping and posing off), the camera at half resolution.
+fn scenario() -> Scenario {
+    let mut sc = Scenario::builtin("object2_carpet").unwrap();
+    sc.objects[0].centre_m = [0.42, 0.05];
+    sc.camera.decimation = 2;
+    sc
+}
+
+struct Run<R: RobotIo + 'static> {
+    lp: ControlLoop<'static, R>,
+    _out: Receiver<Outgoing>,
+    _inbox: Sender<Inbound>,
+}
+
+fn control_loop<R: RobotIo + 'static>(robot: R, name: &str) -> Run<R> {
+    let mut cfg = AgentConfig { robot_id: "r1".into(), mode: Mode::Autonomous, ..Default::default() };
+    cfg.robot.realtime = false;
+    cfg.legipulation.stepping = false;
+    cfg.legipulation.posing = false;
+    let (out_tx, out) = mpsc::channel();
+    let (inbox_tx, inbox) = mpsc::channel();
+    let lp = ControlLoop::new(LoopParts {
+        robot,
+        robot_name: name.into(),
+        model: model(),
+        detector: Detector::new(PerceptionConfig::default()).unwrap(),
+        behaviour: Behaviour::builtin("push_aside_near").unwrap(),
+        alternative: None,
+        config: cfg,
+        clock: Box::new(ManualClock::default()),
+        wall_ns: Box::new(|| 0),
+        outbox: Box::new(ChannelOutbox::new(out_tx)),
+        inbox,
+        observers: Vec::new(),
+    })
+    .unwrap();
+    Run { lp, _out: out, _inbox: inbox_tx }
+}
+
+impl<R: RobotIo + 'static> Run<R> {
+    /// Steps until the first attempt has ended (legs back); its report.
+    fn first_attempt(&mut self, max_robot_s: f64) -> AttemptReport {
+        let t0 = self.lp.robot().time();
+        while self.lp.last_attempt().1 == 0 {
+            assert!(self.lp.robot().time() - t0 < max_robot_s, "no attempt ended within {max_robot_s} s");
+            self.lp.step().unwrap();
+        }
+        self.lp.last_attempt().0.cloned().unwrap()
+    }
+}
+
+fn router(port: u16) -> zenoh::Session {
+    let c = legi_link::ZenohOptions::loopback(Some(port), &[]).to_config(legi_link::Role::Router).unwrap();
+    zenoh::open(c).wait().unwrap()
+}
+
+fn ros_config(port: u16) -> RosConfig {
+    // Longer than the fake's toggle (0.3 s), as it would be set for OpenSHC's.
+    RosConfig { connect: vec![format!("tcp/127.0.0.1:{port}")], manual_transition_s: 0.5, ..Default::default() }
+}
+
+fn key_point(a: &AttemptReport) -> [f64; 3] {
+    a.plan.key_point.as_ref().unwrap().position_base_footprint
+}
+
+#[test]
+fn a_push_over_ros2_against_openshc_matches_the_one_on_the_simulator() {
+    let sim = {
+        let mut run = control_loop(SimRobot::new(model().clone(), scenario(), 7).unwrap(), "sim");
+        let a = run.first_attempt(60.0);
+        let moved = run.lp.robot().object_states()[0].pose.translation;
+        (a, moved)
+    };
+    let port = crate::free_port();
+    let _router = router(port);
+    let cfg = ros_config(port);
+    let shc = FakeShc::start(SimRobot::new(model().clone(), scenario(), 7).unwrap(), port, &cfg);
+    let ros = RosRobot::connect(model().clone(), cfg).unwrap();
+    let mut run = control_loop(ros, "ros");
+    let a = run.first_attempt(120.0);
+    // The leg handed back to OpenSHC once it stands at its stance.
+    let t = Instant::now();
+    while !run.lp.robot().manual_legs().is_empty() {
+        assert!(t.elapsed() < Duration::from_secs(5), "the leg was not handed back");
+        run.lp.step().unwrap();
+    }
+    let log = shc.log();
+    let (refused, why) = run.lp.robot().refusals();
+    drop(run);
+    let robot = shc.finish();
+    let moved = robot.object_states()[0].pose.translation;
+
+    let (s, sim_moved) = &sim;
+    println!(
+        "sim: {:?} key point {:?} box at {sim_moved:?}; ros: {:?} key point {:?} box at {moved:?}; fake OpenSHC: {log:?}",
+        s.outcome,
+        key_point(s),
+        a.outcome,
+        key_point(&a)
+    );
+    assert_eq!(refused, 0, "{why:?}");
+    assert!(matches!(s.outcome, AttemptOutcome::Completed), "{:?}", s.outcome);
+    assert_eq!(std::mem::discriminant(&a.outcome), std::mem::discriminant(&s.outcome), "{:?}", a.outcome);
+    assert_eq!((a.plan.behaviour.as_str(), a.plan.accepted), (s.plan.behaviour.as_str(), s.plan.accepted));
+    assert_eq!(a.plan.legs[0].leg, s.plan.legs[0].leg);
+    // The same obstacle seen (other frames of the same camera noise: within a centimetre).
+    let d = |p: [f64; 3], q: [f64; 3]| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+    assert!(d(key_point(&a), key_point(s)) < 0.01, "key points {:?} vs {:?}", key_point(&a), key_point(s));
+    // Pushed as far, within 2 cm (the ROS run streams tip positions that OpenSHC's IK follows).
+    let (dx, dy) = (moved[0] - sim_moved[0], moved[1] - sim_moved[1]);
+    assert!(dx.hypot(dy) < 0.02, "box at {moved:?} vs {sim_moved:?}");
+    let leg = s.plan.legs[0].leg;
+    assert_eq!(log.manual_entries, vec![leg], "{log:?}");
+    assert_eq!(log.walking_entries, vec![leg], "{log:?}");
+    assert_eq!((log.poses_before_manual, log.stored_poses_applied, log.shut_down), (0, 0, false), "{log:?}");
+    assert!(log.poses > 100, "tip poses streamed: {log:?}");
+    assert_eq!(log.robot_state, 2, "RUNNING");
+}
+
+#[test]
+fn a_stalled_joint_state_stream_is_a_disconnection_and_the_leg_goes_back_to_openshc() {
+    let port = crate::free_port();
+    let _router = router(port);
+    let cfg = ros_config(port);
+    let shc = FakeShc::start(SimRobot::new(model().clone(), scenario(), 7).unwrap(), port, &cfg);
+    let ros = RosRobot::connect(model().clone(), cfg).unwrap();
+    let period = ros.control_period();
+    let mut run = control_loop(ros, "ros");
+    // Until the push is under way: a leg MANUAL and 100 ticks of it.
+    let t = Instant::now();
+    let mut manual_ticks = 0;
+    while manual_ticks < 100 {
+        assert!(t.elapsed() < Duration::from_secs(60), "no push began");
+        run.lp.step().unwrap();
+        if !run.lp.robot().manual_legs().is_empty() {
+            manual_ticks += 1;
+        }
+    }
+    let leg: LegId = run.lp.robot().manual_legs()[0];
+    shc.stall.store(true, std::sync::atomic::Ordering::SeqCst);
+    let stalled = Instant::now();
+    let err = loop {
+        match run.lp.step() {
+            Ok(()) => assert!(stalled.elapsed() < Duration::from_secs(2), "no disconnection noticed"),
+            Err(e) => break e,
+        }
+    };
+    let noticed = stalled.elapsed().as_secs_f64();
+    let text = err.to_string();
+    println!("noticed after {noticed:.3} s: {text}");
+    assert!(text.contains("no joint states") && text.contains(&format!("{leg} handed back")), "{text}");
+    assert!(noticed < 5.0 * period + 0.1, "noticed after {noticed} s");
+    // OpenSHC takes the leg back to its walking stance.
+    std::thread::sleep(Duration::from_secs(1));
+    let log = shc.log();
+    assert_eq!(log.walking_entries, vec![leg], "{log:?}");
+    drop(run);
+    let robot = shc.finish();
+    let lm = model().leg(leg);
+    let tip = lm.fk(&robot.joint_positions(leg)).translation.vector;
+    assert!((tip - lm.stance_tip).norm() < 0.01, "{leg} at {tip:?}, stance {:?}", lm.stance_tip);
+}
