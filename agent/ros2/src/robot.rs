@@ -307,6 +307,16 @@ impl RosRobot {
         &self.session
     }
 
+    /// The robot model it drives.
+    pub fn model(&self) -> &RobotModel {
+        &self.model
+    }
+
+    /// The tip position streamed to a manipulated leg, base_link; None for a leg OpenSHC has.
+    pub fn tip_target(&self, leg: LegId) -> Option<Vector3<f64>> {
+        self.manual.iter().flatten().find(|m| m.leg == leg).map(|m| m.target)
+    }
+
     /// Samples refused so far and why the last one was.
     pub fn refusals(&self) -> (u64, Option<String>) {
         self.inbox.lock().map_or((0, None), |ib| (ib.refused, ib.last_refusal.clone()))

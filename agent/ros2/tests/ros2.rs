@@ -383,3 +383,55 @@ mod keys {
         assert!(Attachment::from_bytes(&wrong).unwrap_err().to_string().contains("GID length 15"));
     }
 }
+
+mod config {
+    use legi_ros2::config::RosConfig;
+    use std::path::Path;
+
+    #[test]
+    fn the_listed_defaults_are_the_defaults_and_bad_files_say_what_is_wrong() {
+        let listed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/ros.toml");
+        assert_eq!(RosConfig::load(&listed).unwrap(), RosConfig::default());
+        let dir = std::env::temp_dir().join(format!("legi-ros-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (text, says) in [
+            ("distro = \"iron\"", "unknown ROS 2 distro"),
+            ("key_style = \"dds\"", "key_style 'dds'"),
+            ("stale_periods = 0", "stale_periods"),
+            ("[joints]\nAR_knee_joint = { sign = 1 }", "'AR_knee_joint' is not a joint"),
+            ("[joints]\nAR_coxa_joint = { sign = 2 }", "sign must be 1 or -1"),
+            ("[topics]\nodom = \"/odom\"", "unknown field"),
+        ] {
+            let f = dir.join("bad.toml");
+            std::fs::write(&f, text).unwrap();
+            let e = RosConfig::load(&f).unwrap_err();
+            assert!(e.contains(says), "{text}: {e}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_joints_sign_and_offset_map_the_drivers_reading_both_ways() {
+        use legi_core::{JointId, LegId};
+        use legi_ros2::joints::{joint_state_msg, robot_state};
+        let mut cfg = RosConfig::default();
+        cfg.joints.insert("BL_femur_joint".into(), legi_ros2::config::JointMapping { sign: -1.0, offset: 0.25 });
+        let mut state = legi_core::RobotState::default();
+        state.joints[LegId::BL.index()][JointId::Femur.index()].position = 0.75;
+        state.joints[LegId::BL.index()][JointId::Femur.index()].effort_ma = 300.0;
+        let msg = joint_state_msg(&state, &cfg, 1.5);
+        let i = msg.name.iter().position(|n| n == "BL_femur_joint").unwrap();
+        assert_eq!((msg.position[i], msg.effort[i]), (-0.5, -300.0));
+        assert_eq!(robot_state(&msg, &cfg, 0.0).unwrap().joints, state.joints);
+        // A missing joint and mismatched arrays are named.
+        let mut short = msg.clone();
+        short.name.remove(i);
+        short.position.remove(i);
+        short.velocity.remove(i);
+        short.effort.remove(i);
+        assert!(robot_state(&short, &cfg, 0.0).unwrap_err().to_string().contains("no BL_femur_joint"));
+        let mut bad = msg;
+        bad.effort.pop();
+        assert!(robot_state(&bad, &cfg, 0.0).unwrap_err().to_string().contains("29 effort values"));
+    }
+}

@@ -1,17 +1,20 @@
 //! `agent run`: the long-running on-robot agent. Sense -> detect -> plan -> (approve) ->
-//! execute with overload monitoring -> stance, on the simulated robot, commanded and watched
-//! over Zenoh under `legi/<robot-id>/...`.
+//! execute with overload monitoring -> stance, on the simulated robot or on OpenSHC over ROS 2
+//! (`--robot ros`), commanded and watched over Zenoh under `legi/<robot-id>/...`.
 
 use crate::clock::WallClock;
 use crate::config::AgentConfig;
 use crate::control::{ControlLoop, LoopObserver, LoopParts};
 use crate::link::Link;
-use crate::viz::RerunObserver;
+use crate::viz::{RerunObserver, RobotView};
+use legi_core::RobotIo;
 use legi_kinematics::RobotModel;
 use legi_legipulation::Behaviour;
 use legi_link::{Role, ZenohOptions};
 use legi_perception::{Detector, PerceptionConfig};
 use legi_protocol::Mode;
+use legi_ros2::config::RosConfig;
+use legi_ros2::robot::RosRobot;
 use legi_sim::{Scenario, SimRobot};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -63,8 +66,25 @@ pub struct Args {
     /// Log every n-th point of the raw cloud (1 = all of it).
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=1024))]
     rerun_raw_every: u64,
+    /// The robot: sim (the simulator in the config's scenario) or ros (OpenSHC and a D435 over
+    /// ROS 2 on Zenoh, see --ros-config).
+    #[arg(long, value_enum, default_value_t = RobotKind::Sim)]
+    robot: RobotKind,
+    /// The ROS 2 side of --robot ros: domain, distro, key style, the rmw_zenoh router, topic
+    /// names, joint signs and offsets (agent/config/ros.toml lists every default).
+    #[arg(long, value_name = "FILE")]
+    ros_config: Option<PathBuf>,
     #[command(flatten)]
     zenoh: ZenohOptions,
+}
+
+/// Which robot `agent run` drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RobotKind {
+    /// The simulator.
+    Sim,
+    /// OpenSHC over ROS 2 (rmw_zenoh or zenoh-bridge-ros2dds).
+    Ros,
 }
 
 /// The agent config: the `--config` file (or the defaults) with the command-line overrides
@@ -110,17 +130,51 @@ pub fn config_from(args: &Args) -> anyhow::Result<AgentConfig> {
 /// bad config, scenario or behaviour, a Zenoh session that will not open, or a control loop that
 /// stops on an error, is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let cfg = config_from(&args)?;
+    let mut cfg = config_from(&args)?;
     if let Some(d) = args.duration {
         anyhow::ensure!(d.is_finite() && d > 0.0, "--duration must be a positive number of seconds");
     }
     let model = RobotModel::bullet();
-    let mut scenario = Scenario::resolve(&cfg.robot.scenario)?;
-    if let Some(d) = cfg.robot.camera_decimation {
-        scenario.camera.decimation = d;
+    match args.robot {
+        RobotKind::Sim => {
+            anyhow::ensure!(args.ros_config.is_none(), "--ros-config is for --robot ros");
+            let mut scenario = Scenario::resolve(&cfg.robot.scenario)?;
+            if let Some(d) = cfg.robot.camera_decimation {
+                scenario.camera.decimation = d;
+            }
+            let robot_name = format!("sim:{}", scenario.name);
+            let robot = SimRobot::new(model.clone(), scenario, cfg.robot.seed)?;
+            serve(args, cfg, model, robot, robot_name)
+        }
+        RobotKind::Ros => {
+            anyhow::ensure!(args.scenario.is_none(), "--scenario is for --robot sim");
+            let ros = match &args.ros_config {
+                Some(p) => RosConfig::load(p).map_err(anyhow::Error::msg)?,
+                None => RosConfig::default(),
+            };
+            if cfg.legipulation.stepping || cfg.legipulation.posing {
+                eprintln!("agent: OpenSHC walks and poses its body itself: stepping and posing are off");
+                cfg.legipulation.stepping = false;
+                cfg.legipulation.posing = false;
+            }
+            // The robot's ticks are OpenSHC's control periods on the wall clock.
+            cfg.robot.realtime = false;
+            let robot_name = format!("ros:{}", ros.connect.join(","));
+            let robot = RosRobot::connect(model.clone(), ros)
+                .map_err(|e| anyhow::anyhow!("cannot reach the robot over ROS 2: {e}"))?;
+            serve(args, cfg, model, robot, robot_name)
+        }
     }
-    let robot_name = format!("sim:{}", scenario.name);
-    let robot = SimRobot::new(model.clone(), scenario, cfg.robot.seed)?;
+}
+
+/// The agent on `robot`: detector, behaviours, the fleet link, the loop until a stop.
+fn serve<R: RobotIo + RobotView + 'static>(
+    args: Args,
+    cfg: AgentConfig,
+    model: RobotModel,
+    robot: R,
+    robot_name: String,
+) -> anyhow::Result<ExitCode> {
     let perception = PerceptionConfig::load_or_default(cfg.perception.config.as_deref())?;
     let detector = Detector::new(perception)?;
     let behaviour = Behaviour::resolve(&cfg.legipulation.behaviour)?;
@@ -152,7 +206,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     )?;
     viz.frames = crate::viz::FrameOptions { raw_every: args.rerun_raw_every as usize, depth_image: args.rerun_depth };
     let viz = Arc::new(Mutex::new(viz));
-    let mut observers: Vec<Box<dyn LoopObserver<SimRobot>>> = Vec::new();
+    let mut observers: Vec<Box<dyn LoopObserver<R>>> = Vec::new();
     if !args.rerun.is_empty() {
         observers.push(Box::new(RerunObserver::new(Arc::clone(&viz), &model)));
     }

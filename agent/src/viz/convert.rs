@@ -4,26 +4,54 @@
 
 use super::log::{FrameViz, LegTickViz, ObstacleViz, PlanViz, SegmentViz, TickViz};
 use super::FrameOptions;
-use legi_core::{DepthFrame, LegId};
+use legi_core::{BodyPose, DepthFrame, LegId, RobotState};
 use legi_legipulation::motion::TickRecord;
 use legi_legipulation::Plan;
 use legi_perception::{Detector, FrameReport};
 use legi_sim::SimRobot;
 use nalgebra::Vector3;
 
+/// What Rerun draws of a robot beyond its joints: where its body stands and, for a leg it
+/// manipulates, the tip commanded and the tip as measured (base_link).
+pub trait RobotView {
+    /// The body's pose over where it started.
+    fn body_pose(&self) -> BodyPose;
+    /// A manipulating leg's commanded and actual tip, base_link, m; None for a standing leg.
+    fn manipulated_tip(&self, leg: LegId, state: &RobotState) -> Option<([f64; 3], [f64; 3])>;
+}
+
+impl RobotView for SimRobot {
+    fn body_pose(&self) -> BodyPose {
+        SimRobot::body_pose(self)
+    }
+
+    fn manipulated_tip(&self, leg: LegId, _state: &RobotState) -> Option<([f64; 3], [f64; 3])> {
+        let tr = self.tip_report(leg);
+        tr.manipulating.then_some((tr.desired, tr.actual))
+    }
+}
+
+impl RobotView for legi_ros2::robot::RosRobot {
+    fn body_pose(&self) -> BodyPose {
+        // OpenSHC walks and poses its body itself; legi does not command it.
+        BodyPose::NEUTRAL
+    }
+
+    fn manipulated_tip(&self, leg: LegId, state: &RobotState) -> Option<([f64; 3], [f64; 3])> {
+        let target = self.tip_target(leg)?;
+        let actual = self.model().leg(leg).fk(&state.leg_positions(leg)).translation.vector;
+        Some((target.into(), actual.into()))
+    }
+}
+
 /// One control tick for Rerun, as the loop hands it over: every leg's joint angles and the
 /// manipulating legs' commanded and actual tips and efforts (the logging thread draws them).
-pub fn tick_viz(robot: &SimRobot, tick: &TickRecord) -> TickViz {
+pub fn tick_viz<R: RobotView>(robot: &R, tick: &TickRecord) -> TickViz {
     let mut v = TickViz { time: tick.time, body: robot.body_pose(), ..TickViz::default() };
     for (i, leg) in LegId::ALL.into_iter().enumerate() {
         v.joints[i] = tick.state.leg_positions(leg);
-        let tr = robot.tip_report(leg);
-        if tr.manipulating {
-            v.manipulating[i] = Some(LegTickViz {
-                tip_commanded: tr.desired,
-                tip_actual: tr.actual,
-                efforts: tick.state.leg_efforts(leg),
-            });
+        if let Some((tip_commanded, tip_actual)) = robot.manipulated_tip(leg, &tick.state) {
+            v.manipulating[i] = Some(LegTickViz { tip_commanded, tip_actual, efforts: tick.state.leg_efforts(leg) });
         }
     }
     v

@@ -42,7 +42,7 @@ mod log;
 mod observer;
 mod sink;
 
-pub use convert::{frame_viz, plan_viz, tick_viz};
+pub use convert::{frame_viz, plan_viz, tick_viz, RobotView};
 pub use log::{FrameViz, LegTickViz, ObstacleViz, PlanViz, SegmentViz, TickViz, VizMsg};
 pub use observer::RerunObserver;
 pub use sink::{log_thread_nice, FrameOptions, SinkSpec, Viz, VizStats, LOG_THREAD_NICE};

@@ -1,7 +1,7 @@
 //! The Rerun adapter: the one observer through which every run (`agent sim`, `agent
 //! experiment`, `agent run`, the benchmark) logs what the control loop saw and did.
 
-use super::convert::{frame_viz, plan_viz, tick_viz};
+use super::convert::{frame_viz, plan_viz, tick_viz, RobotView};
 use super::{Viz, VizMsg};
 use crate::control::LoopObserver;
 use legi_core::{DepthFrame, RobotIo};
@@ -10,7 +10,6 @@ use legi_legipulation::motion::TickRecord;
 use legi_legipulation::Plan;
 use legi_perception::{Detector, FrameReport};
 use legi_protocol::{Event, Level, MotionPhase};
-use legi_sim::SimRobot;
 use std::sync::{Arc, Mutex};
 
 /// Hands the loop's frames, plans, ticks and events to a [`Viz`] (shared with whoever closes
@@ -49,19 +48,19 @@ fn level_name(level: Level) -> &'static str {
     }
 }
 
-impl LoopObserver<SimRobot> for RerunObserver {
-    fn frame(&mut self, _robot: &SimRobot, depth: &DepthFrame, detector: &Detector, report: &FrameReport) {
+impl<R: RobotIo + RobotView> LoopObserver<R> for RerunObserver {
+    fn frame(&mut self, _robot: &R, depth: &DepthFrame, detector: &Detector, report: &FrameReport) {
         self.frame_seq += 1;
         let seq = self.frame_seq;
         self.send(|v| VizMsg::Frame(frame_viz(depth, detector, report, seq, &v.frames, v.frame_buffer())));
     }
 
-    fn plan(&mut self, robot: &SimRobot, plan: &Plan, plan_id: &str) {
+    fn plan(&mut self, robot: &R, plan: &Plan, plan_id: &str) {
         let clearance = self.clearance;
         self.send(|_| VizMsg::Plan(Box::new(plan_viz(plan, plan_id, robot.time(), clearance))));
     }
 
-    fn tick(&mut self, robot: &SimRobot, _phase: MotionPhase, tick: &TickRecord) {
+    fn tick(&mut self, robot: &R, _phase: MotionPhase, tick: &TickRecord) {
         self.send(|_| VizMsg::Tick(Box::new(tick_viz(robot, tick))));
     }
 

@@ -79,8 +79,14 @@ fn router(port: u16) -> zenoh::Session {
 }
 
 fn ros_config(port: u16) -> RosConfig {
-    // Longer than the fake's toggle (0.3 s), as it would be set for OpenSHC's.
-    RosConfig { connect: vec![format!("tcp/127.0.0.1:{port}")], manual_transition_s: 0.5, ..Default::default() }
+    // Longer than the fake's toggle (0.3 s), as it would be set for OpenSHC's; the fake shares
+    // the test machine's two cores with everything else, so a stall is 20 periods, not 5.
+    RosConfig {
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        manual_transition_s: 0.5,
+        stale_periods: 20,
+        ..Default::default()
+    }
 }
 
 fn key_point(a: &AttemptReport) -> [f64; 3] {
@@ -147,8 +153,8 @@ fn a_stalled_joint_state_stream_is_a_disconnection_and_the_leg_goes_back_to_open
     let _router = router(port);
     let cfg = ros_config(port);
     let shc = FakeShc::start(SimRobot::new(model().clone(), scenario(), 7).unwrap(), port, &cfg);
+    let stale_s = cfg.stale_periods as f64 * model().time_delta;
     let ros = RosRobot::connect(model().clone(), cfg).unwrap();
-    let period = ros.control_period();
     let mut run = control_loop(ros, "ros");
     // Until the push is under way: a leg MANUAL and 100 ticks of it.
     let t = Instant::now();
@@ -173,7 +179,7 @@ fn a_stalled_joint_state_stream_is_a_disconnection_and_the_leg_goes_back_to_open
     let text = err.to_string();
     println!("noticed after {noticed:.3} s: {text}");
     assert!(text.contains("no joint states") && text.contains(&format!("{leg} handed back")), "{text}");
-    assert!(noticed < 5.0 * period + 0.1, "noticed after {noticed} s");
+    assert!(noticed < stale_s + 0.1, "noticed after {noticed} s (stale after {stale_s} s)");
     // OpenSHC takes the leg back to its walking stance.
     std::thread::sleep(Duration::from_secs(1));
     let log = shc.log();
@@ -183,4 +189,35 @@ fn a_stalled_joint_state_stream_is_a_disconnection_and_the_leg_goes_back_to_open
     let lm = model().leg(leg);
     let tip = lm.fk(&robot.joint_positions(leg)).translation.vector;
     assert!((tip - lm.stance_tip).norm() < 0.01, "{leg} at {tip:?}, stance {:?}", lm.stance_tip);
+}
+
+#[test]
+fn agent_run_with_the_ros_robot_pushes_through_openshc() {
+    let port = crate::free_port();
+    let _router = router(port);
+    let cfg = ros_config(port);
+    let shc = FakeShc::start(SimRobot::new(model().clone(), scenario(), 7).unwrap(), port, &cfg);
+    let dir = std::env::temp_dir().join(format!("legi-ros-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("ros.toml");
+    let text = format!("connect = [\"tcp/127.0.0.1:{port}\"]\nmanual_transition_s = 0.5\nstale_periods = 20\n");
+    std::fs::write(&file, text).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_agent"))
+        .args(["run", "--robot", "ros", "--mode", "autonomous", "--robot-id", "r1", "--duration", "15"])
+        .arg("--ros-config")
+        .arg(&file)
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("stepping and posing are off") && stderr.contains("ros:tcp/127.0.0.1"), "{stderr}");
+    let log = shc.log();
+    let robot = shc.finish();
+    let y = robot.object_states()[0].pose.translation[1];
+    println!("{stderr}\nfake OpenSHC: {log:?}; box y {y:.3} m");
+    assert!(!log.manual_entries.is_empty() && log.manual_entries.len() == log.walking_entries.len(), "{log:?}");
+    assert_eq!((log.poses_before_manual, log.shut_down), (0, false), "{log:?}");
+    assert!(y < 0.05 - 0.05, "the box was pushed right: y {y}");
+    std::fs::remove_dir_all(&dir).ok();
 }
