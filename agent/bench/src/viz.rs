@@ -147,7 +147,7 @@ impl LoopObserver<SimRobot> for TimedHandoff {
     }
 
     fn event(&mut self, event: &Event) {
-        self.inner.event(event);
+        LoopObserver::<SimRobot>::event(&mut self.inner, event);
     }
 }
 
