@@ -134,7 +134,7 @@ pub struct RosRobot {
     ticks: u64,
     next_remote_at: f64,
     last_frame: u64,
-    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _subscribers: Vec<Subscription>,
     _node_token: zenoh::liveliness::LivelinessToken,
     session: zenoh::Session,
 }
@@ -164,15 +164,20 @@ fn publisher<M: RosMessage>(
     Ok(RosPublisher { publisher, style, seq: 0, gid: gid_of_token(&token_key), _token: token })
 }
 
-/// Subscribes to `topic` carrying `M`: every sample under the topic is checked against the type
-/// and hash expected (a mismatch is refused, naming both), decoded, and handed to `on`.
+/// What a subscription keeps alive: the subscriber and its liveliness token (rmw_zenoh).
+type Subscription = (zenoh::pubsub::Subscriber<()>, Option<zenoh::liveliness::LivelinessToken>);
+
+/// Subscribes to `topic` carrying `M` (a sensor-data QoS token in the graph): every sample under
+/// the topic is checked against the type and hash expected (a mismatch is refused, naming
+/// both), decoded, and handed to `on`.
 fn subscribe<M, F>(
     session: &zenoh::Session,
     cfg: &RosConfig,
+    (node, entity): (&NodeIdentity, &mut u64),
     topic: &str,
     inbox: &Arc<Mutex<Inbox>>,
     on: F,
-) -> Result<zenoh::pubsub::Subscriber<()>, RobotError>
+) -> Result<Subscription, RobotError>
 where
     M: RosMessage,
     F: Fn(&[u8], &mut Inbox) -> Result<(), crate::Ros2Error> + Send + Sync + 'static,
@@ -186,9 +191,19 @@ where
         KeyStyle::RmwZenoh => format!("{}/{bare}/*/*", cfg.domain_id),
         KeyStyle::Bridge => bare,
     };
+    *entity += 1;
+    let token = match style {
+        KeyStyle::RmwZenoh => {
+            let t = node
+                .entity_token(EntityKind::Subscription, *entity, &key, Qos::SENSOR_DATA)
+                .map_err(|e| RobotError::Fault(e.to_string()))?;
+            Some(session.liveliness().declare_token(t).wait().map_err(z)?)
+        }
+        KeyStyle::Bridge => None,
+    };
     let domain = cfg.domain_id;
     let inbox = Arc::clone(inbox);
-    session
+    let subscriber = session
         .declare_subscriber(ke)
         .callback(move |sample| {
             let Ok(mut ib) = inbox.lock() else { return };
@@ -199,7 +214,8 @@ where
             }
         })
         .wait()
-        .map_err(z)
+        .map_err(z)?;
+    Ok((subscriber, token))
 }
 
 impl RosRobot {
@@ -240,34 +256,62 @@ impl RosRobot {
         let inbox = Arc::new(Mutex::new(Inbox::default()));
         let mut subscribers = Vec::new();
         let jcfg = cfg.clone();
-        subscribers.push(subscribe::<JointState, _>(&session, &cfg, &t.joint_states, &inbox, move |p, ib| {
-            let msg: JointState = decode(p)?;
-            let state = robot_state(&msg, &jcfg, 0.0)?;
-            ib.joints = Some((Instant::now(), state));
-            Ok(())
-        })?);
+        subscribers.push(subscribe::<JointState, _>(
+            &session,
+            &cfg,
+            (&node, &mut entity),
+            &t.joint_states,
+            &inbox,
+            move |p, ib| {
+                let msg: JointState = decode(p)?;
+                let state = robot_state(&msg, &jcfg, 0.0)?;
+                ib.joints = Some((Instant::now(), state));
+                Ok(())
+            },
+        )?);
         if t.cloud.is_empty() {
-            subscribers.push(subscribe::<CameraInfo, _>(&session, &cfg, &t.camera_info, &inbox, |p, ib| {
-                ib.camera_info = Some(decode(p)?);
-                Ok(())
-            })?);
-            subscribers.push(subscribe::<Image, _>(&session, &cfg, &t.depth_image, &inbox, |p, ib| {
-                let img: Image = decode(p)?;
-                let Some(info) = &ib.camera_info else {
-                    return Err(crate::Ros2Error::Cloud("a depth image before any camera_info".into()));
-                };
-                let cloud = from_depth_image(&img, info)?;
-                ib.cloud = Some((Instant::now(), cloud));
-                ib.frames += 1;
-                Ok(())
-            })?);
+            subscribers.push(subscribe::<CameraInfo, _>(
+                &session,
+                &cfg,
+                (&node, &mut entity),
+                &t.camera_info,
+                &inbox,
+                |p, ib| {
+                    ib.camera_info = Some(decode(p)?);
+                    Ok(())
+                },
+            )?);
+            subscribers.push(subscribe::<Image, _>(
+                &session,
+                &cfg,
+                (&node, &mut entity),
+                &t.depth_image,
+                &inbox,
+                |p, ib| {
+                    let img: Image = decode(p)?;
+                    let Some(info) = &ib.camera_info else {
+                        return Err(crate::Ros2Error::Cloud("a depth image before any camera_info".into()));
+                    };
+                    let cloud = from_depth_image(&img, info)?;
+                    ib.cloud = Some((Instant::now(), cloud));
+                    ib.frames += 1;
+                    Ok(())
+                },
+            )?);
         } else {
-            subscribers.push(subscribe::<PointCloud2, _>(&session, &cfg, &t.cloud, &inbox, |p, ib| {
-                let cloud = from_point_cloud2(&decode::<PointCloud2>(p)?)?;
-                ib.cloud = Some((Instant::now(), cloud));
-                ib.frames += 1;
-                Ok(())
-            })?);
+            subscribers.push(subscribe::<PointCloud2, _>(
+                &session,
+                &cfg,
+                (&node, &mut entity),
+                &t.cloud,
+                &inbox,
+                |p, ib| {
+                    let cloud = from_point_cloud2(&decode::<PointCloud2>(p)?)?;
+                    ib.cloud = Some((Instant::now(), cloud));
+                    ib.frames += 1;
+                    Ok(())
+                },
+            )?);
         }
         let period = model.time_delta;
         let mut robot = RosRobot {

@@ -221,3 +221,88 @@ fn agent_run_with_the_ros_robot_pushes_through_openshc() {
     assert!(y < 0.05 - 0.05, "the box was pushed right: y {y}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+fn python_has(modules: &str) -> bool {
+    std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false)
+}
+
+#[test]
+fn a_python_ros2_peer_reads_legis_tip_poses_and_legi_reads_its_cloud() {
+    if !python_has("zenoh, rosbags, numpy") {
+        // A silent skip would hide a broken install on CI.
+        if std::env::var_os("LEGI_SKIP_PYTHON").is_some() {
+            eprintln!("SKIPPED: Python eclipse-zenoh / rosbags not installed and LEGI_SKIP_PYTHON is set");
+            return;
+        }
+        panic!("Python eclipse-zenoh / rosbags missing: pip install -r tests/python/requirements.txt (or set LEGI_SKIP_PYTHON=1)");
+    }
+    use legi_kinematics::{IkOptions, TipTarget};
+    use nalgebra::Vector3;
+    let port = crate::free_port();
+    let _router = router(port);
+    let m = model();
+    let stance: Vec<f64> = LegId::ALL.iter().flat_map(|l| m.leg(*l).stance_joints()).collect();
+    let al = m.leg(LegId::AL);
+    let lifted_tip = al.stance_tip + Vector3::z() * 0.05;
+    let lifted = al.ik(&TipTarget::pointing_down(lifted_tip), &al.stance_joints(), &IkOptions::default()).unwrap().q;
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/python/ros2_peer.py");
+    let peer = std::process::Command::new("python3")
+        .arg(script)
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}"), "--poses", "50", "--seconds", "40"])
+        .args(["--stance", &serde_json::to_string(&stance).unwrap()])
+        .args(["--lifted", &serde_json::to_string(&lifted).unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut cfg = ros_config(port);
+    cfg.manual_transition_s = 0.3;
+    let mut robot = RosRobot::connect(m.clone(), cfg).unwrap();
+    // Its cloud: 32x24, ordered, 12 bytes a point, every 10th point NaN.
+    let f = robot.depth_frame().unwrap();
+    assert_eq!((f.cloud.width, f.cloud.height), (32, 24));
+    assert!(f.cloud.points[0][0].is_nan() && f.cloud.points[10][2].is_nan());
+    let p = f.cloud.points[1];
+    assert!((p[0] - (1.0 - 16.0) * 0.01).abs() < 1e-6 && (p[1] + 0.12).abs() < 1e-6 && p[2] == 1.5, "{p:?}");
+    // AL made MANUAL (the peer lifts it on the toggle), then a path of tip positions streamed.
+    let mut sent = Vec::new();
+    for k in 0..100 {
+        let t = lifted_tip + Vector3::x() * (0.0005 * k as f64);
+        sent.push([t.x, t.y, t.z]);
+        let tip = legi_core::Pose::new(t.into(), [1.0, 0.0, 0.0, 0.0]);
+        robot.command_tips(&[legi_core::LegTipCommand { leg: LegId::AL, tip }]).unwrap();
+        robot.wait_tick().unwrap();
+    }
+    let zid = robot.session().zid().to_string();
+    let out = peer.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("{s}");
+    assert_eq!(s["toggled"], true, "{s}");
+    assert!(s["poses"].as_u64().unwrap() >= 50, "{s}");
+    assert_eq!(
+        (&s["attachments_ok"], &s["seq_increasing"]),
+        (&serde_json::json!(true), &serde_json::json!(true)),
+        "{s}"
+    );
+    let last: [f64; 3] = serde_json::from_value(s["last_pose"].clone()).unwrap();
+    assert!(sent.contains(&last), "rosbags decoded {last:?}, not a position legi sent");
+    let tokens: Vec<&str> = s["tokens"].as_array().unwrap().iter().filter_map(|t| t.as_str()).collect();
+    let node = format!("@ros2_lv/0/{zid}/0/0/NN/%/%/legi");
+    assert!(tokens.contains(&node.as_str()), "{node} not in {tokens:?}");
+    assert!(
+        tokens.iter().any(|t| t.starts_with(&format!("@ros2_lv/0/{zid}/0/")) && t.contains("/MP/%/%/legi/%syropod_manipulation%primary_tip_pose/geometry_msgs::msg::dds_::Pose_/RIHS01_d501954e")),
+        "{tokens:?}"
+    );
+    assert!(
+        tokens
+            .iter()
+            .any(|t| t.contains("/MS/%/%/legi/%joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_a13ee3a3")
+                && t.ends_with("/2::,5:,:,:,,")),
+        "{tokens:?}"
+    );
+}
