@@ -8,6 +8,7 @@ use std::process::ExitCode;
 mod fleet;
 mod perception;
 mod plan;
+mod ros2;
 mod sim;
 mod stats;
 mod viz;
@@ -29,6 +30,8 @@ enum Which {
     Plan(plan::Args),
     /// Write the benchmark cases' plans and recoveries as JSON, to diff before and after a change.
     PlanDump(plan::dump::Args),
+    /// ROS 2 camera path: PointCloud2 decode beside perception, and frame-in to detection-out on loopback.
+    Ros2(ros2::Args),
     /// Simulator speed: simulated seconds per wall second, camera included.
     Sim(sim::Args),
     /// The fleet link on loopback: detection and approval latency, robots carried.
@@ -49,6 +52,7 @@ fn main() -> ExitCode {
         Which::PerceptionDump(a) => perception::dump::run(a),
         Which::Plan(a) => plan::run(a),
         Which::PlanDump(a) => plan::dump::run(a),
+        Which::Ros2(a) => ros2::run(a),
         Which::Sim(a) => sim::run(a),
         Which::Fleet(a) => fleet::run(a),
         Which::Viz(a) => viz::run(a),

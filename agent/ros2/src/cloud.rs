@@ -78,9 +78,17 @@ pub fn from_point_cloud2(msg: &PointCloud2<'_>) -> Result<PointCloud, Ros2Error>
     };
     let (w, h, step, row) = (w as usize, h as usize, step as usize, row as usize);
     let mut points = Vec::with_capacity(w * h);
+    let f32_le = !be && !x.float64 && !y.float64 && !z.float64;
     for r in 0..h {
         let line = &data[r * row..r * row + w * step];
-        points.extend(line.chunks_exact(step.max(1)).take(w).map(|p| [read(p, x), read(p, y), read(p, z)]));
+        if f32_le {
+            // The D435's layout (little-endian float32): no per-point dispatch.
+            let (ox, oy, oz) = (x.offset, y.offset, z.offset);
+            let f = |p: &[u8], o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
+            points.extend(line.chunks_exact(step.max(1)).take(w).map(|p| [f(p, ox), f(p, oy), f(p, oz)]));
+        } else {
+            points.extend(line.chunks_exact(step.max(1)).take(w).map(|p| [read(p, x), read(p, y), read(p, z)]));
+        }
     }
     if h > 1 {
         PointCloud::organised(msg.width, msg.height, points).map_err(|e| bad(e.to_string()))

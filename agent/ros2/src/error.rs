@@ -36,6 +36,9 @@ pub enum Ros2Error {
     /// Joint states that do not give all 30 joints.
     #[error("joint states: {0}")]
     Joints(String),
+    /// A bag that cannot be read, or has no such topic.
+    #[error("bag: {0}")]
+    Bag(String),
     /// A cloud or image that cannot be made into points.
     #[error("{0}")]
     Cloud(String),

@@ -6,6 +6,7 @@
 #![warn(missing_docs)]
 
 pub mod attachment;
+pub mod bag;
 pub mod cdr;
 pub mod cloud;
 pub mod config;
@@ -14,6 +15,7 @@ pub mod joints;
 pub mod keys;
 pub mod msg;
 pub mod remote;
+#[cfg(feature = "robot")]
 pub mod robot;
 
 pub use error::Ros2Error;

@@ -435,3 +435,25 @@ mod config {
         assert!(robot_state(&bad, &cfg, 0.0).unwrap_err().to_string().contains("29 effort values"));
     }
 }
+
+mod bags {
+    use legi_ros2::bag::{clouds, topics};
+    use legi_ros2::Ros2Error;
+
+    #[test]
+    fn what_is_not_a_bag_is_a_typed_error() {
+        let dir = std::env::temp_dir().join(format!("legi-notbag-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = topics(&dir).unwrap_err();
+        assert!(matches!(&e, Ros2Error::Bag(d) if d.contains("no .mcap file")), "{e}");
+        let f = dir.join("x.mcap");
+        std::fs::write(&f, b"not an mcap at all").unwrap();
+        let e = clouds(&f, None).unwrap_err().to_string();
+        assert!(e.contains("x.mcap"), "{e}");
+        // A real magic and nothing after it: truncated, not a panic.
+        std::fs::write(&f, b"\x89MCAP0\r\n\x01\x02").unwrap();
+        assert!(matches!(clouds(&f, None), Err(Ros2Error::Bag(_))));
+        assert!(topics(&dir.join("absent.mcap")).unwrap_err().to_string().contains("cannot read"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -1,5 +1,6 @@
-//! `agent detect FILE [--config FILE] [--json]`: the perception pipeline on one cloud file.
-//! Exit status: 0 = an obstacle to manipulate, 1 = a reason why there is none, 2 = bad input.
+//! `agent detect FILE [--config FILE] [--json]`: the perception pipeline on one cloud file, or
+//! on every PointCloud2 of a ROS 2 bag's topic (`--topic`). Exit status: 0 = an obstacle to
+//! manipulate (in at least one frame of a bag), 1 = a reason why there is none, 2 = bad input.
 
 use crate::clock::WallClock;
 use crate::output::emit;
@@ -13,8 +14,12 @@ use std::process::ExitCode;
 /// `agent detect`'s arguments.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Point cloud: PCD (ascii, binary, binary_compressed) or PLY.
+    /// Point cloud: PCD (ascii, binary, binary_compressed) or PLY; or a ROS 2 bag (a rosbag2
+    /// directory with MCAP storage, or an .mcap file) of sensor_msgs/PointCloud2.
     pub file: PathBuf,
+    /// The bag's PointCloud2 topic (needed when it has several).
+    #[arg(long)]
+    pub topic: Option<String>,
     /// Perception config (TOML); see agent/config/perception.toml. Default: built-in defaults.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -115,6 +120,10 @@ fn human(path: &Path, frame: &FrameReport) -> String {
 /// unreadable file or config, or no camera pose, is an error (the binary exits 2).
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let config = PerceptionConfig::load_or_default(args.config.as_deref())?;
+    if is_bag(&args.file) {
+        return run_bag(&args, config);
+    }
+    anyhow::ensure!(args.topic.is_none(), "--topic is for a ROS 2 bag; {} is a cloud file", args.file.display());
     let file = read_path(&args.file).with_context(|| format!("cannot load {}", args.file.display()))?;
     let pose = camera_pose(&config, &file, &args.file)?;
     let mut detector = Detector::new(config).context("bad config")?;
@@ -126,4 +135,47 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         emit(&human(&args.file, &frame))?;
     }
     Ok(if frame.outcome.is_ok() { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
+/// A rosbag2 directory or an MCAP file (by its magic, whatever its name).
+pub fn is_bag(path: &Path) -> bool {
+    if path.is_dir() {
+        return true;
+    }
+    let mut magic = [0u8; 8];
+    std::fs::File::open(path).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic)).is_ok()
+        && &magic == b"\x89MCAP0\r\n"
+}
+
+/// Where the robot's camera is in base_footprint when a bag does not say (the config's
+/// `camera_pose` first): the model's mount with the body at its neutral pose.
+pub fn bag_camera_pose(config: &PerceptionConfig) -> Pose {
+    config.camera_pose.unwrap_or_else(|| {
+        let model = legi_kinematics::RobotModel::bullet();
+        let base = nalgebra::Isometry3::translation(0.0, 0.0, model.body.clearance);
+        Pose::from_isometry(&(base * model.camera_mount.to_isometry()))
+    })
+}
+
+fn run_bag(args: &Args, config: PerceptionConfig) -> anyhow::Result<ExitCode> {
+    let clouds = legi_ros2::bag::clouds(&args.file, args.topic.as_deref())?;
+    anyhow::ensure!(!clouds.is_empty(), "{}: the topic has no messages", args.file.display());
+    let pose = bag_camera_pose(&config);
+    let mut detector = Detector::new(config).context("bad config")?;
+    let mut found = false;
+    let mut reports = Vec::new();
+    for (k, c) in clouds.iter().enumerate() {
+        let frame = detector.detect(&c.cloud, &pose, &WallClock::new());
+        found |= frame.outcome.is_ok();
+        let label = format!("{} frame {k} (logged at {} ns)", args.file.display(), c.log_time_ns);
+        if args.json {
+            reports.push(serde_json::to_value(Report { file: label, camera_pose: pose, frame: &frame })?);
+        } else {
+            emit(&human(Path::new(&label), &frame))?;
+        }
+    }
+    if args.json {
+        emit(&format!("{}\n", serde_json::to_string_pretty(&reports)?))?;
+    }
+    Ok(if found { ExitCode::SUCCESS } else { ExitCode::from(1) })
 }

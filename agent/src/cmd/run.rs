@@ -74,6 +74,13 @@ pub struct Args {
     /// names, joint signs and offsets (agent/config/ros.toml lists every default).
     #[arg(long, value_name = "FILE")]
     ros_config: Option<PathBuf>,
+    /// Replay a ROS 2 bag's PointCloud2 messages as the robot's camera, one per look (the camera's
+    /// pose is the robot's own); after the last one the robot has no frame.
+    #[arg(long, value_name = "BAG")]
+    camera_bag: Option<PathBuf>,
+    /// The bag's PointCloud2 topic (needed when it has several).
+    #[arg(long, value_name = "TOPIC", requires = "camera_bag")]
+    camera_topic: Option<String>,
     #[command(flatten)]
     zenoh: ZenohOptions,
 }
@@ -144,7 +151,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
             let robot_name = format!("sim:{}", scenario.name);
             let robot = SimRobot::new(model.clone(), scenario, cfg.robot.seed)?;
-            serve(args, cfg, model, robot, robot_name)
+            with_camera(args, cfg, model, robot, robot_name)
         }
         RobotKind::Ros => {
             anyhow::ensure!(args.scenario.is_none(), "--scenario is for --robot sim");
@@ -162,7 +169,26 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             let robot_name = format!("ros:{}", ros.connect.join(","));
             let robot = RosRobot::connect(model.clone(), ros)
                 .map_err(|e| anyhow::anyhow!("cannot reach the robot over ROS 2: {e}"))?;
-            serve(args, cfg, model, robot, robot_name)
+            with_camera(args, cfg, model, robot, robot_name)
+        }
+    }
+}
+
+/// `robot` with its own camera, or the `--camera-bag` replayed in front of it.
+fn with_camera<R: RobotIo + RobotView + 'static>(
+    args: Args,
+    cfg: AgentConfig,
+    model: RobotModel,
+    robot: R,
+    robot_name: String,
+) -> anyhow::Result<ExitCode> {
+    match &args.camera_bag {
+        None => serve(args, cfg, model, robot, robot_name),
+        Some(bag) => {
+            let clouds = legi_ros2::bag::clouds(bag, args.camera_topic.as_deref())?;
+            eprintln!("agent: the camera replays {} clouds of {}", clouds.len(), bag.display());
+            let name = format!("{robot_name}, camera {}", bag.display());
+            serve(args, cfg, model, legi_ros2::bag::CameraReplay::new(robot, clouds), name)
         }
     }
 }

@@ -44,6 +44,16 @@ impl RobotView for legi_ros2::robot::RosRobot {
     }
 }
 
+impl<R: RobotView> RobotView for legi_ros2::bag::CameraReplay<R> {
+    fn body_pose(&self) -> BodyPose {
+        self.robot.body_pose()
+    }
+
+    fn manipulated_tip(&self, leg: LegId, state: &RobotState) -> Option<([f64; 3], [f64; 3])> {
+        self.robot.manipulated_tip(leg, state)
+    }
+}
+
 /// One control tick for Rerun, as the loop hands it over: every leg's joint angles and the
 /// manipulating legs' commanded and actual tips and efforts (the logging thread draws them).
 pub fn tick_viz<R: RobotView>(robot: &R, tick: &TickRecord) -> TickViz {

@@ -306,3 +306,96 @@ fn a_python_ros2_peer_reads_legis_tip_poses_and_legi_reads_its_cloud() {
         "{tokens:?}"
     );
 }
+
+/// A shared synthetic D435 frame, or None (said) when ../shared is not beside the checkout.
+fn shared_frame() -> Option<std::path::PathBuf> {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/clouds/synthetic_d435_box.pcd");
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("SKIP: {} not found (../shared is beside a developer's checkout only)", p.display());
+        None
+    }
+}
+
+fn need_python_rosbags() -> bool {
+    if python_has("rosbags, numpy") {
+        return true;
+    }
+    if std::env::var_os("LEGI_SKIP_PYTHON").is_some() {
+        eprintln!("SKIPPED: Python rosbags not installed and LEGI_SKIP_PYTHON is set");
+        return false;
+    }
+    panic!("Python rosbags missing: pip install -r tests/python/requirements.txt (or set LEGI_SKIP_PYTHON=1)");
+}
+
+#[test]
+fn agent_detect_reads_a_ros2_bag_that_rosbags_wrote() {
+    let Some(pcd) = shared_frame() else { return };
+    if !need_python_rosbags() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("legi-bag-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bag = dir.join("bag");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/python/ros2_bag.py");
+    let st = std::process::Command::new("python3").arg(script).arg(&pcd).arg(&bag).arg("2").status().unwrap();
+    assert!(st.success());
+    // The synthetic frames' camera pose (their PCD VIEWPOINT); a bag does not carry it.
+    let cfg = dir.join("pose.toml");
+    std::fs::write(
+        &cfg,
+        "camera_pose = { translation = [0.15, 0.0, 0.25], rotation = [0.298836, -0.640856, 0.640856, -0.298836] }\n",
+    )
+    .unwrap();
+    let agent = || std::process::Command::new(env!("CARGO_BIN_EXE_agent"));
+    let out = agent().arg("detect").arg(&bag).arg("--config").arg(&cfg).arg("--json").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let frames: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let out = agent().arg("detect").arg(&pcd).arg("--json").output().unwrap();
+    let from_pcd: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let boxed = |r: &serde_json::Value| r["frame"]["outcome"]["Ok"]["obstacle_box"].clone();
+    assert!(!boxed(&from_pcd).is_null(), "{from_pcd}");
+    let frames = frames.as_array().unwrap();
+    assert_eq!(frames.len(), 2);
+    for f in frames {
+        assert_eq!(boxed(f), boxed(&from_pcd), "the bag's frame is the PCD's frame");
+    }
+    // The bag's other topic is not a cloud; a topic it lacks is named with those it has.
+    let out = agent().arg("detect").arg(&bag).args(["--topic", "/joint_states"]).output().unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.code() == Some(2) && e.contains("type mismatch") && e.contains("JointState"), "{e}");
+    let out = agent().arg("detect").arg(&bag).args(["--topic", "/points"]).output().unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.code() == Some(2) && e.contains("no topic /points") && e.contains("/joint_states"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_bags_clouds_replayed_as_the_camera_make_the_plan_the_robots_own_camera_makes() {
+    if !need_python_rosbags() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("legi-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // The simulated camera's first frame, through a PCD, into a bag rosbags writes.
+    let frame = SimRobot::new(model().clone(), scenario(), 7).unwrap().depth_frame().unwrap();
+    let pcd = dir.join("frame.pcd");
+    std::fs::write(&pcd, legi_perception::formats::pcd::write_binary(&frame.cloud, None)).unwrap();
+    let bag = dir.join("bag");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/python/ros2_bag.py");
+    assert!(std::process::Command::new("python3").arg(script).arg(&pcd).arg(&bag).arg("3").status().unwrap().success());
+    let clouds = legi_ros2::bag::clouds(&bag, None).unwrap();
+    assert_eq!(clouds.len(), 3);
+    let bits = |c: &legi_core::PointCloud| c.points.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&clouds[0].cloud), bits(&frame.cloud), "the bag holds the frame bit for bit");
+
+    let own = control_loop(SimRobot::new(model().clone(), scenario(), 7).unwrap(), "sim").first_attempt(60.0);
+    // Another camera seed underneath: only the bag's clouds can make the plan the same.
+    let replay = legi_ros2::bag::CameraReplay::new(SimRobot::new(model().clone(), scenario(), 99).unwrap(), clouds);
+    let mut run = control_loop(replay, "replay");
+    let a = run.first_attempt(60.0);
+    assert!(run.lp.robot().replayed >= 1);
+    assert_eq!(key_point(&a), key_point(&own), "the plan from the bag's frame is the plan from the camera's");
+    std::fs::remove_dir_all(&dir).ok();
+}
