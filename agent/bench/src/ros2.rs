@@ -4,14 +4,13 @@
 //! Zenoh (a put on one session, the other decoding and detecting in its subscriber).
 
 use crate::stats::Quantiles;
-use legi_core::{PointCloud, RobotIo};
+use legi_core::RobotIo;
 use legi_link::{Role, ZenohOptions};
 use legi_perception::{Detector, PerceptionConfig};
 use legi_ros2::cdr::{decode, encode};
-use legi_ros2::cloud::from_point_cloud2;
-use legi_ros2::msg::{Bytes, Header, PointCloud2, PointField};
+use legi_ros2::cloud::{from_point_cloud2, to_point_cloud2};
+use legi_ros2::msg::{Header, PointCloud2};
 use serde::Serialize;
-use std::borrow::Cow;
 use std::process::ExitCode;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -41,33 +40,6 @@ struct Report {
     loopback_frame_to_detection_ms: Quantiles,
 }
 
-/// realsense2_camera's layout of `cloud`: x y z rgb, 16 bytes a point.
-fn as_point_cloud2(cloud: &PointCloud) -> Vec<u8> {
-    let mut data = Vec::with_capacity(cloud.points.len() * 16);
-    for p in &cloud.points {
-        for v in p {
-            data.extend_from_slice(&v.to_le_bytes());
-        }
-        data.extend_from_slice(&0x0080_8080u32.to_le_bytes());
-    }
-    let fields = ["x", "y", "z", "rgb"]
-        .iter()
-        .enumerate()
-        .map(|(i, n)| PointField { name: (*n).into(), offset: 4 * i as u32, datatype: PointField::FLOAT32, count: 1 })
-        .collect();
-    encode(&PointCloud2 {
-        header: Header::default(),
-        height: cloud.height,
-        width: cloud.width,
-        fields,
-        is_bigendian: false,
-        point_step: 16,
-        row_step: 16 * cloud.width,
-        data: Bytes(Cow::Owned(data)),
-        is_dense: false,
-    })
-}
-
 fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
@@ -79,7 +51,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut scenario = legi_sim::Scenario::builtin("object2_carpet")?;
     scenario.camera.decimation = 1;
     let frame = legi_sim::SimRobot::new(model, scenario, 1)?.depth_frame()?;
-    let payload = as_point_cloud2(&frame.cloud);
+    let payload = encode(&to_point_cloud2(&frame.cloud, Header::default()));
     let mut detector = Detector::new(PerceptionConfig::default())?;
     let clock = legi_agent::clock::WallClock::new();
     let (mut dec, mut det) = (Vec::new(), Vec::new());

@@ -7,9 +7,8 @@
 
 use legi_perception::{read_path, Detector, PerceptionConfig};
 use legi_ros2::cdr::{decode, encode};
-use legi_ros2::cloud::from_point_cloud2;
-use legi_ros2::msg::{Bytes, Header, PointCloud2, PointField};
-use std::borrow::Cow;
+use legi_ros2::cloud::{from_point_cloud2, read_point_cloud2, to_point_cloud2};
+use legi_ros2::msg::{Header, PointCloud2};
 use std::time::Instant;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -29,37 +28,31 @@ fn main() {
         return;
     };
     let cloud = &file.cloud;
-    let mut data = Vec::with_capacity(cloud.points.len() * 16);
-    for p in &cloud.points {
-        for v in p {
-            data.extend_from_slice(&v.to_le_bytes());
-        }
-        data.extend_from_slice(&0x0080_8080u32.to_le_bytes());
-    }
-    let fields = ["x", "y", "z", "rgb"]
-        .iter()
-        .enumerate()
-        .map(|(i, n)| PointField { name: (*n).into(), offset: 4 * i as u32, datatype: PointField::FLOAT32, count: 1 })
-        .collect();
-    let payload = encode(&PointCloud2 {
-        header: Header::default(),
-        height: cloud.height,
-        width: cloud.width,
-        fields,
-        is_bigendian: false,
-        point_step: 16,
-        row_step: 16 * cloud.width,
-        data: Bytes(Cow::Owned(data)),
-        is_dense: false,
-    });
+    let payload = encode(&to_point_cloud2(cloud, Header::default()));
     let Ok(mut detector) = Detector::new(PerceptionConfig::default()) else { return };
     let clock = legi_core::ManualClock::default();
     let runs = 101;
-    let (mut dec, mut det) = (Vec::new(), Vec::new());
+    let (mut fresh, mut dec, mut det, mut copy) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut pc = legi_core::PointCloud::default();
+    let mut copied = vec![0u8; payload.len()];
     for _ in 0..runs {
+        // The memory floor: the payload copied into a reused buffer, nothing decoded.
+        let t = Instant::now();
+        copied.copy_from_slice(&payload);
+        copy.push(t.elapsed().as_secs_f64() * 1e3);
+        std::hint::black_box(&copied);
+        // Into a new cloud each time (its memory allocated and faulted in)...
         let t = Instant::now();
         let Ok(msg) = decode::<PointCloud2>(&payload) else { return };
-        let Ok(pc) = from_point_cloud2(&msg) else { return };
+        let Ok(new) = from_point_cloud2(&msg) else { return };
+        fresh.push(t.elapsed().as_secs_f64() * 1e3);
+        drop(new);
+        // ... and into the robot's reused buffer, as its subscriber decodes a stream.
+        let t = Instant::now();
+        let Ok(msg) = decode::<PointCloud2>(&payload) else { return };
+        if read_point_cloud2(&msg, &mut pc).is_err() {
+            return;
+        }
         dec.push(t.elapsed().as_secs_f64() * 1e3);
         assert_eq!(pc.points.len(), cloud.points.len());
         let t = Instant::now();
@@ -67,9 +60,9 @@ fn main() {
         det.push(t.elapsed().as_secs_f64() * 1e3);
         assert!(r.outcome.is_ok());
     }
-    let (d, p) = (median(dec), median(det));
+    let (n, d, p, c) = (median(fresh), median(dec), median(det), median(copy));
     println!(
-        "{{\"cloud\": \"synthetic_d435_box.pcd {}x{}\", \"payload_bytes\": {}, \"runs\": {runs}, \"decode_median_ms\": {d:.4}, \"perception_median_ms\": {p:.4}, \"decode_over_perception\": {:.3}}}",
+        "{{\"cloud\": \"synthetic_d435_box.pcd {}x{}\", \"payload_bytes\": {}, \"runs\": {runs}, \"decode_new_cloud_median_ms\": {n:.4}, \"decode_median_ms\": {d:.4}, \"payload_memcpy_median_ms\": {c:.4}, \"perception_median_ms\": {p:.4}, \"decode_over_perception\": {:.3}}}",
         cloud.width,
         cloud.height,
         payload.len(),

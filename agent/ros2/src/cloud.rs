@@ -49,6 +49,17 @@ fn coord(msg: &PointCloud2<'_>, name: &str) -> Result<Coord, Ros2Error> {
 
 /// The cloud a `PointCloud2` holds.
 pub fn from_point_cloud2(msg: &PointCloud2<'_>) -> Result<PointCloud, Ros2Error> {
+    let mut out = PointCloud::default();
+    read_point_cloud2(msg, &mut out)?;
+    Ok(out)
+}
+
+/// As [`from_point_cloud2`], into `out` (its buffer reused: a stream of frames allocates, and
+/// faults in, no new 3.7 MB each). On an error `out` is left empty.
+pub fn read_point_cloud2(msg: &PointCloud2<'_>, out: &mut PointCloud) -> Result<(), Ros2Error> {
+    out.points.clear();
+    out.width = 0;
+    out.height = 1;
     let [x, y, z] = [coord(msg, "x")?, coord(msg, "y")?, coord(msg, "z")?];
     let (w, h) = (msg.width as u64, msg.height as u64);
     let (step, row) = (msg.point_step as u64, msg.row_step as u64);
@@ -77,25 +88,31 @@ pub fn from_point_cloud2(msg: &PointCloud2<'_>) -> Result<PointCloud, Ros2Error>
         }
     };
     let (w, h, step, row) = (w as usize, h as usize, step as usize, row as usize);
-    let mut points = Vec::with_capacity(w * h);
+    let points = &mut out.points;
+    points.reserve(w * h);
     let f32_le = !be && !x.float64 && !y.float64 && !z.float64;
+    let realsense = f32_le && step == 16 && (x.offset, y.offset, z.offset) == (0, 4, 8);
+    let f = |p: &[u8], o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
     for r in 0..h {
         let line = &data[r * row..r * row + w * step];
-        if f32_le {
-            // The D435's layout (little-endian float32): no per-point dispatch.
+        if realsense {
+            // realsense2_camera's layout: fixed offsets the compiler can see.
+            points.extend(line.chunks_exact(16).map(|p| [f(p, 0), f(p, 4), f(p, 8)]));
+        } else if f32_le {
             let (ox, oy, oz) = (x.offset, y.offset, z.offset);
-            let f = |p: &[u8], o: usize| f32::from_le_bytes([p[o], p[o + 1], p[o + 2], p[o + 3]]);
             points.extend(line.chunks_exact(step.max(1)).take(w).map(|p| [f(p, ox), f(p, oy), f(p, oz)]));
         } else {
             points.extend(line.chunks_exact(step.max(1)).take(w).map(|p| [read(p, x), read(p, y), read(p, z)]));
         }
     }
     if h > 1 {
-        PointCloud::organised(msg.width, msg.height, points).map_err(|e| bad(e.to_string()))
+        out.width = msg.width;
+        out.height = msg.height;
     } else {
         points.retain(PointCloud::is_valid_point);
-        Ok(PointCloud::unorganised(points))
+        out.width = points.len() as u32;
     }
+    Ok(())
 }
 
 /// The ordered cloud a depth image makes through its camera's intrinsics (`K`: the image is
@@ -143,4 +160,32 @@ pub fn from_depth_image(image: &Image<'_>, info: &CameraInfo) -> Result<PointClo
         }
     }
     PointCloud::organised(image.width, image.height, points).map_err(|e| bad(e.to_string()))
+}
+
+/// `cloud` as realsense2_camera publishes one: x y z rgb float32 (16 bytes a point, a grey
+/// texture), little endian, its layout kept. For drivers, recorders and benchmarks.
+pub fn to_point_cloud2(cloud: &PointCloud, header: crate::msg::Header) -> PointCloud2<'static> {
+    let mut data = Vec::with_capacity(cloud.points.len() * 16);
+    for p in &cloud.points {
+        for v in p {
+            data.extend_from_slice(&v.to_le_bytes());
+        }
+        data.extend_from_slice(&0x0080_8080u32.to_le_bytes());
+    }
+    let fields = ["x", "y", "z", "rgb"]
+        .iter()
+        .zip(0u32..)
+        .map(|(n, i)| PointField { name: (*n).into(), offset: 4 * i, datatype: PointField::FLOAT32, count: 1 })
+        .collect();
+    PointCloud2 {
+        header,
+        height: cloud.height,
+        width: cloud.width,
+        fields,
+        is_bigendian: false,
+        point_step: 16,
+        row_step: 16 * cloud.width,
+        data: crate::msg::Bytes(std::borrow::Cow::Owned(data)),
+        is_dense: false,
+    }
 }

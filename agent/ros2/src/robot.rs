@@ -638,10 +638,10 @@ impl RobotIo for RosRobot {
     fn depth_frame(&mut self) -> Result<DepthFrame, RobotError> {
         let deadline = Instant::now() + Duration::from_secs_f64(FRAME_WAIT_S);
         loop {
-            let fresh = self.inbox.lock().ok().and_then(|ib| {
-                (ib.frames > self.last_frame)
-                    .then(|| (ib.frames, ib.cloud.clone()))
-                    .and_then(|(n, c)| c.map(|c| (n, c)))
+            // Taken, not copied: each frame is returned once.
+            let fresh = self.inbox.lock().ok().and_then(|mut ib| {
+                let n = ib.frames;
+                (n > self.last_frame).then(|| ib.cloud.take()).flatten().map(|c| (n, c))
             });
             if let Some((n, (at, cloud))) = fresh {
                 self.last_frame = n;

@@ -12,14 +12,14 @@
 use legi_core::{LegId, LegJointCommand, LegTipCommand, Pose as CorePose, RobotIo};
 use legi_ros2::attachment::{gid_of_token, Attachment};
 use legi_ros2::cdr::{decode, encode};
+use legi_ros2::cloud::to_point_cloud2;
 use legi_ros2::config::RosConfig;
 use legi_ros2::joints::joint_state_msg;
 use legi_ros2::keys::{Distro, KeyStyle, TopicKey};
-use legi_ros2::msg::{Bytes, Header, Int8, PointCloud2, PointField, Pose, RosMessage, Time};
+use legi_ros2::msg::{Header, Int8, PointCloud2, Pose, RosMessage, Time};
 use legi_ros2::remote::leg_of_index;
 use legi_sim::SimRobot;
 use nalgebra::Vector3;
-use std::borrow::Cow;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
@@ -97,33 +97,6 @@ impl Pub {
         self.seq += 1;
         let a = Attachment { sequence_number: self.seq, source_timestamp_ns: 0, gid: self.gid };
         let _ = self.p.put(payload).attachment(a.to_bytes().to_vec()).wait();
-    }
-}
-
-/// A cloud in a PointCloud2 as realsense2_camera sends it (x y z float32, padded to 16 bytes).
-fn cloud_msg(cloud: &legi_core::PointCloud, stamp: f64) -> PointCloud2<'static> {
-    let mut data = Vec::with_capacity(cloud.points.len() * 16);
-    for p in &cloud.points {
-        for v in p {
-            data.extend_from_slice(&v.to_le_bytes());
-        }
-        data.extend_from_slice(&[0; 4]);
-    }
-    let fields = ["x", "y", "z"]
-        .iter()
-        .enumerate()
-        .map(|(i, n)| PointField { name: (*n).into(), offset: 4 * i as u32, datatype: PointField::FLOAT32, count: 1 })
-        .collect();
-    PointCloud2 {
-        header: Header { stamp: Time::from_secs(stamp), frame_id: "camera_depth_optical_frame".into() },
-        height: cloud.height,
-        width: cloud.width,
-        fields,
-        is_bigendian: false,
-        point_step: 16,
-        row_step: 16 * cloud.width,
-        data: Bytes(Cow::Owned(data)),
-        is_dense: false,
     }
 }
 
@@ -293,7 +266,9 @@ impl FakeShc {
                 if robot.time() >= next_cloud {
                     next_cloud = robot.time() + 1.0 / CLOUD_HZ;
                     if let Ok(f) = robot.depth_frame() {
-                        cloud_pub.put(encode(&cloud_msg(&f.cloud, f.time)));
+                        let header =
+                            Header { stamp: Time::from_secs(f.time), frame_id: "camera_depth_optical_frame".into() };
+                        cloud_pub.put(encode(&to_point_cloud2(&f.cloud, header)));
                     }
                 }
                 // At the control rate, as the real robot runs.
