@@ -100,6 +100,8 @@ pub struct RosConfig {
     pub namespace: String,
     /// No joint state for this many control periods: the robot is disconnected.
     pub stale_periods: u32,
+    /// Longest wait for the first joint states when connecting, s.
+    pub connect_timeout_s: f64,
     /// How long OpenSHC takes to turn a leg MANUAL after it is asked, s: no tip pose is sent
     /// before (OpenSHC applies a tip pose it received earlier at once).
     pub manual_transition_s: f64,
@@ -120,6 +122,7 @@ impl Default for RosConfig {
             node_name: "legi".into(),
             namespace: "/".into(),
             stale_periods: 5,
+            connect_timeout_s: 10.0,
             manual_transition_s: 1.0,
             topics: Topics::default(),
             joints: BTreeMap::new(),
@@ -147,6 +150,9 @@ impl RosConfig {
         self.key_style()?;
         if self.stale_periods == 0 {
             return Err("stale_periods must be at least 1".into());
+        }
+        if !(self.connect_timeout_s.is_finite() && self.connect_timeout_s > 0.0) {
+            return Err("connect_timeout_s must be a finite number of seconds > 0".into());
         }
         if !(self.manual_transition_s.is_finite() && self.manual_transition_s >= 0.0) {
             return Err("manual_transition_s must be a finite number of seconds >= 0".into());

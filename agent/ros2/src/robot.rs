@@ -48,8 +48,6 @@ const SETTLED_M: f64 = 0.001;
 const SETTLED_S: f64 = 0.1;
 /// syropod_remote's publishing rate, Hz: the remote interface is repeated at it.
 const REMOTE_HZ: f64 = 10.0;
-/// Longest wait for the first joint states, s.
-const CONNECT_TIMEOUT_S: f64 = 10.0;
 /// Longest wait for a fresh camera frame, s.
 const FRAME_WAIT_S: f64 = 0.5;
 
@@ -220,8 +218,8 @@ where
 
 impl RosRobot {
     /// Opens the session, declares the node, its publishers and subscriptions, and waits (up
-    /// to 10 s, repeating the remote interface so OpenSHC comes up to RUNNING) for the first
-    /// joint states.
+    /// to `connect_timeout_s`, repeating the remote interface so OpenSHC comes up to RUNNING)
+    /// for the first joint states.
     pub fn connect(model: RobotModel, cfg: RosConfig) -> Result<RosRobot, RobotError> {
         cfg.validate().map_err(RobotError::Fault)?;
         let options = legi_link::ZenohOptions {
@@ -331,11 +329,12 @@ impl RosRobot {
             _node_token: node_token,
             session,
         };
-        let deadline = Instant::now() + Duration::from_secs_f64(CONNECT_TIMEOUT_S);
+        let timeout = robot.cfg.connect_timeout_s;
+        let deadline = Instant::now() + Duration::from_secs_f64(timeout);
         while robot.latest_joints().is_none() {
             if Instant::now() > deadline {
                 return Err(RobotError::Disconnected(format!(
-                    "no joint states on {} within {CONNECT_TIMEOUT_S} s{}",
+                    "no joint states on {} within {timeout} s{}",
                     robot.cfg.topics.joint_states,
                     robot.refusal_note()
                 )));
@@ -408,14 +407,17 @@ impl RosRobot {
         }
     }
 
-    /// Hands every manipulating leg back to OpenSHC's walking stance (a toggle each, once);
-    /// says which legs are going back.
+    /// Hands the manipulating legs back to OpenSHC's walking stance (a toggle each, once, one
+    /// leg at a time); says which legs are going back.
     fn make_safe(&mut self) -> String {
         let now = self.now();
         let mut legs = Vec::new();
         for slot in Slot::BOTH {
+            let busy = self.transition_in_progress(now);
             if let Some(m) = self.manual[slot.index()].as_mut() {
-                if m.leaving_since.is_none() {
+                // OpenSHC ignores a toggle while another leg is changing state: one at a time,
+                // the next on a later call.
+                if m.leaving_since.is_none() && !busy {
                     m.leaving_since = Some(now);
                     self.remote.toggle(slot);
                 }
@@ -432,6 +434,11 @@ impl RosRobot {
             legs.join(" and "),
             if sent.is_ok() { "" } else { " (the request could not be sent)" }
         )
+    }
+
+    /// A leg handed back less than `manual_transition_s` ago is still changing state.
+    fn transition_in_progress(&self, now: f64) -> bool {
+        self.manual.iter().flatten().any(|m| m.leaving_since.is_some_and(|t| now - t < self.cfg.manual_transition_s))
     }
 
     fn publish_remote_if_due(&mut self, now_anyway: bool) -> Result<(), RobotError> {
@@ -458,6 +465,7 @@ impl RosRobot {
         let now = self.now();
         let mut toggled = false;
         for slot in Slot::BOTH {
+            let busy = self.transition_in_progress(now);
             let Some(m) = self.manual[slot.index()].as_mut() else { continue };
             if let Some(since) = m.leaving_since {
                 if now - since >= self.cfg.manual_transition_s {
@@ -472,7 +480,7 @@ impl RosRobot {
             let actual = lm.fk(&state.leg_positions(m.leg)).translation.vector;
             if (m.target - stance).norm() < AWAY_M && (actual - stance).norm() < 2.0 * AWAY_M {
                 let since = *m.home_since.get_or_insert(now);
-                if now - since >= HOME_S {
+                if now - since >= HOME_S && !busy {
                     m.leaving_since = Some(now);
                     self.remote.toggle(slot);
                     toggled = true;
@@ -507,8 +515,9 @@ impl RosRobot {
     /// Selects `leg`, toggles it MANUAL and waits until OpenSHC has it: at least
     /// `manual_transition_s`, and its tip lifted. Fails after three times that.
     fn enter_manual(&mut self, leg: LegId) -> Result<Slot, RobotError> {
-        // A leg being handed back finishes that first.
-        while self.manual.iter().flatten().any(|m| m.leg == leg) {
+        // A leg being handed back (this one or another: OpenSHC changes one leg at a time)
+        // finishes that first.
+        while self.manual.iter().flatten().any(|m| m.leg == leg) || self.transition_in_progress(self.now()) {
             self.serve_for(self.period)?;
         }
         let Some(slot) = Slot::BOTH.into_iter().find(|s| self.manual[s.index()].is_none()) else {

@@ -399,3 +399,77 @@ fn a_bags_clouds_replayed_as_the_camera_make_the_plan_the_robots_own_camera_make
     assert_eq!(key_point(&a), key_point(&own), "the plan from the bag's frame is the plan from the camera's");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn joint_states_of_another_type_hash_are_refused_naming_both_hashes() {
+    use legi_ros2::msg::RosMessage;
+    let port = crate::free_port();
+    let _router = router(port);
+    // A driver built from other message files: the same topic and type, another hash.
+    let peer = zenoh::open(legi_link::ZenohOptions::loopback(None, &[port]).to_config(legi_link::Role::Peer).unwrap())
+        .wait()
+        .unwrap();
+    let other = "RIHS01_00000000000000000000000000000000000000000000000000000000000000ff";
+    let publisher =
+        peer.declare_publisher(format!("0/joint_states/sensor_msgs::msg::dds_::JointState_/{other}")).wait().unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = std::sync::Arc::clone(&stop);
+    let state = legi_core::RobotState::default();
+    let payload = legi_ros2::cdr::encode(&legi_ros2::joints::joint_state_msg(&state, &RosConfig::default(), 0.0));
+    let sender = std::thread::spawn(move || {
+        while !stop2.load(std::sync::atomic::Ordering::SeqCst) {
+            let _ = publisher.put(payload.clone()).wait();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    });
+    let cfg = RosConfig { connect_timeout_s: 1.5, ..ros_config(port) };
+    let Err(e) = RosRobot::connect(model().clone(), cfg) else { panic!("connected to joint states of another type") };
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    sender.join().unwrap();
+    let text = e.to_string();
+    println!("{text}");
+    assert!(text.contains("no joint states") && text.contains("samples refused"), "{text}");
+    assert!(text.contains(other) && text.contains(legi_ros2::msg::JointState::TYPE_HASH), "{text}");
+}
+
+#[test]
+fn two_legs_manipulate_at_once_and_a_third_is_refused() {
+    use legi_core::{LegTipCommand, Pose};
+    let port = crate::free_port();
+    let _router = router(port);
+    let cfg = ros_config(port);
+    let shc = FakeShc::start(SimRobot::new(model().clone(), scenario(), 7).unwrap(), port, &cfg);
+    let mut ros = RosRobot::connect(model().clone(), cfg).unwrap();
+    let up = |leg: LegId, dz: f64| {
+        let p = model().leg(leg).stance_tip + nalgebra::Vector3::z() * dz;
+        LegTipCommand { leg, tip: Pose::new(p.into(), [1.0, 0.0, 0.0, 0.0]) }
+    };
+    ros.command_tips(&[up(LegId::AL, 0.06)]).unwrap();
+    ros.command_tips(&[up(LegId::AR, 0.06)]).unwrap();
+    assert_eq!(ros.manual_legs(), vec![LegId::AL, LegId::AR]);
+    let refused = ros.command_tips(&[up(LegId::BL, 0.06)]).unwrap_err();
+    assert!(refused.to_string().contains("at most two legs"), "{refused}");
+    for _ in 0..100 {
+        ros.command_tips(&[up(LegId::AL, 0.06), up(LegId::AR, 0.06)]).unwrap();
+        ros.wait_tick().unwrap();
+    }
+    // Both tips where they were sent, through OpenSHC's IK.
+    let s = ros.joint_states().unwrap();
+    for leg in [LegId::AL, LegId::AR] {
+        let lm = model().leg(leg);
+        let tip = lm.fk(&s.leg_positions(leg)).translation.vector;
+        assert!((tip - (lm.stance_tip + nalgebra::Vector3::z() * 0.06)).norm() < 0.005, "{leg} at {tip:?}");
+    }
+    // Back to stance: both handed back to OpenSHC.
+    let t = Instant::now();
+    while !ros.manual_legs().is_empty() {
+        assert!(t.elapsed() < Duration::from_secs(5), "not handed back: {:?}", ros.manual_legs());
+        ros.command_tips(&[up(LegId::AL, 0.0), up(LegId::AR, 0.0)]).unwrap();
+        ros.wait_tick().unwrap();
+    }
+    drop(ros);
+    let log = shc.log();
+    assert_eq!(log.manual_entries, vec![LegId::AL, LegId::AR], "{log:?}");
+    assert_eq!(log.walking_entries.len(), 2, "{log:?}");
+    assert_eq!((log.poses_before_manual, log.stored_poses_applied), (0, 0), "{log:?}");
+}

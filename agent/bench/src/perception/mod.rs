@@ -18,8 +18,12 @@ use std::process::ExitCode;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Cloud files. Default: the five clouds in ../shared/data/clouds.
+    /// Cloud files (PCD, PLY) or ROS 2 bags (rosbag2 MCAP or .mcap: the topic's first
+    /// PointCloud2). Default: the five clouds in ../shared/data/clouds.
     pub files: Vec<PathBuf>,
+    /// A bag's PointCloud2 topic (needed when it has several).
+    #[arg(long)]
+    pub topic: Option<String>,
     /// Config for every file. Default: agent defaults for files whose VIEWPOINT places the
     /// camera (the synthetic frames), the sensor-frame config for the others.
     #[arg(long)]
@@ -104,15 +108,27 @@ fn auto_config(viewpoint: Option<&Pose>) -> (PerceptionConfig, &'static str) {
 }
 
 fn bench_file(path: &Path, args: &Args, fixed: Option<&PerceptionConfig>) -> anyhow::Result<FileResult> {
-    let file = read_path(path).with_context(|| format!("cannot load {}", path.display()))?;
+    let bag = legi_agent::cmd::detect::is_bag(path);
+    let file = if bag {
+        let first = legi_ros2::bag::clouds(path, args.topic.as_deref())?.into_iter().next();
+        let first = first.with_context(|| format!("{}: the topic has no frames", path.display()))?;
+        legi_perception::CloudFile { cloud: first.cloud, colours: None, viewpoint: None }
+    } else {
+        read_path(path).with_context(|| format!("cannot load {}", path.display()))?
+    };
     let (config, config_name) = match fixed {
         Some(c) => (c.clone(), args.config.as_ref().map(|p| p.display().to_string()).unwrap_or_default()),
+        None if bag => (PerceptionConfig::default(), "default (the robot's camera mount)".to_string()),
         None => {
             let (c, n) = auto_config(file.viewpoint.as_ref());
             (c, n.to_string())
         }
     };
-    let pose = file.camera_pose(&config).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let pose = if bag {
+        legi_agent::cmd::detect::bag_camera_pose(&config)
+    } else {
+        file.camera_pose(&config).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+    };
     let from_viewpoint = config.camera_pose.is_none();
     let mut det = Detector::new(config.clone()).context("bad config")?;
     let wall = WallClock::new();
@@ -176,6 +192,10 @@ fn bench_file(path: &Path, args: &Args, fixed: Option<&PerceptionConfig>) -> any
     };
     if args.no_pcl {
         result.pcl_note = Some("skipped (--no-pcl)".into());
+        return Ok(result);
+    }
+    if bag {
+        result.pcl_note = Some("skipped: the PCL reference reads PCD files, not bags".into());
         return Ok(result);
     }
     let Some(bin) = pcl::binary() else {
