@@ -279,6 +279,12 @@ impl RobotModel {
         &self.legs
     }
 
+    /// The camera's optical frame in base_footprint with the body at its neutral pose (base_link
+    /// `body.clearance` above the floor): where the camera is when nothing says otherwise.
+    pub fn camera_in_footprint(&self) -> nalgebra::Isometry3<f64> {
+        nalgebra::Isometry3::translation(0.0, 0.0, self.body.clearance) * self.camera_mount.to_isometry()
+    }
+
     /// Total mass, kg: body, mounts and all links.
     pub fn total_mass(&self) -> f64 {
         self.body.mass + LEG_COUNT as f64 * self.body.mount_mass + self.legs.iter().map(|l| l.mass()).sum::<f64>()

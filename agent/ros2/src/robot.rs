@@ -22,14 +22,14 @@ use crate::cdr::{decode, encode};
 use crate::cloud::{from_depth_image, from_point_cloud2};
 use crate::config::RosConfig;
 use crate::joints::robot_state;
-use crate::keys::{EntityKind, KeyStyle, NodeIdentity, Qos, TopicKey};
+use crate::keys::{Distro, EntityKind, KeyStyle, NodeIdentity, Qos, TopicKey};
 use crate::msg::{CameraInfo, Image, Int8, JointState, Point, PointCloud2, Pose, Quaternion, RosMessage};
 use crate::remote::{Remote, Slot};
 use legi_core::{
     DepthFrame, LegId, LegJointCommand, LegTipCommand, PointCloud, Pose as CorePose, RobotError, RobotIo, RobotState,
 };
 use legi_kinematics::RobotModel;
-use nalgebra::{Isometry3, Translation3, Vector3};
+use nalgebra::Vector3;
 use serde::Serialize;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -137,83 +137,82 @@ pub struct RosRobot {
     session: zenoh::Session,
 }
 
-/// Declares the publisher of `topic` carrying `M`, with its liveliness token (rmw_zenoh).
-fn publisher<M: RosMessage>(
-    session: &zenoh::Session,
-    cfg: &RosConfig,
-    node: &NodeIdentity,
-    entity: &mut u64,
-    topic: &str,
-    qos: Qos,
-) -> Result<RosPublisher, RobotError> {
-    let style = cfg.key_style().map_err(RobotError::Fault)?;
-    let distro = cfg.distro().map_err(RobotError::Fault)?;
-    let key = TopicKey::of::<M>(topic, distro).map_err(|e| RobotError::Fault(e.to_string()))?;
-    let ke = key.data_key(style, cfg.domain_id).map_err(|e| RobotError::Fault(e.to_string()))?;
-    *entity += 1;
-    let token_key =
-        node.entity_token(EntityKind::Publisher, *entity, &key, qos).map_err(|e| RobotError::Fault(e.to_string()))?;
-    let token = if style == KeyStyle::RmwZenoh {
-        Some(session.liveliness().declare_token(token_key.clone()).wait().map_err(z)?)
-    } else {
-        None
-    };
-    let publisher = session.declare_publisher(ke).wait().map_err(z)?;
-    Ok(RosPublisher { publisher, style, seq: 0, gid: gid_of_token(&token_key), _token: token })
+fn fault(e: impl std::fmt::Display) -> RobotError {
+    RobotError::Fault(e.to_string())
 }
 
 /// What a subscription keeps alive: the subscriber and its liveliness token (rmw_zenoh).
 type Subscription = (zenoh::pubsub::Subscriber<()>, Option<zenoh::liveliness::LivelinessToken>);
 
-/// Subscribes to `topic` carrying `M` (a sensor-data QoS token in the graph): every sample under
-/// the topic is checked against the type and hash expected (a mismatch is refused, naming
-/// both), decoded, and handed to `on`.
-fn subscribe<M, F>(
-    session: &zenoh::Session,
-    cfg: &RosConfig,
-    (node, entity): (&NodeIdentity, &mut u64),
-    topic: &str,
-    inbox: &Arc<Mutex<Inbox>>,
-    on: F,
-) -> Result<Subscription, RobotError>
-where
-    M: RosMessage,
-    F: Fn(&[u8], &mut Inbox) -> Result<(), crate::Ros2Error> + Send + Sync + 'static,
-{
-    let style = cfg.key_style().map_err(RobotError::Fault)?;
-    let distro = cfg.distro().map_err(RobotError::Fault)?;
-    let key = TopicKey::of::<M>(topic, distro).map_err(|e| RobotError::Fault(e.to_string()))?;
-    let bare = key.data_key(KeyStyle::Bridge, cfg.domain_id).map_err(|e| RobotError::Fault(e.to_string()))?;
-    // rmw_zenoh: any type under the topic, so that a wrong type hash is reported, not unheard.
-    let ke = match style {
-        KeyStyle::RmwZenoh => format!("{}/{bare}/*/*", cfg.domain_id),
-        KeyStyle::Bridge => bare,
-    };
-    *entity += 1;
-    let token = match style {
-        KeyStyle::RmwZenoh => {
-            let t = node
-                .entity_token(EntityKind::Subscription, *entity, &key, Qos::SENSOR_DATA)
-                .map_err(|e| RobotError::Fault(e.to_string()))?;
-            Some(session.liveliness().declare_token(t).wait().map_err(z)?)
-        }
-        KeyStyle::Bridge => None,
-    };
-    let domain = cfg.domain_id;
-    let inbox = Arc::clone(inbox);
-    let subscriber = session
-        .declare_subscriber(ke)
-        .callback(move |sample| {
-            let Ok(mut ib) = inbox.lock() else { return };
-            let checked = key.check_received(sample.key_expr().as_str(), domain);
-            let payload = sample.payload().to_bytes();
-            if let Err(e) = checked.and_then(|()| on(&payload, &mut ib)) {
-                ib.refuse(format!("{}: {e}", key.topic));
-            }
-        })
-        .wait()
-        .map_err(z)?;
-    Ok((subscriber, token))
+/// legi's node on the session: declares its topics, each with the next entity id and, for
+/// rmw_zenoh, its liveliness token.
+struct Node<'s> {
+    session: &'s zenoh::Session,
+    identity: NodeIdentity,
+    style: KeyStyle,
+    distro: Distro,
+    domain: u32,
+    entity: u64,
+}
+
+impl Node<'_> {
+    /// `topic`'s key for `M`, the next entity's token string and, for rmw_zenoh, the token.
+    fn entity<M: RosMessage>(
+        &mut self,
+        kind: EntityKind,
+        topic: &str,
+        qos: Qos,
+    ) -> Result<(TopicKey, String, Option<zenoh::liveliness::LivelinessToken>), RobotError> {
+        let key = TopicKey::of::<M>(topic, self.distro).map_err(fault)?;
+        self.entity += 1;
+        let token_key = self.identity.entity_token(kind, self.entity, &key, qos).map_err(fault)?;
+        let token = match self.style {
+            KeyStyle::RmwZenoh => Some(self.session.liveliness().declare_token(token_key.clone()).wait().map_err(z)?),
+            KeyStyle::Bridge => None,
+        };
+        Ok((key, token_key, token))
+    }
+
+    /// The publisher of `topic` carrying `M`.
+    fn publisher<M: RosMessage>(&mut self, topic: &str, qos: Qos) -> Result<RosPublisher, RobotError> {
+        let (key, token_key, token) = self.entity::<M>(EntityKind::Publisher, topic, qos)?;
+        let ke = key.data_key(self.style, self.domain).map_err(fault)?;
+        let publisher = self.session.declare_publisher(ke).wait().map_err(z)?;
+        Ok(RosPublisher { publisher, style: self.style, seq: 0, gid: gid_of_token(&token_key), _token: token })
+    }
+
+    /// Subscribes to `topic` carrying `M` (a sensor-data QoS token in the graph): every sample
+    /// under the topic is checked against the type and hash expected (a mismatch is refused,
+    /// naming both), decoded, and handed to `on`.
+    fn subscribe<M, F>(&mut self, topic: &str, inbox: &Arc<Mutex<Inbox>>, on: F) -> Result<Subscription, RobotError>
+    where
+        M: RosMessage,
+        F: Fn(&[u8], &mut Inbox) -> Result<(), crate::Ros2Error> + Send + Sync + 'static,
+    {
+        let (key, _, token) = self.entity::<M>(EntityKind::Subscription, topic, Qos::SENSOR_DATA)?;
+        let bare = key.data_key(KeyStyle::Bridge, self.domain).map_err(fault)?;
+        // rmw_zenoh: any type under the topic, so that a wrong type hash is reported, not unheard.
+        let ke = match self.style {
+            KeyStyle::RmwZenoh => format!("{}/{bare}/*/*", self.domain),
+            KeyStyle::Bridge => bare,
+        };
+        let domain = self.domain;
+        let inbox = Arc::clone(inbox);
+        let subscriber = self
+            .session
+            .declare_subscriber(ke)
+            .callback(move |sample| {
+                let Ok(mut ib) = inbox.lock() else { return };
+                let checked = key.check_received(sample.key_expr().as_str(), domain);
+                let payload = sample.payload().to_bytes();
+                if let Err(e) = checked.and_then(|()| on(&payload, &mut ib)) {
+                    ib.refuse(format!("{}: {e}", key.topic));
+                }
+            })
+            .wait()
+            .map_err(z)?;
+        Ok((subscriber, token))
+    }
 }
 
 impl RosRobot {
@@ -228,88 +227,72 @@ impl RosRobot {
             zenoh_config: cfg.zenoh_config.clone(),
             multicast_scouting: false,
         };
-        let zc = options.to_config(legi_link::Role::Peer).map_err(|e| RobotError::Fault(e.to_string()))?;
+        let zc = options.to_config(legi_link::Role::Peer).map_err(fault)?;
         let session = zenoh::open(zc).wait().map_err(z)?;
-        let node = NodeIdentity {
+        let identity = NodeIdentity {
             domain: cfg.domain_id,
             zid: session.zid().to_string(),
             node_id: 0,
             namespace: cfg.namespace.clone(),
             name: cfg.node_name.clone(),
         };
-        let node_token = session.liveliness().declare_token(node.node_token()).wait().map_err(z)?;
-        let mut entity = 0u64;
+        let node_token = session.liveliness().declare_token(identity.node_token()).wait().map_err(z)?;
+        let mut node = Node {
+            session: &session,
+            identity,
+            style: cfg.key_style().map_err(RobotError::Fault)?,
+            distro: cfg.distro().map_err(RobotError::Fault)?,
+            domain: cfg.domain_id,
+            entity: 0,
+        };
         let t = cfg.topics.clone();
-        let mut int8 = |topic: &str| publisher::<Int8>(&session, &cfg, &node, &mut entity, topic, Qos::DEFAULT);
         let remote_pubs = RemotePubs {
-            system_state: int8(&t.system_state)?,
-            robot_state: int8(&t.robot_state)?,
-            selection: [int8(&t.primary_leg_selection)?, int8(&t.secondary_leg_selection)?],
-            leg_state: [int8(&t.primary_leg_state)?, int8(&t.secondary_leg_state)?],
+            system_state: node.publisher::<Int8>(&t.system_state, Qos::DEFAULT)?,
+            robot_state: node.publisher::<Int8>(&t.robot_state, Qos::DEFAULT)?,
+            selection: [
+                node.publisher::<Int8>(&t.primary_leg_selection, Qos::DEFAULT)?,
+                node.publisher::<Int8>(&t.secondary_leg_selection, Qos::DEFAULT)?,
+            ],
+            leg_state: [
+                node.publisher::<Int8>(&t.primary_leg_state, Qos::DEFAULT)?,
+                node.publisher::<Int8>(&t.secondary_leg_state, Qos::DEFAULT)?,
+            ],
         };
         let tip_pubs = [
-            publisher::<Pose>(&session, &cfg, &node, &mut entity, &t.primary_tip_pose, Qos::DEFAULT)?,
-            publisher::<Pose>(&session, &cfg, &node, &mut entity, &t.secondary_tip_pose, Qos::DEFAULT)?,
+            node.publisher::<Pose>(&t.primary_tip_pose, Qos::DEFAULT)?,
+            node.publisher::<Pose>(&t.secondary_tip_pose, Qos::DEFAULT)?,
         ];
         let inbox = Arc::new(Mutex::new(Inbox::default()));
         let mut subscribers = Vec::new();
         let jcfg = cfg.clone();
-        subscribers.push(subscribe::<JointState, _>(
-            &session,
-            &cfg,
-            (&node, &mut entity),
-            &t.joint_states,
-            &inbox,
-            move |p, ib| {
-                let msg: JointState = decode(p)?;
-                let state = robot_state(&msg, &jcfg, 0.0)?;
-                ib.joints = Some((Instant::now(), state));
-                Ok(())
-            },
-        )?);
+        subscribers.push(node.subscribe::<JointState, _>(&t.joint_states, &inbox, move |p, ib| {
+            let msg: JointState = decode(p)?;
+            let state = robot_state(&msg, &jcfg, 0.0)?;
+            ib.joints = Some((Instant::now(), state));
+            Ok(())
+        })?);
         if t.cloud.is_empty() {
-            subscribers.push(subscribe::<CameraInfo, _>(
-                &session,
-                &cfg,
-                (&node, &mut entity),
-                &t.camera_info,
-                &inbox,
-                |p, ib| {
-                    ib.camera_info = Some(decode(p)?);
-                    Ok(())
-                },
-            )?);
-            subscribers.push(subscribe::<Image, _>(
-                &session,
-                &cfg,
-                (&node, &mut entity),
-                &t.depth_image,
-                &inbox,
-                |p, ib| {
-                    let img: Image = decode(p)?;
-                    let Some(info) = &ib.camera_info else {
-                        return Err(crate::Ros2Error::Cloud("a depth image before any camera_info".into()));
-                    };
-                    let cloud = from_depth_image(&img, info)?;
-                    ib.cloud = Some((Instant::now(), cloud));
-                    ib.frames += 1;
-                    Ok(())
-                },
-            )?);
+            subscribers.push(node.subscribe::<CameraInfo, _>(&t.camera_info, &inbox, |p, ib| {
+                ib.camera_info = Some(decode(p)?);
+                Ok(())
+            })?);
+            subscribers.push(node.subscribe::<Image, _>(&t.depth_image, &inbox, |p, ib| {
+                let img: Image = decode(p)?;
+                let Some(info) = &ib.camera_info else {
+                    return Err(crate::Ros2Error::Cloud("a depth image before any camera_info".into()));
+                };
+                let cloud = from_depth_image(&img, info)?;
+                ib.cloud = Some((Instant::now(), cloud));
+                ib.frames += 1;
+                Ok(())
+            })?);
         } else {
-            subscribers.push(subscribe::<PointCloud2, _>(
-                &session,
-                &cfg,
-                (&node, &mut entity),
-                &t.cloud,
-                &inbox,
-                |p, ib| {
-                    let cloud = from_point_cloud2(&decode::<PointCloud2>(p)?)?;
-                    ib.cloud = Some((Instant::now(), cloud));
-                    ib.frames += 1;
-                    Ok(())
-                },
-            )?);
+            subscribers.push(node.subscribe::<PointCloud2, _>(&t.cloud, &inbox, |p, ib| {
+                let cloud = from_point_cloud2(&decode::<PointCloud2>(p)?)?;
+                ib.cloud = Some((Instant::now(), cloud));
+                ib.frames += 1;
+                Ok(())
+            })?);
         }
         let period = model.time_delta;
         let mut robot = RosRobot {
@@ -655,12 +638,8 @@ impl RobotIo for RosRobot {
             if let Some((n, (at, cloud))) = fresh {
                 self.last_frame = n;
                 let age = at.elapsed().as_secs_f64();
-                let base_link = Isometry3::from_parts(
-                    Translation3::new(0.0, 0.0, self.model.body.clearance),
-                    nalgebra::UnitQuaternion::identity(),
-                );
-                let pose = base_link * self.model.camera_mount.to_isometry();
-                return Ok(DepthFrame { time: self.now() - age, cloud, camera_pose: CorePose::from_isometry(&pose) });
+                let pose = CorePose::from_isometry(&self.model.camera_in_footprint());
+                return Ok(DepthFrame { time: self.now() - age, cloud, camera_pose: pose });
             }
             if Instant::now() > deadline {
                 return Err(RobotError::NoFrame(format!(

@@ -150,11 +150,9 @@ pub fn is_bag(path: &Path) -> bool {
 /// Where the robot's camera is in base_footprint when a bag does not say (the config's
 /// `camera_pose` first): the model's mount with the body at its neutral pose.
 pub fn bag_camera_pose(config: &PerceptionConfig) -> Pose {
-    config.camera_pose.unwrap_or_else(|| {
-        let model = legi_kinematics::RobotModel::bullet();
-        let base = nalgebra::Isometry3::translation(0.0, 0.0, model.body.clearance);
-        Pose::from_isometry(&(base * model.camera_mount.to_isometry()))
-    })
+    config
+        .camera_pose
+        .unwrap_or_else(|| Pose::from_isometry(&legi_kinematics::RobotModel::bullet().camera_in_footprint()))
 }
 
 fn run_bag(args: &Args, config: PerceptionConfig) -> anyhow::Result<ExitCode> {
