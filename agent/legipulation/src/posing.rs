@@ -305,13 +305,15 @@ impl Planner<'_> {
             for j in 1..=ticks {
                 let p = BodyPose::NEUTRAL.lerp(&pose, ease(j as f64 / ticks as f64));
                 let Some(sj) = support_joints(model, &p, &feet, &seed, &ik) else { break };
-                let m = q_at(&p, &sj);
+                // Every leg's joints once per sample, for the margin, the efforts and the links.
+                let q = all_joints(&sj);
+                let m = margin(model, &p, &q, &feet);
                 worst = worst.min(m);
-                if m < cfg.posing_margin_m || effort_at(&p, &sj) > effort_limit {
+                if m < cfg.posing_margin_m || standing_effort(model, &p, &q, &feet) > effort_limit {
                     break;
                 }
                 // The standing legs move under the body: their links keep clear of each other's.
-                if leg_meets(model, &all_joints(&sj), &LegId::ALL, cfg.collision_margin).is_some() {
+                if leg_meets(model, &q, &LegId::ALL, cfg.collision_margin).is_some() {
                     met = true;
                     break;
                 }
