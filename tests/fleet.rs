@@ -7,6 +7,10 @@
 use legi_fleet_tests::*;
 use std::time::Duration;
 
+/// The secure setup (mutual TLS, generated access control), in this binary to save a link.
+#[path = "secure.rs"]
+mod secure;
+
 const LONG: Duration = Duration::from_secs(40);
 
 fn events_of(lines: &str, robot: &str) -> Vec<serde_json::Value> {
@@ -33,6 +37,8 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
     });
     let ids: Vec<&str> = listed.iter().map(|(id, _)| id.as_str()).collect();
     assert_eq!(ids, ["r1", "r2", "r3"], "robots: {listed:?}\nrouter: {}\nr1: {}", router.log(), r1.log());
+    // Without mutual TLS both say at start that anyone on the network may command the robots.
+    assert!(r1.log().contains("UNSECURED") && router.log().contains("UNSECURED"), "{}", r1.log());
     let modes: Vec<&str> = listed.iter().map(|(_, s)| s["mode"].as_str().unwrap_or("")).collect();
     assert_eq!(modes, ["supervised", "autonomous", "supervised"]);
 
@@ -137,7 +143,8 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
     assert_eq!(bad_id.code, 2, "{}", bad_id.stderr);
     // Raw payloads a CLI would never send, straight on the wire.
     let client = {
-        let mut c = legi_link::FleetClient::open(&legi_link::ZenohOptions::loopback(None, &[port]), "raw").unwrap();
+        let mut c =
+            legi_link::FleetClient::open(&legi_link::ZenohOptions::loopback(None, &[port]), Some("raw")).unwrap();
         c.discovery = Duration::from_secs(5);
         c
     };

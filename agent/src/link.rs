@@ -5,7 +5,7 @@
 
 use crate::control::{Inbound, Outbox, Outgoing};
 use legi_protocol::command::parse_request;
-use legi_protocol::keys::Topic;
+use legi_protocol::keys::{command_keys, parse_command_key, Topic};
 use legi_protocol::{CommandReply, RequestError};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
@@ -161,7 +161,9 @@ impl Link {
         let plan_q =
             serve_latest(&session, robot_id, Topic::Plan, &latest, |l| l.plan.clone(), || RequestError::NoPlan)?;
 
-        let command_q = session.declare_queryable(Topic::Command.key(robot_id)).wait().map_err(z)?;
+        // Complete: this robot answers every operator's command key, so a router sends each
+        // command here only, never also to another queryable that matches the key.
+        let command_q = session.declare_queryable(command_keys(robot_id)).complete(true).wait().map_err(z)?;
         let id = robot_id.to_string();
         let commands = std::thread::Builder::new()
             .name("zenoh-commands".into())
@@ -240,7 +242,21 @@ fn serve_commands(
 ) {
     while let Ok(query) = queryable.recv() {
         let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-        let reply = match parse_request(&payload, robot_id) {
+        // The key's operator is the one the router's access control let through: the body
+        // must name the same one.
+        let parsed = match parse_command_key(query.key_expr().as_str()) {
+            Some((_, operator)) => parse_request(&payload, robot_id, operator),
+            None => Err((
+                None,
+                RequestError::BadOperator {
+                    detail: format!(
+                        "a command goes to one operator's key, legi/{robot_id}/command/<operator>, not to {}",
+                        query.key_expr()
+                    ),
+                },
+            )),
+        };
+        let reply = match parsed {
             Err((request_id, error)) => {
                 // A loop that has stopped logs nothing more; the requester still gets its answer.
                 if inbox.send(Inbound::Refused { request_id: request_id.clone(), error: error.clone() }).is_err() {
@@ -272,7 +288,8 @@ fn serve_commands(
         };
         let bytes = reply_bytes(&reply);
         let sent = match reply.result {
-            legi_protocol::ReplyResult::Ack { .. } => query.reply(Topic::Command.key(robot_id), bytes).wait(),
+            // On the key asked, the only one the asker may read a reply on.
+            legi_protocol::ReplyResult::Ack { .. } => query.reply(query.key_expr().clone(), bytes).wait(),
             legi_protocol::ReplyResult::Error { .. } => query.reply_err(bytes).wait(),
         };
         if let Err(e) = sent {

@@ -23,11 +23,13 @@ enum Command {
     /// The paper's experiments (Section 3) in simulation: a table and figures.
     Experiment(cmd::experiment::Args),
     /// The long-running agent: legipulation commanded and watched over Zenoh.
-    Run(cmd::run::Args),
+    Run(Box<cmd::run::Args>),
     /// An embedded Zenoh router, for robots and operators on different machines.
     Router(cmd::router::Args),
     /// Write or check the JSON Schemas in schemas/.
     Schemas(cmd::schemas::Args),
+    /// The access control of a fleet's routers (default deny), for `agent router --zenoh-config`.
+    Acl(cmd::acl::Args),
 }
 
 fn main() -> ExitCode {
@@ -37,9 +39,10 @@ fn main() -> ExitCode {
         Command::Plan(args) => cmd::plan::run(args),
         Command::Sim(args) => cmd::sim::run(args),
         Command::Experiment(args) => cmd::experiment::run(args),
-        Command::Run(args) => cmd::run::run(args),
+        Command::Run(args) => cmd::run::run(*args),
         Command::Router(args) => cmd::router::run(args),
         Command::Schemas(args) => cmd::schemas::run(args),
+        Command::Acl(args) => cmd::acl::run(args),
     };
     match result {
         Ok(code) => code,

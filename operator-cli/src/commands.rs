@@ -1,6 +1,6 @@
 //! One function per subcommand.
 
-use crate::{operator_name, render, Cli, Cmd};
+use crate::{render, Cli, Cmd};
 use legi_link::{Ack, ClientError, FleetClient};
 use legi_protocol::keys::{parse_key, Topic};
 use legi_protocol::{Command, Mode};
@@ -95,7 +95,9 @@ fn code_for(e: &ClientError) -> u8 {
     match e {
         ClientError::Refused { .. } => REFUSED,
         ClientError::NoSuchRobot { .. } | ClientError::Timeout { .. } | ClientError::BadReply { .. } => NOT_FOUND,
-        ClientError::RobotId(_) | ClientError::Options(_) => USAGE,
+        ClientError::RobotId(_) | ClientError::Options(_) | ClientError::Operator(_) | ClientError::Identity(_) => {
+            USAGE
+        }
         ClientError::Open(_) | ClientError::Zenoh(_) => SESSION,
     }
 }
@@ -120,8 +122,7 @@ fn fail(json: bool, e: &ClientError) -> ExitCode {
 }
 
 pub fn run(cli: Cli) -> ExitCode {
-    let operator = operator_name(cli.operator.clone());
-    let mut client = match FleetClient::open(&cli.zenoh, &operator) {
+    let mut client = match FleetClient::open(&cli.zenoh, cli.operator.as_deref()) {
         Ok(c) => c,
         Err(e) => return fail(cli.json, &e),
     };

@@ -13,8 +13,9 @@ use std::process::ExitCode;
 #[derive(Parser)]
 #[command(name = "operator-cli", version, about = "Watch and command legi robots over Zenoh")]
 pub struct Cli {
-    /// Who you are: the lease and the robots' audit logs name you. Default: $LEGI_OPERATOR,
-    /// else user@host.
+    /// Who you are: the lease, the robots' audit logs and your command keys name you. With
+    /// --tls-cert it is the name in the certificate (op-<name>); otherwise default
+    /// $LEGI_OPERATOR, else <user>-<host>.
     #[arg(long, global = true)]
     operator: Option<String>,
     /// Machine-readable output (one JSON document, or one per line for watch).
@@ -48,24 +49,6 @@ pub enum Cmd {
     Mode(commands::ModeArgs),
     /// Take or release a robot's lease.
     Lease(commands::LeaseArgs),
-}
-
-pub fn operator_name(given: Option<String>) -> String {
-    if let Some(o) = given.filter(|o| !o.trim().is_empty()) {
-        return o;
-    }
-    if let Ok(o) = std::env::var("LEGI_OPERATOR") {
-        if !o.trim().is_empty() {
-            return o;
-        }
-    }
-    let user = std::env::var("USER").unwrap_or_else(|_| "operator".into());
-    let host = std::fs::read_to_string("/etc/hostname").map(|h| h.trim().to_string()).unwrap_or_default();
-    if host.is_empty() {
-        user
-    } else {
-        format!("{user}@{host}")
-    }
 }
 
 fn main() -> ExitCode {

@@ -100,7 +100,7 @@ def main() -> int:
         else:
             request_v.validate(payload_obj_or_bytes)
             payload = json.dumps(payload_obj_or_bytes).encode()
-        ok, body = query(f"legi/{args.robot}/command", payload)
+        ok, body = query(f"legi/{args.robot}/command/python-client", payload)
         replies.append({"label": label, "ok": ok, "reply": body})
         if body is None:
             failures.append(f"{label}: no reply")
@@ -151,7 +151,7 @@ def main() -> int:
                 break
         if time.time() - last_beat > 1.0:
             last_beat = time.time()
-            ok_beat, body = query(f"legi/{args.robot}/command", json.dumps(req({"type": "heartbeat"})).encode())
+            ok_beat, body = query(f"legi/{args.robot}/command/python-client", json.dumps(req({"type": "heartbeat"})).encode())
             if not ok_beat:
                 failures.append(f"heartbeat refused: {body}")
         time.sleep(0.2)

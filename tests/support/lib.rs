@@ -7,6 +7,8 @@
 // legi-bench calls only the functions that return errors.
 #![allow(clippy::expect_used)]
 
+pub mod pki;
+
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
@@ -141,8 +143,19 @@ pub fn router(port: u16) -> Proc {
 /// `extra`, default object2_carpet) has the object moved to where a front leg reaches it without
 /// body posing (see [`scenario_within_reach`]).
 pub fn agent(id: &str, router_port: u16, extra: &[&str]) -> Proc {
+    let zenoh = ["--connect".to_string(), endpoint(router_port), "--listen".to_string(), endpoint(free_port())];
+    agent_with(id, &zenoh, extra)
+}
+
+/// As [`agent`], with these Zenoh flags (the secure setup's, say) instead of the loopback ones.
+pub fn agent_with(id: &str, zenoh: &[String], extra: &[&str]) -> Proc {
+    Proc::spawn(&format!("agent {id}"), agent_command(id, zenoh, extra))
+}
+
+/// The command [`agent_with`] runs.
+pub fn agent_command(id: &str, zenoh: &[String], extra: &[&str]) -> Command {
     let mut c = Command::new(bin("agent"));
-    c.args(["run", "--robot-id", id, "--connect", &endpoint(router_port), "--listen", &endpoint(free_port())]);
+    c.args(["run", "--robot-id", id]).args(zenoh);
     c.args(["--camera-decimation", "4"]);
     let mut scenario = "object2_carpet";
     let mut rest = Vec::new();
@@ -158,7 +171,7 @@ pub fn agent(id: &str, router_port: u16, extra: &[&str]) -> Proc {
     }
     c.arg("--scenario").arg(scenario_within_reach(scenario, id));
     c.args(rest);
-    Proc::spawn(&format!("agent {id}"), c)
+    c
 }
 
 /// Built-in scenario `name` (agent/scenarios/NAME.toml) with its object's centre moved to

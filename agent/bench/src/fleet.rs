@@ -160,7 +160,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let router = zenoh::open(ZenohOptions::loopback(Some(port), &[]).to_config(Role::Router)?)
         .wait()
         .map_err(|e| anyhow::anyhow!("router: {e}"))?;
-    let mut observer = FleetClient::open(&ZenohOptions::loopback(None, &[port]), "bench")?;
+    let mut observer = FleetClient::open(&ZenohOptions::loopback(None, &[port]), Some("bench"))?;
     observer.discovery = Duration::from_secs(10);
 
     // Every detection: who, when it arrived, how late (ms) by the sender's own clock stamp.

@@ -1,8 +1,11 @@
 //! An operator's side of the protocol: who is alive, what they are doing, and commands that
 //! always come back with an acknowledgement, a typed refusal, or a clear reason why not.
 
-use crate::options::{OptionsError, Role, ZenohOptions};
-use legi_protocol::keys::{parse_key, validate_robot_id, RobotIdError, Topic};
+use crate::identity::{self, IdentityError};
+use crate::options::{OptionsError, Role, Security, ZenohOptions};
+use legi_protocol::keys::{
+    command_key, parse_key, validate_operator, validate_robot_id, OperatorNameError, RobotIdError, Topic,
+};
 use legi_protocol::{
     Command, CommandReply, CommandRequest, LeaseInfo, Mode, PlanMsg, ReplyResult, RequestError, State, Status,
 };
@@ -20,6 +23,12 @@ pub enum ClientError {
     /// The robot id cannot be a key segment.
     #[error(transparent)]
     RobotId(#[from] RobotIdError),
+    /// The operator name cannot be a key segment.
+    #[error(transparent)]
+    Operator(#[from] OperatorNameError),
+    /// The certificate does not say who this operator is, or says someone else.
+    #[error(transparent)]
+    Identity(#[from] IdentityError),
     /// Zenoh would not open a session (Zenoh's message).
     #[error("cannot open a Zenoh session: {0} (check --connect/--listen, and that the router is up)")]
     Open(String),
@@ -60,6 +69,21 @@ pub enum ClientError {
         /// The parser's message, or the reply itself.
         detail: String,
     },
+}
+
+/// Who an operator is without a certificate: $LEGI_OPERATOR, else `<user>-<host>` with every
+/// character a key segment cannot hold replaced by '_'.
+pub fn default_operator_name() -> String {
+    if let Ok(o) = std::env::var("LEGI_OPERATOR") {
+        if !o.trim().is_empty() {
+            return o.trim().to_string();
+        }
+    }
+    let user = std::env::var("USER").unwrap_or_else(|_| "operator".into());
+    let host = std::fs::read_to_string("/etc/hostname").map(|h| h.trim().to_string()).unwrap_or_default();
+    let name = if host.is_empty() { user } else { format!("{user}-{host}") };
+    let keep = |c: char| if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') { c } else { '_' };
+    name.chars().map(keep).take(64).collect::<String>().trim_start_matches('.').to_string()
 }
 
 fn alive_list(alive: &[String]) -> String {
@@ -108,16 +132,29 @@ fn z<E: std::fmt::Display>(e: E) -> ClientError {
 }
 
 impl FleetClient {
-    /// Opens a peer session with these options; commands go out in `operator`'s name.
-    pub fn open(options: &ZenohOptions, operator: &str) -> Result<Self, ClientError> {
+    /// Opens a session with these options; commands go out in the operator's name. In the
+    /// secure setup that is the name in the certificate (`op-<name>`), and a `requested` name
+    /// that differs is refused; otherwise it is `requested`, or [`default_operator_name`].
+    pub fn open(options: &ZenohOptions, requested: Option<&str>) -> Result<Self, ClientError> {
         let config = options.to_config(Role::Peer)?;
+        let operator = match Security::of(&config) {
+            Security::MutualTls { certificate } => {
+                let named = identity::operator_of_certificate(&certificate)?;
+                if let Some(r) = requested.filter(|r| *r != named) {
+                    return Err(IdentityError::Mismatch {
+                        path: certificate,
+                        expected: format!("{}{r}", identity::OPERATOR_PREFIX),
+                        found: format!("{}{named}", identity::OPERATOR_PREFIX),
+                    }
+                    .into());
+                }
+                named
+            }
+            Security::Unsecured => requested.map_or_else(default_operator_name, str::to_owned),
+        };
+        validate_operator(&operator)?;
         let session = zenoh::open(config).wait().map_err(|e| ClientError::Open(e.to_string()))?;
-        Ok(Self {
-            session,
-            operator: operator.to_string(),
-            timeout: Duration::from_secs(3),
-            discovery: Duration::from_millis(1500),
-        })
+        Ok(Self { session, operator, timeout: Duration::from_secs(3), discovery: Duration::from_millis(1500) })
     }
 
     /// The Zenoh session, for subscriptions (`watch`) the client does not wrap.
@@ -198,7 +235,7 @@ impl FleetClient {
     /// One robot's status, answered by the robot itself.
     pub fn status(&self, robot: &str) -> Result<Status, ClientError> {
         self.find(robot)?;
-        let bytes = self.query(robot, Topic::Status, None)?;
+        let bytes = self.query(robot, &Topic::Status.key(robot), None)?;
         serde_json::from_slice(&bytes)
             .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })
     }
@@ -206,7 +243,7 @@ impl FleetClient {
     /// The plan awaiting approval or executing on `robot`.
     pub fn plan(&self, robot: &str) -> Result<PlanMsg, ClientError> {
         self.find(robot)?;
-        let bytes = self.query(robot, Topic::Plan, None)?;
+        let bytes = self.query(robot, &Topic::Plan.key(robot), None)?;
         serde_json::from_slice(&bytes)
             .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })
     }
@@ -217,7 +254,7 @@ impl FleetClient {
         let mut req = CommandRequest::new(robot, &self.operator, command);
         req.request_id = Some(format!("{}-{}", self.operator, crate::wall_time_ns()));
         let payload = serde_json::to_vec(&req).map_err(|e| ClientError::Zenoh(e.to_string()))?;
-        let bytes = self.query(robot, Topic::Command, Some(payload))?;
+        let bytes = self.query(robot, &command_key(robot, &self.operator), Some(payload))?;
         let reply: CommandReply = serde_json::from_slice(&bytes)
             .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })?;
         match reply.result {
@@ -232,7 +269,7 @@ impl FleetClient {
     /// reply, acknowledgement or error, as the robot sent it.
     pub fn command_raw(&self, robot: &str, payload: Vec<u8>) -> Result<CommandReply, ClientError> {
         self.find(robot)?;
-        match self.query(robot, Topic::Command, Some(payload)) {
+        match self.query(robot, &command_key(robot, &self.operator), Some(payload)) {
             Ok(bytes) => serde_json::from_slice(&bytes)
                 .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() }),
             Err(ClientError::Refused { error, .. }) => Ok(CommandReply::error(robot, None, error)),
@@ -241,9 +278,8 @@ impl FleetClient {
     }
 
     /// One query to one robot's queryable; an error reply is decoded into its typed error.
-    fn query(&self, robot: &str, topic: Topic, payload: Option<Vec<u8>>) -> Result<Vec<u8>, ClientError> {
-        let key = topic.key(robot);
-        let mut get = self.session.get(&key).timeout(self.timeout);
+    fn query(&self, robot: &str, key: &str, payload: Option<Vec<u8>>) -> Result<Vec<u8>, ClientError> {
+        let mut get = self.session.get(key).timeout(self.timeout);
         if let Some(p) = payload {
             get = get.payload(p);
         }

@@ -1,14 +1,18 @@
 //! Zenoh plumbing shared by the agent and the operator CLI: how a session is configured from
-//! the command line ([`ZenohOptions`]) and how an operator talks to robots ([`FleetClient`]).
-//! Routers, TLS and access control stay Zenoh's own, through `--zenoh-config`.
+//! the command line ([`ZenohOptions`], with the secure setup's mutual TLS), who a certificate
+//! says a process is ([`identity`]), the access control a fleet's routers enforce ([`acl`]),
+//! and how an operator talks to robots ([`FleetClient`]). TLS and access control are Zenoh's
+//! own; this crate only configures them.
 
 #![warn(missing_docs)]
 
+pub mod acl;
 mod client;
+pub mod identity;
 mod options;
 
-pub use client::{Ack, ClientError, FleetClient, RobotPresence};
-pub use options::{OptionsError, Role, ZenohOptions};
+pub use client::{default_operator_name, Ack, ClientError, FleetClient, RobotPresence};
+pub use options::{OptionsError, Role, Security, ZenohOptions, MAX_MESSAGE_BYTES};
 
 /// Wall clock, ns since the Unix epoch: stamps messages so latency can be measured on one machine.
 pub fn wall_time_ns() -> u64 {

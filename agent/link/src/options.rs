@@ -1,6 +1,6 @@
 //! Session options from the command line, on top of an optional Zenoh config file.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 /// What kind of Zenoh node a process is.
@@ -29,7 +29,62 @@ pub struct ZenohOptions {
     /// config file): robots meet through explicit endpoints or routers.
     #[arg(long)]
     pub multicast_scouting: bool,
+    /// This process's certificate (PEM), signed by the fleet's CA. With --tls-key and --tls-ca
+    /// it selects the secure setup: mutual TLS only, robots and operators as clients of a
+    /// router (which checks every message against its access control), no plain TCP.
+    #[arg(long, value_name = "FILE", requires_all = ["tls_key", "tls_ca"])]
+    pub tls_cert: Option<PathBuf>,
+    /// The private key (PEM) of --tls-cert.
+    #[arg(long, value_name = "FILE", requires_all = ["tls_cert", "tls_ca"])]
+    pub tls_key: Option<PathBuf>,
+    /// The fleet's CA certificate (PEM): peers whose certificates it did not sign are refused.
+    #[arg(long, value_name = "FILE", requires_all = ["tls_cert", "tls_key"])]
+    pub tls_ca: Option<PathBuf>,
 }
+
+/// Whether a session's configuration authenticates its peers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Security {
+    /// Mutual TLS and nothing else: the certificate this process presents.
+    MutualTls {
+        /// This process's certificate (the one it connects with).
+        certificate: PathBuf,
+    },
+    /// Plain links or TLS without client certificates: anyone who reaches the session may
+    /// speak as anyone. For development on one machine.
+    Unsecured,
+}
+
+impl Security {
+    /// Reads it off a finished configuration (flags or a config file): mutual TLS with a
+    /// certificate to connect with, and TLS the only link protocol.
+    pub fn of(config: &zenoh::Config) -> Security {
+        let get = |key: &str| config.get_json(key).unwrap_or_default();
+        let only_tls = get("transport/link/protocols").replace(' ', "") == "[\"tls\"]";
+        let mtls = get("transport/link/tls/enable_mtls") == "true";
+        let cert: Option<String> = serde_json::from_str(&get("transport/link/tls/connect_certificate")).ok().flatten();
+        match (only_tls && mtls, cert) {
+            (true, Some(c)) => Security::MutualTls { certificate: PathBuf::from(c) },
+            _ => Security::Unsecured,
+        }
+    }
+
+    /// The line a process prints at start in the unsecured setup (None when secured).
+    pub fn warning(&self) -> Option<&'static str> {
+        match self {
+            Security::MutualTls { .. } => None,
+            Security::Unsecured => Some(
+                "warning: UNSECURED Zenoh (no mutual TLS): anyone who reaches this session can command the \
+                 robots in any operator's name; for development only (see the README's Security section)",
+            ),
+        }
+    }
+}
+
+/// The largest message a session takes from the network, bytes (Zenoh's default is 1 GiB).
+/// The largest legi message is a plan (about 0.3 MB for 901 samples); the margin covers longer
+/// plans, and a peer cannot make a robot buffer more than this for one message.
+pub const MAX_MESSAGE_BYTES: u64 = 4 * 1024 * 1024;
 
 /// Why the options do not make a Zenoh configuration.
 #[derive(Debug, Error)]
@@ -50,6 +105,9 @@ pub enum OptionsError {
         /// What is missing.
         detail: String,
     },
+    /// The secure setup's flags are incomplete or contradict each other.
+    #[error("secure setup: {0}")]
+    Secure(String),
     /// Zenoh refused a setting (an endpoint it cannot parse, for instance).
     #[error("cannot set Zenoh option {key}: {detail}")]
     Option {
@@ -67,8 +125,20 @@ impl ZenohOptions {
         Self {
             listen: listen.map(|p| format!("tcp/127.0.0.1:{p}")).into_iter().collect(),
             connect: connect.iter().map(|p| format!("tcp/127.0.0.1:{p}")).collect(),
-            zenoh_config: None,
-            multicast_scouting: false,
+            ..Default::default()
+        }
+    }
+
+    /// The same options in the secure setup, with this certificate, key and CA.
+    pub fn with_tls(self, cert: PathBuf, key: PathBuf, ca: PathBuf) -> Self {
+        Self { tls_cert: Some(cert), tls_key: Some(key), tls_ca: Some(ca), ..self }
+    }
+
+    fn tls_files(&self) -> Result<Option<(&PathBuf, &PathBuf, &PathBuf)>, OptionsError> {
+        match (&self.tls_cert, &self.tls_key, &self.tls_ca) {
+            (Some(c), Some(k), Some(a)) => Ok(Some((c, k, a))),
+            (None, None, None) => Ok(None),
+            _ => Err(OptionsError::Secure("--tls-cert, --tls-key and --tls-ca go together".into())),
         }
     }
 
@@ -104,6 +174,10 @@ impl ZenohOptions {
         for e in self.listen.iter().chain(&self.connect) {
             check_endpoint(e)?;
         }
+        set(&mut config, "transport/link/rx/max_message_size", &MAX_MESSAGE_BYTES.to_string())?;
+        if let Some((cert, key, ca)) = self.tls_files()? {
+            self.secure(&mut config, role, cert, key, ca)?;
+        }
         if !self.listen.is_empty() {
             set(&mut config, "listen/endpoints", &json_list(&self.listen))?;
         }
@@ -112,6 +186,54 @@ impl ZenohOptions {
         }
         Ok(config)
     }
+}
+
+impl ZenohOptions {
+    /// Mutual TLS only: a peer presents `cert` and accepts only peers `ca` signed. Robots and
+    /// operators are clients (they listen nowhere, so no link bypasses the router's access
+    /// control); a router listens where told.
+    fn secure(
+        &self,
+        config: &mut zenoh::Config,
+        role: Role,
+        cert: &Path,
+        key: &Path,
+        ca: &Path,
+    ) -> Result<(), OptionsError> {
+        let plain = self.listen.iter().chain(&self.connect).find(|e| !e.starts_with("tls/"));
+        if let Some(e) = plain {
+            return Err(OptionsError::Secure(format!("{e} is not a TLS endpoint (tls/HOST:PORT)")));
+        }
+        match role {
+            Role::Peer => {
+                if !self.listen.is_empty() {
+                    return Err(OptionsError::Secure(
+                        "robots and operators connect to a router and listen nowhere: drop --listen".into(),
+                    ));
+                }
+                if self.connect.is_empty() && self.zenoh_config.is_none() {
+                    return Err(OptionsError::Secure("connect to a router: --connect tls/HOST:7447".into()));
+                }
+                set(config, "mode", "\"client\"")?;
+                set(config, "listen/endpoints", "[]")?;
+            }
+            Role::Router => {
+                set(config, "transport/link/tls/listen_certificate", &json_path(cert))?;
+                set(config, "transport/link/tls/listen_private_key", &json_path(key))?;
+            }
+        }
+        set(config, "scouting/multicast/enabled", "false")?;
+        set(config, "transport/link/protocols", "[\"tls\"]")?;
+        set(config, "transport/link/tls/enable_mtls", "true")?;
+        set(config, "transport/link/tls/root_ca_certificate", &json_path(ca))?;
+        set(config, "transport/link/tls/connect_certificate", &json_path(cert))?;
+        set(config, "transport/link/tls/connect_private_key", &json_path(key))?;
+        Ok(())
+    }
+}
+
+fn json_path(p: &Path) -> String {
+    serde_json::to_string(&p.to_string_lossy()).unwrap_or_else(|_| "\"\"".to_string())
 }
 
 fn set(c: &mut zenoh::Config, key: &str, value: &str) -> Result<(), OptionsError> {
@@ -187,6 +309,43 @@ mod tests {
         std::fs::write(&path, "{ mode: ").unwrap();
         assert!(matches!(o.to_config(Role::Peer), Err(OptionsError::ConfigFile { .. })));
         let _ = std::fs::remove_file(&path);
+    }
+
+    #[test]
+    fn the_secure_setup_is_a_tls_client_listening_nowhere() {
+        let tls = |o: ZenohOptions| o.with_tls("me.pem".into(), "me.key".into(), "ca.pem".into());
+        let o = tls(ZenohOptions { connect: vec!["tls/127.0.0.1:7447".into()], ..Default::default() });
+        let c = o.to_config(Role::Peer).unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(c.get_json("listen/endpoints").unwrap().replace(' ', ""), "[]");
+        assert_eq!(c.get_json("transport/link/protocols").unwrap().replace(' ', ""), "[\"tls\"]");
+        assert_eq!(c.get_json("transport/link/tls/enable_mtls").unwrap(), "true");
+        assert_eq!(Security::of(&c), Security::MutualTls { certificate: "me.pem".into() });
+        assert!(Security::of(&c).warning().is_none());
+        let r = tls(ZenohOptions { listen: vec!["tls/0.0.0.0:7447".into()], ..Default::default() });
+        let rc = r.to_config(Role::Router).unwrap();
+        assert_eq!(rc.get_json("transport/link/tls/listen_certificate").unwrap(), "\"me.pem\"");
+        assert_eq!(rc.get_json("mode").unwrap(), "\"router\"");
+
+        // Every message size is bounded, secured or not.
+        let plain = ZenohOptions::default().to_config(Role::Peer).unwrap();
+        assert_eq!(plain.get_json("transport/link/rx/max_message_size").unwrap(), MAX_MESSAGE_BYTES.to_string());
+        assert_eq!(Security::of(&plain), Security::Unsecured);
+        assert!(Security::of(&plain).warning().unwrap().contains("UNSECURED"));
+
+        for (bad, role, why) in [
+            (tls(ZenohOptions::loopback(None, &[7447])), Role::Peer, "not a TLS endpoint"),
+            (
+                tls(ZenohOptions { listen: vec!["tls/127.0.0.1:1".into()], ..Default::default() }),
+                Role::Peer,
+                "listen nowhere",
+            ),
+            (tls(ZenohOptions::default()), Role::Peer, "connect to a router"),
+            (ZenohOptions { tls_cert: Some("me.pem".into()), ..Default::default() }, Role::Peer, "go together"),
+        ] {
+            let e = bad.to_config(role).unwrap_err().to_string();
+            assert!(e.contains(why), "{e}");
+        }
     }
 
     #[test]

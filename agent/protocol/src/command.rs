@@ -212,9 +212,31 @@ pub enum RequestError {
         /// The robot that received it.
         this_robot: String,
     },
-    #[error("an operator name is required (1 to 64 printable characters)")]
-    /// No usable operator name: the lease and the audit log need one.
-    MissingOperator,
+    #[error("the request is {size} bytes; a robot reads at most {limit}")]
+    /// Larger than [`MAX_REQUEST_BYTES`]: refused unread.
+    PayloadTooLarge {
+        /// The payload's size, bytes.
+        size: usize,
+        /// The limit, bytes.
+        limit: usize,
+    },
+    #[error("{detail}")]
+    /// No usable operator name: the lease, the audit log and the command key need one.
+    BadOperator {
+        /// What is wrong with it.
+        detail: String,
+    },
+    #[error(
+        "the request names operator {payload:?} but came on {key:?}'s command key: an operator commands only in their own name"
+    )]
+    /// The body names another operator than the key it was sent on (the key is what the
+    /// router's access control checked).
+    OperatorMismatch {
+        /// The operator of the key (`legi/<id>/command/<operator>`).
+        key: String,
+        /// The operator the body names.
+        payload: String,
+    },
     #[error("the agent did not answer in time: {detail}")]
     /// The agent cannot answer: starting up, or its control loop stopped or too slow.
     AgentUnavailable {
@@ -324,27 +346,62 @@ impl CommandReply {
     }
 }
 
-/// Parses a request for robot `this_robot`, checking the version before the shape so that a
-/// newer client is told about the version, not about a field it added.
-pub fn parse_request(bytes: &[u8], this_robot: &str) -> Result<CommandRequest, (Option<String>, RequestError)> {
+/// The largest request a robot reads, bytes: a request is a few hundred bytes; anything near
+/// this is not one, and is refused before it is parsed.
+pub const MAX_REQUEST_BYTES: usize = 16 * 1024;
+
+/// The longest string a request may carry in `request_id` or `plan_id`, characters.
+pub const MAX_FIELD_CHARS: usize = 128;
+
+fn plan_id(c: &Command) -> Option<&str> {
+    match c {
+        Command::Approve { plan_id } => Some(plan_id),
+        _ => None,
+    }
+}
+
+/// Parses a request that reached robot `this_robot` on `key_operator`'s command key, checking
+/// the version before the shape so that a newer client is told about the version, not about a
+/// field it added.
+pub fn parse_request(
+    bytes: &[u8],
+    this_robot: &str,
+    key_operator: &str,
+) -> Result<CommandRequest, (Option<String>, RequestError)> {
+    if bytes.len() > MAX_REQUEST_BYTES {
+        return Err((None, RequestError::PayloadTooLarge { size: bytes.len(), limit: MAX_REQUEST_BYTES }));
+    }
     let value: serde_json::Value = serde_json::from_slice(bytes)
         .map_err(|e| (None, RequestError::MalformedRequest { detail: format!("not JSON: {e}") }))?;
-    let request_id = value.get("request_id").and_then(|v| v.as_str()).map(str::to_owned);
+    let request_id = value
+        .get("request_id")
+        .and_then(|v| v.as_str())
+        .filter(|id| id.chars().count() <= MAX_FIELD_CHARS)
+        .map(str::to_owned);
     let version = value.get("schema_version").and_then(|v| v.as_u64());
     if version != Some(u64::from(SCHEMA_VERSION)) {
         return Err((request_id, RequestError::UnsupportedSchemaVersion { got: version, supported: SCHEMA_VERSION }));
     }
     let req: CommandRequest = serde_json::from_value(value)
         .map_err(|e| (request_id.clone(), RequestError::MalformedRequest { detail: e.to_string() }))?;
+    let long = [("request_id", req.request_id.as_deref()), ("plan_id", plan_id(&req.command))]
+        .into_iter()
+        .find(|(_, v)| v.is_some_and(|v| v.chars().count() > MAX_FIELD_CHARS));
+    if let Some((field, _)) = long {
+        let detail = format!("{field} is longer than {MAX_FIELD_CHARS} characters");
+        return Err((request_id, RequestError::MalformedRequest { detail }));
+    }
     if req.robot_id != this_robot {
         return Err((
             request_id,
             RequestError::WrongRobot { addressed: req.robot_id, this_robot: this_robot.to_string() },
         ));
     }
-    let op = req.operator.trim();
-    if op.is_empty() || op.chars().count() > 64 || op.chars().any(char::is_control) {
-        return Err((request_id, RequestError::MissingOperator));
+    if let Err(e) = crate::keys::validate_operator(&req.operator) {
+        return Err((request_id, RequestError::BadOperator { detail: e.to_string() }));
+    }
+    if req.operator != key_operator {
+        return Err((request_id, RequestError::OperatorMismatch { key: key_operator.into(), payload: req.operator }));
     }
     Ok(req)
 }
@@ -362,7 +419,7 @@ mod tests {
     fn a_good_request_parses() {
         let req = CommandRequest::new("r1", "alice", Command::Approve { plan_id: "r1-3".into() });
         let bytes = serde_json::to_vec(&req).unwrap();
-        assert_eq!(parse_request(&bytes, "r1").unwrap(), req);
+        assert_eq!(parse_request(&bytes, "r1", "alice").unwrap(), req);
         let wire: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
         assert_eq!(wire["command"]["type"], "approve");
     }
@@ -404,19 +461,40 @@ mod tests {
                 json(
                     serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": " ", "command": {"type": "abort"}}),
                 ),
-                "missing_operator",
+                "bad_operator",
+            ),
+            (
+                json(
+                    serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "b", "command": {"type": "abort"}}),
+                ),
+                "operator_mismatch",
             ),
         ];
         for (bytes, code) in cases {
-            let (_, err) = parse_request(&bytes, "r1").unwrap_err();
+            let (_, err) = parse_request(&bytes, "r1", "a").unwrap_err();
             assert_eq!(err.code(), code, "{}", String::from_utf8_lossy(&bytes));
+        }
+    }
+
+    #[test]
+    fn oversized_payloads_and_fields_are_refused() {
+        let big = vec![b' '; MAX_REQUEST_BYTES + 1];
+        assert_eq!(parse_request(&big, "r1", "a").unwrap_err().1.code(), "payload_too_large");
+        let long = "x".repeat(MAX_FIELD_CHARS + 1);
+        for req in [
+            serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "request_id": long, "command": {"type": "abort"}}),
+            serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "command": {"type": "approve", "plan_id": long}}),
+        ] {
+            let (id, err) = parse_request(&json(req), "r1", "a").unwrap_err();
+            assert_eq!(err.code(), "malformed_request");
+            assert_eq!(id, None, "an over-long request id is not echoed");
         }
     }
 
     #[test]
     fn request_id_is_kept_for_the_error_reply() {
         let bytes = json(serde_json::json!({"schema_version": 9, "request_id": "q7"}));
-        let (id, _) = parse_request(&bytes, "r1").unwrap_err();
+        let (id, _) = parse_request(&bytes, "r1", "a").unwrap_err();
         assert_eq!(id.as_deref(), Some("q7"));
     }
 
@@ -431,12 +509,12 @@ mod tests {
     proptest! {
         #[test]
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
-            let _ = parse_request(&bytes, "r1");
+            let _ = parse_request(&bytes, "r1", "a");
         }
 
         #[test]
         fn arbitrary_json_never_panics(s in "\\{\"schema_version\":1,\"robot_id\":\"r1\",\"operator\":\".{0,10}\",\"command\":\\{\"type\":\"[a-z_]{0,14}\"(,\"[a-z_]{1,8}\":[0-9a-z\"]{1,6})?\\}\\}") {
-            let _ = parse_request(s.as_bytes(), "r1");
+            let _ = parse_request(s.as_bytes(), "r1", "a");
         }
     }
 }

@@ -21,7 +21,9 @@ pub enum Topic {
     Efforts,
     /// [`crate::Event`]: the audit log.
     Events,
-    /// Queryable taking a [`crate::CommandRequest`], answering a [`crate::CommandReply`].
+    /// Queryables taking a [`crate::CommandRequest`], answering a [`crate::CommandReply`]: one key
+    /// per operator, `legi/<id>/command/<operator>` ([`command_key`]), so that a router's access
+    /// control can say who may command whom.
     Command,
     /// Liveliness token: present while the agent runs.
     Alive,
@@ -54,15 +56,57 @@ impl Topic {
         }
     }
 
-    /// The key of this topic for one robot. The id must have passed [`validate_robot_id`].
+    /// The key of this topic for one robot (for [`Topic::Command`], the parent of every
+    /// operator's key). The id must have passed [`validate_robot_id`].
     pub fn key(self, robot_id: &str) -> String {
         format!("{PREFIX}/{robot_id}/{}", self.segment())
     }
 
-    /// The key of this topic for every robot.
+    /// The key of this topic for every robot (for [`Topic::Command`], every operator's key of
+    /// every robot).
     pub fn fleet_key(self) -> String {
-        format!("{PREFIX}/*/{}", self.segment())
+        match self {
+            Topic::Command => command_keys("*"),
+            _ => format!("{PREFIX}/*/{}", self.segment()),
+        }
     }
+}
+
+/// The key on which `operator` commands `robot_id`: `legi/<robot>/command/<operator>`. Both
+/// must have passed [`validate_robot_id`] and [`validate_operator`].
+pub fn command_key(robot_id: &str, operator: &str) -> String {
+    format!("{}/{operator}", Topic::Command.key(robot_id))
+}
+
+/// Every operator's command key of one robot, `legi/<robot>/command/*`: what its command
+/// queryable serves.
+pub fn command_keys(robot_id: &str) -> String {
+    command_key(robot_id, "*")
+}
+
+/// The robot and operator of a command key such as `legi/r1/command/alice`; None for any other key.
+pub fn parse_command_key(key: &str) -> Option<(&str, &str)> {
+    let mut parts = key.split('/');
+    let (prefix, id, segment, operator) = (parts.next()?, parts.next()?, parts.next()?, parts.next()?);
+    let ours = prefix == PREFIX && segment == Topic::Command.segment() && parts.next().is_none();
+    (ours && validate_robot_id(id).is_ok() && validate_operator(operator).is_ok()).then_some((id, operator))
+}
+
+/// Why a string cannot be an operator name.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error(
+    "operator name {0:?} must be 1 to 64 letters, digits, '.', '-' or '_' (it becomes one segment of a Zenoh key; \
+     in the secure setup it is the name in the operator's certificate, op-<name>)"
+)]
+pub struct OperatorNameError(pub String);
+
+/// An operator name is one key segment, like a robot id, and may also hold '.'.
+pub fn validate_operator(name: &str) -> Result<(), OperatorNameError> {
+    let ok = |c: char| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.');
+    if name.is_empty() || name.chars().count() > 64 || !name.chars().all(ok) || name.starts_with('.') {
+        return Err(OperatorNameError(name.to_string()));
+    }
+    Ok(())
 }
 
 /// Why a string cannot be a robot id.
@@ -128,6 +172,22 @@ mod tests {
     }
 
     #[test]
+    fn command_keys_name_the_operator() {
+        assert_eq!(command_key("r1", "alice"), "legi/r1/command/alice");
+        assert_eq!(command_keys("r1"), "legi/r1/command/*");
+        assert_eq!(parse_command_key("legi/r1/command/alice.b"), Some(("r1", "alice.b")));
+        for k in
+            ["legi/r1/command", "legi/r1/command/*", "legi/r1/command/a/b", "legi/r1/status/alice", "x/r1/command/a"]
+        {
+            assert_eq!(parse_command_key(k), None, "{k}");
+        }
+        for bad in ["", "a b", "a/b", "*", "a@b", ".hidden", &"x".repeat(65)] {
+            assert!(validate_operator(bad).is_err(), "{bad:?}");
+        }
+        assert!(validate_operator("alice_2.ops-team").is_ok());
+    }
+
+    #[test]
     fn foreign_keys_are_not_ours() {
         for k in ["legi/r1", "legi/r1/status/x", "other/r1/status", "legi/r1/unknown", "legi/*/status"] {
             assert_eq!(parse_key(k), None, "{k}");
@@ -139,6 +199,8 @@ mod tests {
         fn parse_key_never_panics(s in ".{0,80}") {
             let _ = parse_key(&s);
             let _ = validate_robot_id(&s);
+            let _ = parse_command_key(&s);
+            let _ = validate_operator(&s);
         }
     }
 }

@@ -225,7 +225,7 @@ impl RosRobot {
             listen: Vec::new(),
             connect: cfg.connect.clone(),
             zenoh_config: cfg.zenoh_config.clone(),
-            multicast_scouting: false,
+            ..Default::default()
         };
         let zc = options.to_config(legi_link::Role::Peer).map_err(fault)?;
         let session = zenoh::open(zc).wait().map_err(z)?;

@@ -1,7 +1,7 @@
 //! `agent router`: an embedded Zenoh router, so robots and operators on different machines
 //! meet without a separate zenohd binary. Runs until Ctrl-C or SIGTERM.
 
-use legi_link::{Role, ZenohOptions};
+use legi_link::{Role, Security, ZenohOptions};
 use std::process::ExitCode;
 use std::sync::mpsc;
 use zenoh::Wait;
@@ -23,6 +23,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "a router needs somewhere to listen: --listen tcp/0.0.0.0:7447 (or a --zenoh-config with listen endpoints)"
     );
     let config = args.zenoh.to_config(Role::Router)?;
+    match Security::of(&config) {
+        Security::Unsecured => eprintln!("{}", Security::Unsecured.warning().unwrap_or_default()),
+        Security::MutualTls { certificate } => {
+            let name = legi_link::identity::certificate_name(&certificate)?;
+            if config.get_json("access_control/enabled").unwrap_or_default() != "true" {
+                eprintln!(
+                    "warning: router {name} authenticates peers but has no access control: every peer with a \
+                     certificate of the fleet may do anything (generate one with `agent acl`)"
+                );
+            }
+        }
+    }
     let session = zenoh::open(config).wait().map_err(|e| anyhow::anyhow!("cannot start the router: {e}"))?;
     eprintln!("router {} listening on {}", session.zid(), args.zenoh.listen.join(", "));
     let (tx, rx) = mpsc::channel();

@@ -10,7 +10,7 @@ use crate::viz::{RerunObserver, RobotView};
 use legi_core::RobotIo;
 use legi_kinematics::RobotModel;
 use legi_legipulation::Behaviour;
-use legi_link::{Role, ZenohOptions};
+use legi_link::{Role, Security, ZenohOptions};
 use legi_perception::{Detector, PerceptionConfig};
 use legi_protocol::Mode;
 use legi_ros2::config::RosConfig;
@@ -207,6 +207,14 @@ fn serve<R: RobotIo + RobotView + 'static>(
     let alternative = cfg.legipulation.alternative.as_deref().map(Behaviour::resolve).transpose()?;
 
     let zconfig = args.zenoh.to_config(Role::Peer)?;
+    match Security::of(&zconfig) {
+        // The router's access control keys this robot's rights on its certificate's name: one
+        // that names another robot would publish as that robot, or be denied everything.
+        Security::MutualTls { certificate } => {
+            legi_link::identity::check_robot_certificate(&certificate, &cfg.robot_id)?
+        }
+        Security::Unsecured => eprintln!("{}", Security::Unsecured.warning().unwrap_or_default()),
+    }
     let session = zenoh::open(zconfig).wait().map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
     let (link, outbox, inbox) = Link::start(
         session,
