@@ -82,8 +82,9 @@ impl Security {
 }
 
 /// The largest message a session takes from the network, bytes (Zenoh's default is 1 GiB).
-/// The largest legi message is a plan (about 0.3 MB for 901 samples); the margin covers longer
-/// plans, and a peer cannot make a robot buffer more than this for one message.
+/// The largest legi message is a plan (`agent plan --json --stepping` on the synthetic box:
+/// 0.42 MB as compact JSON); the margin covers longer plans, and a peer cannot make a robot
+/// buffer more than this for one message.
 pub const MAX_MESSAGE_BYTES: u64 = 4 * 1024 * 1024;
 
 /// Why the options do not make a Zenoh configuration.
