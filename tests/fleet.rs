@@ -154,7 +154,7 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
             br#"{"schema_version":99,"robot_id":"r3","operator":"x","command":{"type":"abort"}}"#.to_vec(),
             "unsupported_schema_version",
         ),
-        (br#"{"schema_version":1,"robot_id":"r1","operator":"x","command":{"type":"abort"}}"#.to_vec(), "wrong_robot"),
+        (br#"{"schema_version":2,"robot_id":"r1","operator":"x","command":{"type":"abort"}}"#.to_vec(), "wrong_robot"),
     ] {
         let reply = client.command_raw("r3", payload).unwrap();
         match reply.result {
@@ -235,4 +235,94 @@ fn peers_on_one_machine_meet_without_a_router() {
         let name = p.name.clone();
         assert!(p.terminate(Duration::from_secs(30)).is_some_and(|s| s.success()), "{name}: {}", p.log());
     }
+}
+
+/// A burst of commands fills the robot's queue: the excess is answered `busy` at once, every
+/// request gets exactly one answer, and an E-Stop sent behind the burst takes its own path and
+/// is acknowledged within 200 ms, with the robot stopped.
+#[test]
+fn an_estop_behind_a_burst_of_commands_is_acknowledged_at_once() {
+    use legi_protocol::keys::{command_key, estop_key};
+    use legi_protocol::{Command, CommandReply, CommandRequest, ReplyResult};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::{Arc, Mutex};
+    use zenoh::Wait;
+
+    let port = free_port();
+    let _router = router(port);
+    let r1 = agent("r1", port, &["--mode", "supervised"]);
+    wait_for("r1 listed", LONG, || robots(port).iter().any(|(id, s)| id == "r1" && s.is_object()).then_some(()));
+    // A client of the router: a peer would also link to r1 directly a moment after opening,
+    // and queries in flight while the routes change are lost (seen: 700 of 5000).
+    let mut config = legi_link::ZenohOptions::loopback(None, &[port]).to_config(legi_link::Role::Peer).unwrap();
+    config.insert_json5("mode", "\"client\"").unwrap();
+    config.insert_json5("listen/endpoints", "[]").unwrap();
+    let session = zenoh::open(config.clone()).wait().unwrap();
+    // The E-Stop from its own session, as an E-Stop endpoint has: behind the burst on the same
+    // link it would wait for the burst's bytes to leave this process first.
+    let stopper = zenoh::open(config).wait().unwrap();
+    let request = |c: Command| serde_json::to_vec(&CommandRequest::new("r1", "burst", c)).unwrap();
+
+    const BURST: usize = 5000;
+    let (answered, busy) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
+    let heartbeat = request(Command::Heartbeat);
+    for _ in 0..BURST {
+        let (answered, busy) = (Arc::clone(&answered), Arc::clone(&busy));
+        session
+            .get(command_key("r1", "burst"))
+            .payload(heartbeat.clone())
+            .timeout(Duration::from_secs(30))
+            .callback(move |reply| {
+                answered.fetch_add(1, Ordering::SeqCst);
+                if let Err(e) = reply.result() {
+                    if String::from_utf8_lossy(&e.payload().to_bytes()).contains("\"busy\"") {
+                        busy.fetch_add(1, Ordering::SeqCst);
+                    }
+                }
+            })
+            .wait()
+            .unwrap();
+    }
+    let sent = std::time::Instant::now();
+    let stop: Arc<Mutex<Option<(Duration, CommandReply)>>> = Arc::default();
+    let keep = Arc::clone(&stop);
+    stopper
+        .get(estop_key("r1", "burst"))
+        .payload(request(Command::Estop))
+        .timeout(Duration::from_secs(5))
+        .callback(move |reply| {
+            let bytes = match reply.result() {
+                Ok(s) => s.payload().to_bytes().into_owned(),
+                Err(e) => e.payload().to_bytes().into_owned(),
+            };
+            if let Ok(r) = serde_json::from_slice::<CommandReply>(&bytes) {
+                *keep.lock().unwrap() = Some((sent.elapsed(), r));
+            }
+        })
+        .wait()
+        .unwrap();
+    let (latency, reply) = wait_for("the E-Stop's acknowledgement", LONG, || stop.lock().unwrap().clone());
+    assert!(
+        matches!(reply.result, ReplyResult::Ack { state: legi_protocol::State::Stopped, .. }),
+        "{reply:?}\n{}",
+        r1.log()
+    );
+    assert!(latency < Duration::from_millis(200), "E-Stop acknowledged after {latency:?} behind {BURST} commands");
+    let t0 = std::time::Instant::now();
+    while answered.load(Ordering::SeqCst) < BURST && t0.elapsed() < LONG {
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(
+        answered.load(Ordering::SeqCst),
+        BURST,
+        "exactly one answer per request ({} busy)\n{}",
+        busy.load(Ordering::SeqCst),
+        r1.log()
+    );
+    let busy = busy.load(Ordering::SeqCst);
+    assert!(busy > 0 && busy < BURST, "{busy} of {BURST} answered busy: the queue took some and refused the rest");
+    eprintln!("E-Stop acknowledged in {latency:?} behind {BURST} commands ({busy} answered busy)");
+    session.close().wait().unwrap();
+    stopper.close().wait().unwrap();
 }

@@ -10,7 +10,7 @@ use legi_fleet_tests::pki::{Leaf, Pki};
 use legi_fleet_tests::*;
 
 use legi_link::{FleetClient, Role, ZenohOptions};
-use legi_protocol::keys::command_key;
+use legi_protocol::keys::{command_key, estop_key};
 use legi_protocol::{Command, CommandRequest};
 use std::process::Command as Process;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -232,6 +232,10 @@ fn each_peer_does_only_its_own_part() {
     assert_eq!(own, [command_key("r1", "bob")], "bob's abort on his own key: one ack on that key");
     let as_alice = replies(bob_session, &command_key("r1", "alice"), Some(abort("alice")));
     assert!(as_alice.is_empty(), "bob reached alice's command key: {as_alice:?}");
+    let estop =
+        |operator: &str| serde_json::to_vec(&CommandRequest::new("r1", operator, Command::Estop)).expect("request");
+    let alice_stop = replies(bob_session, &estop_key("r1", "alice"), Some(estop("alice")));
+    assert!(alice_stop.is_empty(), "bob reached alice's E-Stop key: {alice_stop:?}");
     let claimed = replies(bob_session, &command_key("r1", "bob"), Some(abort("alice")));
     assert_eq!(claimed.len(), 1, "{claimed:?}");
     assert!(claimed[0].contains("operator_mismatch"), "{claimed:?}");
@@ -280,6 +284,14 @@ fn each_peer_does_only_its_own_part() {
     let r1_status = replies(alice.session(), "legi/r1/status", None);
     assert_eq!(r1_status.len(), 1, "only r1 answers on r1's status: {r1_status:?}");
     assert_eq!(asked_bob.load(Ordering::SeqCst), 0, "an operator's queryable was asked");
+
+    // Alice's own E-Stop key works (r2 stops, and says so on the key asked).
+    let stopped = replies(
+        alice.session(),
+        &estop_key("r2", "alice"),
+        Some(serde_json::to_vec(&CommandRequest::new("r2", "alice", Command::Estop)).expect("request")),
+    );
+    assert_eq!(stopped, [estop_key("r2", "alice")], "alice's E-Stop of r2");
 
     // Robots do not query: the rogue's status query goes nowhere, alice's same query is answered.
     assert!(replies(&rogue, "legi/r1/status", None).is_empty(), "a robot queried another");

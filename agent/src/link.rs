@@ -5,13 +5,14 @@
 
 use crate::control::{Inbound, Outbox, Outgoing};
 use legi_protocol::command::parse_request;
-use legi_protocol::keys::{command_keys, parse_command_key, Topic};
-use legi_protocol::{CommandReply, RequestError};
+use legi_protocol::keys::{command_keys, operator_key, parse_operator_key, Topic};
+use legi_protocol::{Command, CommandReply, CommandRequest, RequestError};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
+use zenoh::query::Query;
 use zenoh::Wait;
 
 /// Why the link could not be set up.
@@ -72,10 +73,9 @@ impl Outbox for LinkOutbox {
 pub struct Link {
     session: zenoh::Session,
     publisher: Option<JoinHandle<()>>,
-    commands: Option<JoinHandle<()>>,
+    workers: Vec<JoinHandle<()>>,
     _token: zenoh::liveliness::LivelinessToken,
-    _status_q: zenoh::query::Queryable<()>,
-    _plan_q: zenoh::query::Queryable<()>,
+    _queryables: [zenoh::query::Queryable<()>; 4],
 }
 
 fn reply_bytes(r: &CommandReply) -> Vec<u8> {
@@ -161,14 +161,8 @@ impl Link {
         let plan_q =
             serve_latest(&session, robot_id, Topic::Plan, &latest, |l| l.plan.clone(), || RequestError::NoPlan)?;
 
-        // Complete: this robot answers every operator's command key, so a router sends each
-        // command here only, never also to another queryable that matches the key.
-        let command_q = session.declare_queryable(command_keys(robot_id)).complete(true).wait().map_err(z)?;
-        let id = robot_id.to_string();
-        let commands = std::thread::Builder::new()
-            .name("zenoh-commands".into())
-            .spawn(move || serve_commands(command_q, &id, &in_tx, command_timeout))
-            .map_err(z)?;
+        let (commands, command_q) = serve_commands(&session, robot_id, in_tx.clone(), command_timeout)?;
+        let (estops, estop_q) = serve_estops(&session, robot_id, in_tx, command_timeout)?;
 
         let token = session.liveliness().declare_token(Topic::Alive.key(robot_id)).wait().map_err(z)?;
         let dropped = Arc::new(AtomicU64::new(0));
@@ -176,10 +170,9 @@ impl Link {
             Self {
                 session,
                 publisher: Some(publisher),
-                commands: Some(commands),
+                workers: vec![commands, estops],
                 _token: token,
-                _status_q: status_q,
-                _plan_q: plan_q,
+                _queryables: [status_q, plan_q, command_q, estop_q],
             },
             LinkOutbox { tx: out_tx, dropped },
             in_rx,
@@ -197,9 +190,11 @@ impl Link {
         if let Err(e) = self.session.close().wait() {
             eprintln!("warning: closing the Zenoh session: {e}");
         }
-        if let Some(h) = self.commands.take() {
+        // The queryables went with the session: their queues close and the workers end.
+        drop(self._queryables);
+        for h in self.workers {
             if h.join().is_err() {
-                eprintln!("warning: the Zenoh command thread panicked");
+                eprintln!("warning: a Zenoh command thread panicked");
             }
         }
     }
@@ -232,68 +227,171 @@ fn serve_latest(
         .map_err(z)
 }
 
-/// Parses every request; a bad one is answered here (and logged by the loop), a good one is
-/// handed to the control loop, whose reply is sent back.
+/// A queryable and the worker thread that answers its queries.
+type Serving = (JoinHandle<()>, zenoh::query::Queryable<()>);
+
+/// Requests a robot holds while the control loop serves one: a burst beyond this is answered
+/// `busy` at once, so Zenoh's receive thread never waits on the robot.
+pub const COMMAND_QUEUE: usize = 64;
+
+/// The request on a query to one of `topic`'s per-operator keys, checked against the key's
+/// operator (the one the router's access control let through); Err: the reply to send.
+fn read_request(query: &Query, robot_id: &str, topic: Topic) -> Result<CommandRequest, Box<CommandReply>> {
+    let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+    let parsed = match parse_operator_key(query.key_expr().as_str()) {
+        Some((_, t, operator)) if t == topic => parse_request(&payload, robot_id, operator),
+        _ => Err((
+            None,
+            RequestError::BadOperator {
+                detail: format!(
+                    "this goes to one operator's key, {}, not to {}",
+                    operator_key(topic, robot_id, "<operator>"),
+                    query.key_expr()
+                ),
+            },
+        )),
+    };
+    parsed.map_err(|(request_id, error)| Box::new(CommandReply::error(robot_id, request_id, error)))
+}
+
+/// Sends `reply` to `query`: an ack on the key asked (the only one the asker may read a
+/// reply on), an error as an error reply.
+fn answer(query: &Query, reply: &CommandReply) {
+    let bytes = reply_bytes(reply);
+    let sent = match reply.result {
+        legi_protocol::ReplyResult::Ack { .. } => query.reply(query.key_expr().clone(), bytes).wait(),
+        legi_protocol::ReplyResult::Error { .. } => query.reply_err(bytes).wait(),
+    };
+    if let Err(e) = sent {
+        eprintln!("warning: replying on {} failed: {e}", query.key_expr());
+    }
+}
+
+/// Hands `request` to the control loop and waits for its reply until `timeout` has passed
+/// (then the loop will not execute it either).
+fn ask_loop(inbox: &Sender<Inbound>, robot_id: &str, request: CommandRequest, timeout: Duration) -> CommandReply {
+    let request_id = request.request_id.clone();
+    let unavailable =
+        |detail: String| CommandReply::error(robot_id, request_id.clone(), RequestError::AgentUnavailable { detail });
+    let (tx, rx) = mpsc::channel();
+    let deadline = Some(Instant::now() + timeout);
+    if inbox.send(Inbound::Command { request, reply: tx, deadline }).is_err() {
+        return unavailable("the control loop has stopped".into());
+    }
+    rx.recv_timeout(timeout).unwrap_or_else(|_| {
+        unavailable(format!("no answer from the control loop within {} ms (not executed)", timeout.as_millis()))
+    })
+}
+
+/// The command queryable, complete on `legi/<id>/command/*` (so a router sends each command
+/// here only, never also to another queryable matching the key), and its worker thread. The
+/// queryable's callback only queues; a full queue answers `busy`. The worker parses each
+/// request, hands a good one to the loop and sends back its reply.
 fn serve_commands(
-    queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
+    session: &zenoh::Session,
     robot_id: &str,
-    inbox: &Sender<Inbound>,
+    inbox: Sender<Inbound>,
     timeout: Duration,
-) {
-    while let Ok(query) = queryable.recv() {
-        let payload = query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-        // The key's operator is the one the router's access control let through: the body
-        // must name the same one.
-        let parsed = match parse_command_key(query.key_expr().as_str()) {
-            Some((_, operator)) => parse_request(&payload, robot_id, operator),
-            None => Err((
-                None,
-                RequestError::BadOperator {
-                    detail: format!(
-                        "a command goes to one operator's key, legi/{robot_id}/command/<operator>, not to {}",
-                        query.key_expr()
-                    ),
-                },
-            )),
-        };
-        let reply = match parsed {
-            Err((request_id, error)) => {
-                // A loop that has stopped logs nothing more; the requester still gets its answer.
-                if inbox.send(Inbound::Refused { request_id: request_id.clone(), error: error.clone() }).is_err() {
-                    eprintln!("warning: a refused request could not be logged: the control loop has stopped");
-                }
-                CommandReply::error(robot_id, request_id, error)
+) -> Result<Serving, LinkError> {
+    let (work_tx, work_rx) = mpsc::sync_channel::<Query>(COMMAND_QUEUE);
+    let id = robot_id.to_string();
+    let queryable = session
+        .declare_queryable(command_keys(robot_id))
+        .complete(true)
+        .callback(move |query| match work_tx.try_send(query) {
+            Ok(()) => {}
+            Err(TrySendError::Full(q)) => {
+                answer(&q, &CommandReply::error(&id, None, RequestError::Busy { queued: COMMAND_QUEUE }))
             }
-            Ok(request) => {
-                let request_id = request.request_id.clone();
-                let (tx, rx) = mpsc::channel();
-                if inbox.send(Inbound::Command { request, reply: tx }).is_err() {
-                    CommandReply::error(
-                        robot_id,
-                        request_id,
-                        RequestError::AgentUnavailable { detail: "the control loop has stopped".into() },
-                    )
-                } else {
-                    rx.recv_timeout(timeout).unwrap_or_else(|_| {
-                        CommandReply::error(
-                            robot_id,
-                            request_id,
-                            RequestError::AgentUnavailable {
-                                detail: format!("no answer from the control loop within {} ms", timeout.as_millis()),
-                            },
-                        )
-                    })
-                }
+            Err(TrySendError::Disconnected(q)) => {
+                let detail = "the agent is shutting down".to_string();
+                answer(&q, &CommandReply::error(&id, None, RequestError::AgentUnavailable { detail }))
             }
-        };
-        let bytes = reply_bytes(&reply);
-        let sent = match reply.result {
-            // On the key asked, the only one the asker may read a reply on.
-            legi_protocol::ReplyResult::Ack { .. } => query.reply(query.key_expr().clone(), bytes).wait(),
-            legi_protocol::ReplyResult::Error { .. } => query.reply_err(bytes).wait(),
-        };
-        if let Err(e) = sent {
-            eprintln!("warning: replying to a command failed: {e}");
+        })
+        .wait()
+        .map_err(z)?;
+    let id = robot_id.to_string();
+    let worker = std::thread::Builder::new()
+        .name("zenoh-commands".into())
+        .spawn(move || {
+            for query in work_rx {
+                let reply = match read_request(&query, &id, Topic::Command) {
+                    Ok(request) => ask_loop(&inbox, &id, request, timeout),
+                    Err(refusal) => {
+                        refused(&inbox, &refusal);
+                        *refusal
+                    }
+                };
+                answer(&query, &reply);
+            }
+        })
+        .map_err(z)?;
+    Ok((worker, queryable))
+}
+
+/// Logs a request the link refused (a loop that has stopped logs nothing more; the requester
+/// still gets its answer).
+fn refused(inbox: &Sender<Inbound>, reply: &CommandReply) {
+    if let legi_protocol::ReplyResult::Error { error, .. } = &reply.result {
+        let msg = Inbound::Refused { request_id: reply.request_id.clone(), error: error.clone() };
+        if inbox.send(msg).is_err() {
+            eprintln!("warning: a refused request could not be logged: the control loop has stopped");
         }
     }
+}
+
+/// The E-Stop queryable, complete on `legi/<id>/estop/*`: its callback parses the request and
+/// hands it to the control loop at once (an unbounded send, which never blocks; the loop serves
+/// E-Stops first at every tick), then queues the query for a worker that sends the loop's
+/// acknowledgement back. Nothing here waits behind the command queue.
+fn serve_estops(
+    session: &zenoh::Session,
+    robot_id: &str,
+    inbox: Sender<Inbound>,
+    timeout: Duration,
+) -> Result<Serving, LinkError> {
+    let (work_tx, work_rx) = mpsc::sync_channel::<(Query, Receiver<CommandReply>)>(COMMAND_QUEUE);
+    let id = robot_id.to_string();
+    let queryable = session
+        .declare_queryable(operator_key(Topic::Estop, robot_id, "*"))
+        .complete(true)
+        .callback(move |query| {
+            let request = match read_request(&query, &id, Topic::Estop) {
+                Ok(r) if r.command == Command::Estop => r,
+                Ok(r) => {
+                    let detail = format!("only estop goes to an E-Stop key, not {}", r.command.name());
+                    let error = RequestError::MalformedRequest { detail };
+                    return answer(&query, &CommandReply::error(&id, r.request_id, error));
+                }
+                Err(refusal) => return answer(&query, &refusal),
+            };
+            // No deadline: a stop is carried out however late it reaches the loop.
+            let (tx, rx) = mpsc::channel();
+            if inbox.send(Inbound::command(request, tx)).is_err() {
+                let detail = "the control loop has stopped".to_string();
+                return answer(&query, &CommandReply::error(&id, None, RequestError::AgentUnavailable { detail }));
+            }
+            if let Err(TrySendError::Full((q, _)) | TrySendError::Disconnected((q, _))) = work_tx.try_send((query, rx))
+            {
+                // The stop is with the loop already; only its acknowledgement cannot wait here.
+                let detail = "E-Stop handed to the control loop; too many waiting to confirm each".to_string();
+                answer(&q, &CommandReply::error(&id, None, RequestError::AgentUnavailable { detail }));
+            }
+        })
+        .wait()
+        .map_err(z)?;
+    let id = robot_id.to_string();
+    let worker = std::thread::Builder::new()
+        .name("zenoh-estops".into())
+        .spawn(move || {
+            for (query, rx) in work_rx {
+                let reply = rx.recv_timeout(timeout).unwrap_or_else(|_| {
+                    let detail = format!("the control loop did not confirm the stop within {} ms", timeout.as_millis());
+                    CommandReply::error(&id, None, RequestError::AgentUnavailable { detail })
+                });
+                answer(&query, &reply);
+            }
+        })
+        .map_err(z)?;
+    Ok((worker, queryable))
 }

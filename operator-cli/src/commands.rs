@@ -189,10 +189,17 @@ fn fleet_command(client: &FleetClient, json: bool, targets: Option<Vec<String>>,
             Err(e) => return fail(json, &e),
         },
     };
+    // Every robot at once: one that does not answer must not delay the others' stop.
+    let answers: Vec<_> = std::thread::scope(|scope| {
+        let asks: Vec<_> = robots.iter().map(|r| scope.spawn(|| client.command(r, command.clone()))).collect();
+        asks.into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Err(ClientError::Zenoh("the command thread panicked".into()))))
+            .collect()
+    });
     let mut worst = 0u8;
     let mut results = Vec::new();
-    for r in &robots {
-        match client.command(r, command.clone()) {
+    for (r, answer) in robots.iter().zip(answers) {
+        match answer {
             Ok(ack) => {
                 if json {
                     results.push(ack_json(r, &ack));
@@ -270,6 +277,12 @@ fn approve(client: &FleetClient, json: bool, a: ApproveArgs) -> ExitCode {
         }
     }
     let plan_id = a.plan.clone().unwrap_or_else(|| plan.plan_id.clone());
+    // The approval names the lease epoch held when the plan was shown: if the lease changes
+    // hands while the prompt waits, the robot refuses it (stale_lease).
+    let lease_epoch = match client.status(&a.robot) {
+        Ok(s) => s.lease.filter(|l| l.holder == client.operator()).map_or(0, |l| l.epoch),
+        Err(e) => return fail(json, &e),
+    };
     if !json {
         print!("{}", render::plan_block(&plan));
     }
@@ -295,7 +308,7 @@ fn approve(client: &FleetClient, json: bool, a: ApproveArgs) -> ExitCode {
             return ExitCode::from(DECLINED);
         }
     }
-    one(client, json, &a.robot, Command::Approve { plan_id })
+    one(client, json, &a.robot, Command::Approve { plan_id, plan_hash: plan.plan_hash.clone(), lease_epoch })
 }
 
 fn lease(client: &FleetClient, json: bool, a: LeaseArgs) -> ExitCode {

@@ -9,6 +9,7 @@ command was not answered as the protocol says.
 """
 
 import argparse
+import itertools
 import json
 import pathlib
 import sys
@@ -113,9 +114,14 @@ def main() -> int:
             failures.append(f"{label}: expected ok={expect_ok}, got {body}")
         if expect_code is not None and body.get("result", {}).get("error", {}).get("code") != expect_code:
             failures.append(f"{label}: expected code {expect_code}, got {body}")
+        return body
+
+    request_ids = itertools.count(1)
 
     def req(command_obj):
-        return {"schema_version": 1, "robot_id": args.robot, "operator": "python-client", "request_id": "py-1", "command": command_obj}
+        # A fresh request id each time: the robot answers a reused one with its first reply.
+        return {"schema_version": 2, "robot_id": args.robot, "operator": "python-client",
+                "request_id": f"py-{next(request_ids)}", "command": command_obj}
 
     # Wait until the robot has something to approve, so a plan has been published.
     ok_status = None
@@ -133,14 +139,17 @@ def main() -> int:
     else:
         failures.append(f"plan query: {plan}")
 
-    command("lease_take", req({"type": "lease_take"}), True)
+    taken = command("lease_take", req({"type": "lease_take"}), True) or {}
+    epoch = ((taken.get("result") or {}).get("lease") or {}).get("epoch", 0)
     command("malformed", b"{this is not json", False, "malformed_request")
     bad_version = json.dumps({**req({"type": "abort"}), "schema_version": 7}).encode()
     command("wrong version", bad_version, False, "unsupported_schema_version")
-    command("unknown plan", req({"type": "approve", "plan_id": f"{args.robot}-p0"}), False, "unknown_plan")
+    unknown = {"type": "approve", "plan_id": f"{args.robot}-p0", "plan_hash": "0" * 64, "lease_epoch": epoch}
+    command("unknown plan", req(unknown), False, "unknown_plan")
     if ok:
         # Approve the exact plan shown, so the push runs and effort telemetry flows.
-        command("approve", req({"type": "approve", "plan_id": plan["plan_id"]}), True)
+        approve = {"type": "approve", "plan_id": plan["plan_id"], "plan_hash": plan["plan_hash"], "lease_epoch": epoch}
+        command("approve", req(approve), True)
 
     # Events of the commands above, and at least one of everything else, must arrive. The
     # lease lapses without heartbeats (5 s by default): keep it like any operator would.

@@ -314,7 +314,8 @@ fn approvals(
         .wait()
         .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
     observer.find(&id)?;
-    observer.command(&id, Command::LeaseTake { force: false })?;
+    let lease = observer.command(&id, Command::LeaseTake { force: false })?.lease;
+    let lease_epoch = lease.map_or(0, |l| l.epoch);
     let mut to_command = Vec::new();
     let mut round_trip = Vec::new();
     let mut approved = std::collections::BTreeSet::new();
@@ -332,10 +333,15 @@ fn approvals(
             anyhow::ensure!(Instant::now() < deadline, "no plan to approve within 30 s (state {})", s.state);
             std::thread::sleep(Duration::from_millis(50));
         };
+        // What the operator looks at before approving: the plan and its content hash.
+        let plan_hash = match observer.plan(&id) {
+            Ok(p) if p.plan_id == plan_id => p.plan_hash,
+            _ => continue,
+        };
         let sent = wall_time_ns();
         let t = Instant::now();
         approved.insert(plan_id.clone());
-        match observer.command(&id, Command::Approve { plan_id: plan_id.clone() }) {
+        match observer.command(&id, Command::Approve { plan_id: plan_id.clone(), plan_hash, lease_epoch }) {
             Ok(_) => {}
             // Expired or superseded between the status read and the approval: try the next.
             Err(legi_link::ClientError::Refused { .. }) => continue,

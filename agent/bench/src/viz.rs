@@ -212,12 +212,17 @@ fn one_run(model: &RobotModel, sinks: &[SinkSpec], frames: usize, paced: bool) -
         .pending_plan()
         .map(str::to_owned)
         .ok_or_else(|| anyhow::anyhow!("no plan waiting after {frames} frames"))?;
-    for command in [Command::LeaseTake { force: false }, Command::Approve { plan_id }] {
+    let send = |command: Command| {
         let (tx, _reply) = mpsc::channel();
         inbox_tx
-            .send(Inbound::Command { request: CommandRequest::new("robot1", "bench", command), reply: tx })
-            .map_err(|_| anyhow::anyhow!("the loop's inbox is closed"))?;
-    }
+            .send(Inbound::command(CommandRequest::new("robot1", "bench", command), tx))
+            .map_err(|_| anyhow::anyhow!("the loop's inbox is closed"))
+    };
+    send(Command::LeaseTake { force: false })?;
+    lp.step()?;
+    let lease_epoch = lp.supervisor().lease().map_or(0, |l| l.epoch);
+    let plan_hash = lp.plan_hash(&plan_id).unwrap_or_default().to_string();
+    send(Command::Approve { plan_id, plan_hash, lease_epoch })?;
     let (mut ticks_ms, mut ticks_cpu_ms) = (Vec::new(), Vec::new());
     let period = std::time::Duration::from_secs_f64(lp.robot().control_period());
     let mut next = Instant::now() + period;

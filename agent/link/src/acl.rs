@@ -5,15 +5,15 @@
 //! - robot `<id>` (`robot-<id>`) puts, replies, serves queryables and declares liveliness only
 //!   under `legi/<id>/**`, and is sent only queries meant for it;
 //! - every operator (`op-<name>`) subscribes and queries status and plans; operator `<name>`
-//!   queries only its own command key of each robot, `legi/<id>/command/<name>`; operators never
-//!   put, reply or serve;
+//!   queries only its own command and E-Stop keys of each robot, `legi/<id>/command/<name>` and
+//!   `legi/<id>/estop/<name>`; operators never put, reply or serve;
 //! - routers (`router-<name>`) forward everything between each other (each filters its own
 //!   clients).
 //!
 //! A message crosses a router twice, in from its sender and out to each receiver: both faces
 //! must allow it, so the rules come in ingress and egress pairs.
 
-use legi_protocol::keys::{command_key, validate_operator, validate_robot_id, Topic, PREFIX};
+use legi_protocol::keys::{command_key, estop_key, validate_operator, validate_robot_id, Topic, PREFIX};
 use serde_json::{json, Value};
 use thiserror::Error;
 
@@ -116,8 +116,8 @@ pub fn access_control(fleet: &Fleet) -> Result<Value, AclError> {
     );
     for name in &fleet.operators {
         let cn = format!("{OPERATOR_PREFIX}{name}");
-        let own_key = command_key("*", name);
-        grant(cn.clone(), vec![cn.clone()], vec![rule(format!("{cn}-commands"), "ingress", &["query"], vec![own_key])]);
+        let own_keys = vec![command_key("*", name), estop_key("*", name)];
+        grant(cn.clone(), vec![cn.clone()], vec![rule(format!("{cn}-commands"), "ingress", &["query"], own_keys)]);
     }
 
     if !fleet.routers.is_empty() {
@@ -202,7 +202,7 @@ mod tests {
         let acl = access_control(&fleet()).unwrap();
         let rules = acl["rules"].as_array().unwrap();
         let alice = rules.iter().find(|r| r["id"] == "op-alice-commands").unwrap();
-        assert_eq!(alice["key_exprs"], json!(["legi/*/command/alice"]));
+        assert_eq!(alice["key_exprs"], json!(["legi/*/command/alice", "legi/*/estop/alice"]));
         assert_eq!(alice["flows"], json!(["ingress"]));
         let r2 = rules.iter().find(|r| r["id"] == "robot-r2-sends").unwrap();
         assert_eq!(r2["key_exprs"], json!(["legi/r2/**"]));

@@ -4,7 +4,7 @@
 use crate::identity::{self, IdentityError};
 use crate::options::{OptionsError, Role, Security, ZenohOptions};
 use legi_protocol::keys::{
-    command_key, parse_key, validate_operator, validate_robot_id, OperatorNameError, RobotIdError, Topic,
+    command_key, estop_key, parse_key, validate_operator, validate_robot_id, OperatorNameError, RobotIdError, Topic,
 };
 use legi_protocol::{
     Command, CommandReply, CommandRequest, LeaseInfo, Mode, PlanMsg, ReplyResult, RequestError, State, Status,
@@ -251,10 +251,16 @@ impl FleetClient {
     /// Sends a command and returns the robot's acknowledgement or its typed refusal.
     pub fn command(&self, robot: &str, command: Command) -> Result<Ack, ClientError> {
         self.find(robot)?;
-        let mut req = CommandRequest::new(robot, &self.operator, command);
+        let mut req = CommandRequest::new(robot, &self.operator, command.clone());
         req.request_id = Some(format!("{}-{}", self.operator, crate::wall_time_ns()));
         let payload = serde_json::to_vec(&req).map_err(|e| ClientError::Zenoh(e.to_string()))?;
-        let bytes = self.query(robot, &command_key(robot, &self.operator), Some(payload))?;
+        // E-Stops have their own key and path on the robot, never queued behind commands.
+        let key = if command == Command::Estop {
+            estop_key(robot, &self.operator)
+        } else {
+            command_key(robot, &self.operator)
+        };
+        let bytes = self.query(robot, &key, Some(payload))?;
         let reply: CommandReply = serde_json::from_slice(&bytes)
             .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })?;
         match reply.result {

@@ -103,6 +103,9 @@ pub struct Transition {
 pub struct LeaseInfo {
     /// The holder's operator name.
     pub holder: String,
+    /// Counts the lease's changes of hands since the agent started: an approval names the
+    /// epoch it was sent under, and one from an earlier holding is refused (`stale_lease`).
+    pub epoch: u64,
     /// Time left before the lease lapses without a heartbeat, s.
     pub expires_in_s: f64,
 }
@@ -111,10 +114,15 @@ pub struct LeaseInfo {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Command {
-    /// Execute this exact plan (supervised mode). Needs the lease.
+    /// Execute this exact plan (supervised mode). Needs the lease, and names what the operator
+    /// saw: the plan's id and content hash, and the lease epoch it is sent under.
     Approve {
         /// The plan's id, as its `plans` message gives it.
         plan_id: String,
+        /// The plan's `plan_hash`, as its `plans` message gives it.
+        plan_hash: String,
+        /// The lease's `epoch` when the approval was sent (status or the lease_take reply).
+        lease_epoch: u64,
     },
     /// Abandon whatever is going on; a moving leg returns to stance. Anyone, any state.
     Abort,
@@ -159,7 +167,7 @@ impl Command {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CommandRequest {
-    /// The protocol version (`SCHEMA_VERSION`, now 1); another is refused before anything else is read.
+    /// The protocol version (`SCHEMA_VERSION`, now 2); another is refused before anything else is read.
     pub schema_version: u32,
     /// The robot this is meant for; must match the key it was sent on.
     pub robot_id: String,
@@ -243,6 +251,12 @@ pub enum RequestError {
         /// Which of these.
         detail: String,
     },
+    #[error("the robot has {queued} requests waiting already: try again shortly")]
+    /// The robot's command queue is full; nothing was done. (E-Stops have their own path.)
+    Busy {
+        /// Requests waiting.
+        queued: usize,
+    },
     #[error("no plan is awaiting approval or executing")]
     /// The plan queryable has nothing to show.
     NoPlan,
@@ -271,6 +285,37 @@ pub enum RequestError {
         /// Expired, superseded by a newer plan, withdrawn, or the mode changed.
         reason: String,
     },
+    #[error(
+        "plan {plan_id} was made before the agent last restarted (this run is {run}): approve the plan it shows now"
+    )]
+    /// The plan id is from an earlier run of the agent (ids name the run they were made in).
+    PlanFromEarlierRun {
+        /// The id asked for.
+        plan_id: String,
+        /// This run's id.
+        run: String,
+    },
+    #[error("plan {plan_id} is not the plan you saw (its content hash differs): look at it again")]
+    /// The approval's `plan_hash` is not the plan's.
+    PlanHashMismatch {
+        /// The id asked for.
+        plan_id: String,
+    },
+    #[error("the approval was sent under lease epoch {given}, but the lease is now at epoch {current}: take the lease and look again")]
+    /// The approval names a lease epoch other than the current one (the lease changed hands since).
+    StaleLease {
+        /// The epoch the approval names.
+        given: u64,
+        /// The lease's epoch now.
+        current: u64,
+    },
+    #[error("request id {request_id:?} was used already by this operator for another command")]
+    /// The operator reused a request id for a different request. (The same request again is
+    /// answered with its first reply, not executed twice.)
+    DuplicateRequestId {
+        /// The id.
+        request_id: String,
+    },
     #[error("nothing is waiting for approval (the robot is {state})")]
     /// No plan is waiting for approval.
     NothingToApprove {
@@ -298,7 +343,7 @@ impl RequestError {
 /// The answer to every request: an acknowledgement or a typed error.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct CommandReply {
-    /// The protocol version (`SCHEMA_VERSION`, now 1).
+    /// The protocol version (`SCHEMA_VERSION`, now 2).
     pub schema_version: u32,
     /// The robot answering.
     pub robot_id: String,
@@ -355,7 +400,7 @@ pub const MAX_FIELD_CHARS: usize = 128;
 
 fn plan_id(c: &Command) -> Option<&str> {
     match c {
-        Command::Approve { plan_id } => Some(plan_id),
+        Command::Approve { plan_id, .. } => Some(plan_id),
         _ => None,
     }
 }
@@ -417,7 +462,11 @@ mod tests {
 
     #[test]
     fn a_good_request_parses() {
-        let req = CommandRequest::new("r1", "alice", Command::Approve { plan_id: "r1-3".into() });
+        let req = CommandRequest::new(
+            "r1",
+            "alice",
+            Command::Approve { plan_id: "r1-3".into(), plan_hash: "ab".into(), lease_epoch: 1 },
+        );
         let bytes = serde_json::to_vec(&req).unwrap();
         assert_eq!(parse_request(&bytes, "r1", "alice").unwrap(), req);
         let wire: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
@@ -435,37 +484,37 @@ mod tests {
             ),
             (
                 json(
-                    serde_json::json!({"schema_version": 2, "robot_id": "r1", "operator": "a", "command": {"type": "abort"}}),
+                    serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "command": {"type": "abort"}}),
                 ),
                 "unsupported_schema_version",
             ),
             (
                 json(
-                    serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "command": {"type": "fly"}}),
+                    serde_json::json!({"schema_version": 2, "robot_id": "r1", "operator": "a", "command": {"type": "fly"}}),
                 ),
                 "malformed_request",
             ),
             (
                 json(
-                    serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "command": {"type": "abort"}, "extra": 1}),
+                    serde_json::json!({"schema_version": 2, "robot_id": "r1", "operator": "a", "command": {"type": "abort"}, "extra": 1}),
                 ),
                 "malformed_request",
             ),
             (
                 json(
-                    serde_json::json!({"schema_version": 1, "robot_id": "r2", "operator": "a", "command": {"type": "abort"}}),
+                    serde_json::json!({"schema_version": 2, "robot_id": "r2", "operator": "a", "command": {"type": "abort"}}),
                 ),
                 "wrong_robot",
             ),
             (
                 json(
-                    serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": " ", "command": {"type": "abort"}}),
+                    serde_json::json!({"schema_version": 2, "robot_id": "r1", "operator": " ", "command": {"type": "abort"}}),
                 ),
                 "bad_operator",
             ),
             (
                 json(
-                    serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "b", "command": {"type": "abort"}}),
+                    serde_json::json!({"schema_version": 2, "robot_id": "r1", "operator": "b", "command": {"type": "abort"}}),
                 ),
                 "operator_mismatch",
             ),
@@ -482,8 +531,8 @@ mod tests {
         assert_eq!(parse_request(&big, "r1", "a").unwrap_err().1.code(), "payload_too_large");
         let long = "x".repeat(MAX_FIELD_CHARS + 1);
         for req in [
-            serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "request_id": long, "command": {"type": "abort"}}),
-            serde_json::json!({"schema_version": 1, "robot_id": "r1", "operator": "a", "command": {"type": "approve", "plan_id": long}}),
+            serde_json::json!({"schema_version": 2, "robot_id": "r1", "operator": "a", "request_id": long, "command": {"type": "abort"}}),
+            serde_json::json!({"schema_version": 2, "robot_id": "r1", "operator": "a", "command": {"type": "approve", "plan_id": long, "plan_hash": "x", "lease_epoch": 1}}),
         ] {
             let (id, err) = parse_request(&json(req), "r1", "a").unwrap_err();
             assert_eq!(err.code(), "malformed_request");
@@ -513,7 +562,7 @@ mod tests {
         }
 
         #[test]
-        fn arbitrary_json_never_panics(s in "\\{\"schema_version\":1,\"robot_id\":\"r1\",\"operator\":\".{0,10}\",\"command\":\\{\"type\":\"[a-z_]{0,14}\"(,\"[a-z_]{1,8}\":[0-9a-z\"]{1,6})?\\}\\}") {
+        fn arbitrary_json_never_panics(s in "\\{\"schema_version\":2,\"robot_id\":\"r1\",\"operator\":\".{0,10}\",\"command\":\\{\"type\":\"[a-z_]{0,14}\"(,\"[a-z_]{1,8}\":[0-9a-z\"]{1,6})?\\}\\}") {
             let _ = parse_request(s.as_bytes(), "r1", "a");
         }
     }

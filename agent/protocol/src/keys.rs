@@ -25,13 +25,16 @@ pub enum Topic {
     /// per operator, `legi/<id>/command/<operator>` ([`command_key`]), so that a router's access
     /// control can say who may command whom.
     Command,
+    /// Queryables taking only E-Stops, one key per operator (`legi/<id>/estop/<operator>`,
+    /// [`estop_key`]): their own path into the control loop, never queued behind commands.
+    Estop,
     /// Liveliness token: present while the agent runs.
     Alive,
 }
 
 impl Topic {
     /// Every topic, in the order the protocol's README lists them.
-    pub const ALL: [Topic; 8] = [
+    pub const ALL: [Topic; 9] = [
         Topic::Status,
         Topic::Detections,
         Topic::Plans,
@@ -39,8 +42,14 @@ impl Topic {
         Topic::Efforts,
         Topic::Events,
         Topic::Command,
+        Topic::Estop,
         Topic::Alive,
     ];
+
+    /// Whether the topic has one key per operator under the robot's (`legi/<id>/<topic>/<operator>`).
+    pub fn per_operator(self) -> bool {
+        matches!(self, Topic::Command | Topic::Estop)
+    }
 
     /// The key's last segment, e.g. `status`.
     pub fn segment(self) -> &'static str {
@@ -52,6 +61,7 @@ impl Topic {
             Topic::Efforts => "efforts",
             Topic::Events => "events",
             Topic::Command => "command",
+            Topic::Estop => "estop",
             Topic::Alive => "alive",
         }
     }
@@ -65,17 +75,29 @@ impl Topic {
     /// The key of this topic for every robot (for [`Topic::Command`], every operator's key of
     /// every robot).
     pub fn fleet_key(self) -> String {
-        match self {
-            Topic::Command => command_keys("*"),
-            _ => format!("{PREFIX}/*/{}", self.segment()),
+        if self.per_operator() {
+            operator_key(self, "*", "*")
+        } else {
+            format!("{PREFIX}/*/{}", self.segment())
         }
     }
 }
 
-/// The key on which `operator` commands `robot_id`: `legi/<robot>/command/<operator>`. Both
-/// must have passed [`validate_robot_id`] and [`validate_operator`].
+/// The key of a per-operator topic ([`Topic::per_operator`]) of `robot_id` for `operator`:
+/// `legi/<robot>/<topic>/<operator>`. Both must have passed [`validate_robot_id`] and
+/// [`validate_operator`] (or be `*`, for a pattern).
+pub fn operator_key(topic: Topic, robot_id: &str, operator: &str) -> String {
+    format!("{}/{operator}", topic.key(robot_id))
+}
+
+/// The key on which `operator` commands `robot_id`: `legi/<robot>/command/<operator>`.
 pub fn command_key(robot_id: &str, operator: &str) -> String {
-    format!("{}/{operator}", Topic::Command.key(robot_id))
+    operator_key(Topic::Command, robot_id, operator)
+}
+
+/// The key on which `operator` E-Stops `robot_id`: `legi/<robot>/estop/<operator>`.
+pub fn estop_key(robot_id: &str, operator: &str) -> String {
+    operator_key(Topic::Estop, robot_id, operator)
 }
 
 /// Every operator's command key of one robot, `legi/<robot>/command/*`: what its command
@@ -84,12 +106,20 @@ pub fn command_keys(robot_id: &str) -> String {
     command_key(robot_id, "*")
 }
 
-/// The robot and operator of a command key such as `legi/r1/command/alice`; None for any other key.
-pub fn parse_command_key(key: &str) -> Option<(&str, &str)> {
+/// The robot, topic and operator of a per-operator key such as `legi/r1/command/alice`; None
+/// for any other key (wildcards included).
+pub fn parse_operator_key(key: &str) -> Option<(&str, Topic, &str)> {
     let mut parts = key.split('/');
     let (prefix, id, segment, operator) = (parts.next()?, parts.next()?, parts.next()?, parts.next()?);
-    let ours = prefix == PREFIX && segment == Topic::Command.segment() && parts.next().is_none();
-    (ours && validate_robot_id(id).is_ok() && validate_operator(operator).is_ok()).then_some((id, operator))
+    if prefix != PREFIX
+        || parts.next().is_some()
+        || validate_robot_id(id).is_err()
+        || validate_operator(operator).is_err()
+    {
+        return None;
+    }
+    let topic = Topic::ALL.into_iter().find(|t| t.per_operator() && t.segment() == segment)?;
+    Some((id, topic, operator))
 }
 
 /// Why a string cannot be an operator name.
@@ -175,11 +205,13 @@ mod tests {
     fn command_keys_name_the_operator() {
         assert_eq!(command_key("r1", "alice"), "legi/r1/command/alice");
         assert_eq!(command_keys("r1"), "legi/r1/command/*");
-        assert_eq!(parse_command_key("legi/r1/command/alice.b"), Some(("r1", "alice.b")));
+        assert_eq!(parse_operator_key("legi/r1/command/alice.b"), Some(("r1", Topic::Command, "alice.b")));
+        assert_eq!(parse_operator_key(&estop_key("r1", "bob")), Some(("r1", Topic::Estop, "bob")));
+        assert_eq!(Topic::Estop.fleet_key(), "legi/*/estop/*");
         for k in
             ["legi/r1/command", "legi/r1/command/*", "legi/r1/command/a/b", "legi/r1/status/alice", "x/r1/command/a"]
         {
-            assert_eq!(parse_command_key(k), None, "{k}");
+            assert_eq!(parse_operator_key(k), None, "{k}");
         }
         for bad in ["", "a b", "a/b", "*", "a@b", ".hidden", &"x".repeat(65)] {
             assert!(validate_operator(bad).is_err(), "{bad:?}");
@@ -199,7 +231,7 @@ mod tests {
         fn parse_key_never_panics(s in ".{0,80}") {
             let _ = parse_key(&s);
             let _ = validate_robot_id(&s);
-            let _ = parse_command_key(&s);
+            let _ = parse_operator_key(&s);
             let _ = validate_operator(&s);
         }
     }

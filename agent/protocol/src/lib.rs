@@ -25,7 +25,7 @@ pub use messages::{
 
 /// The version every message carries. A receiver refuses a message of another version with
 /// [`RequestError::UnsupportedSchemaVersion`] rather than guessing what it means.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Effort at which CSIRO's motors shut themselves down, mA (Dynamixel, as their driver reports).
 pub const MOTOR_SHUTDOWN_MA: f64 = 3500.0;

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 /// Opens every published message.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Header {
-    /// The protocol version (`SCHEMA_VERSION`, now 1); a receiver refuses another.
+    /// The protocol version (`SCHEMA_VERSION`, now 2); a receiver refuses another.
     pub schema_version: u32,
     /// The publishing robot (the key's `<id>` segment).
     pub robot_id: String,
@@ -39,6 +39,9 @@ pub struct Status {
     pub state: State,
     /// Autonomous or supervised.
     pub mode: Mode,
+    /// This run of the agent (its start, ms since the Unix epoch, in hex): changes at every
+    /// restart, and every plan id names it.
+    pub run_id: String,
     /// Who holds the lease (null: nobody).
     pub lease: Option<LeaseInfo>,
     /// The plan waiting for approval, if any.
@@ -134,8 +137,13 @@ pub struct PlanMsg {
     /// The common header, flattened into the message.
     #[serde(flatten)]
     pub header: Header,
-    /// `<robot-id>-p<n>`: what an approval names.
+    /// `<robot-id>-<run>-p<n>`: what an approval names. `<run>` names the agent's run (its
+    /// start, ms since the Unix epoch, in hex), so an id never repeats across restarts.
     pub plan_id: String,
+    /// SHA-256 of the plan's content (the `plan` field as the robot serializes it: compact JSON,
+    /// fields in the schema's order), in hex: an approval echoes it, so what executes is what the
+    /// operator saw. Opaque to clients (a JSON library that reorders keys gets another hash).
+    pub plan_hash: String,
     /// The detection frame it was planned from.
     pub frame: u64,
     /// Awaiting an operator's approval (supervised mode) until `expires_at` (robot clock, s).

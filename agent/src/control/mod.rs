@@ -35,6 +35,7 @@ pub use telemetry::{ChannelOutbox, Outbox, Outgoing};
 use crate::config::AgentConfig;
 use crate::supervisor::{Action, Outcome, State, Supervisor};
 use attempt::AttemptUnderWay;
+use commands::RecentReplies;
 use legi_core::{Clock, RobotError, RobotIo};
 use legi_kinematics::RobotModel;
 use legi_legipulation::{Behaviour, ObstacleTarget, Plan, PlanError, Planner};
@@ -97,6 +98,10 @@ pub struct ControlLoop<'m, R: RobotIo> {
     behaviour: Behaviour,
     alternative: Option<Behaviour>,
     sup: Supervisor,
+    /// This run of the agent, as plan ids and the status name it.
+    run_id: String,
+    /// The last replies by (operator, request id): a request sent again gets its first reply.
+    replies: RecentReplies,
     cfg: AgentConfig,
     clock: Box<dyn Clock>,
     inbox: Receiver<Inbound>,
@@ -144,8 +149,13 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
         let planner = Planner::new(p.model, plan_config)?;
         let threshold_ma = p.config.legipulation.overload_threshold_ma.unwrap_or(p.model.motor.overload_threshold_ma);
         let now = p.robot.time();
+        // This run's id: its start in ms since the Unix epoch, in hex. Plan ids name it, so
+        // an approval of a plan from before a restart is told so rather than matching anew.
+        let run_id = format!("{:x}", (p.wall_ns)() / 1_000_000);
         let mut me = Self {
-            sup: Supervisor::new(p.config.supervisor.clone(), p.config.mode),
+            sup: Supervisor::new(p.config.supervisor.clone(), p.config.mode, &run_id),
+            run_id,
+            replies: RecentReplies::default(),
             policy: AttemptPolicy::new(p.model, &p.config.legipulation),
             telemetry: Telemetry::new(p.outbox, p.config.robot_id.clone(), p.wall_ns),
             robot: p.robot,
@@ -209,6 +219,11 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
         self.plans.get(plan_id).map(|p| &p.plan)
     }
 
+    /// A plan's content hash, as its `plans` message gives it (what an approval names).
+    pub fn plan_hash(&self, plan_id: &str) -> Option<&str> {
+        self.plans.get(plan_id).map(|p| p.msg.plan_hash.as_str())
+    }
+
     /// The last perception frame and what the loop made of it.
     pub fn last_look(&self) -> Option<&Look> {
         self.last_look.as_ref()
@@ -258,12 +273,13 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
     /// One control tick: commands, timers, then either a motion tick or (when looking for
     /// obstacles) perception at its rate; the robot advances exactly one tick.
     pub fn step(&mut self) -> Result<(), ControlError> {
-        // Timers first: a lease or an approval that lapsed by now is gone before any command
-        // of this tick is served.
+        // E-Stops first, then timers: a lease or an approval that lapsed by now is gone before
+        // any other command of this tick is served.
+        let waiting = self.serve_estops_first()?;
         let now = self.robot.time();
         let out = self.sup.tick(now);
         self.apply(out)?;
-        self.drain_inbox()?;
+        self.serve(waiting)?;
 
         if self.motion.is_some() {
             if let Err(e) = self.motion_tick() {

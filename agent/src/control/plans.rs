@@ -41,10 +41,10 @@ impl PlanStore {
         self.made
     }
 
-    /// The id the next plan gets: `<robot-id>-p<n>`, n from 1.
-    pub(super) fn next_id(&mut self, robot_id: &str) -> String {
+    /// The id the next plan gets: `<robot-id>-<run>-p<n>`, n from 1.
+    pub(super) fn next_id(&mut self, robot_id: &str, run_id: &str) -> String {
         self.made += 1;
-        format!("{robot_id}-p{}", self.made)
+        format!("{robot_id}-{run_id}-p{}", self.made)
     }
 
     pub(super) fn keep(&mut self, record: PlanRecord) {
@@ -59,6 +59,13 @@ impl PlanStore {
     }
 }
 
+/// SHA-256 of the plan as published (compact JSON), in hex: what an approval names.
+pub(crate) fn plan_hash(plan: &legi_protocol::wire::Plan) -> String {
+    use sha2::Digest;
+    let digest = sha2::Sha256::digest(serde_json::to_vec(plan).unwrap_or_default());
+    digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 impl<R: RobotIo> ControlLoop<'_, R> {
     /// Plans the push on `d` (from `frame`) from where the legs are, publishes it and tells the
     /// supervisor. A rejected plan ends the attempt it began.
@@ -67,7 +74,7 @@ impl<R: RobotIo> ControlLoop<'_, R> {
         let target = obstacle_target(d);
         let start = StartJoints::measured(&self.robot.joint_states()?);
         let plan = self.planner.plan_from(&self.behaviour, Some(&target), &start, &[])?;
-        let id = self.plans.next_id(&self.cfg.robot_id);
+        let id = self.plans.next_id(&self.cfg.robot_id, &self.run_id);
         let header = self.telemetry.header(Stream::Plan, now);
         let msg = PlanMsg {
             header,
@@ -76,8 +83,10 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             awaiting_approval: false,
             expires_at: None,
             summary: crate::wire::plan_summary(&plan),
+            plan_hash: String::new(),
             plan: crate::wire::plan(&plan),
         };
+        let msg = PlanMsg { plan_hash: plan_hash(&msg.plan), ..msg };
         let accepted = plan.accepted;
         let mut published = msg.clone();
         if accepted && self.sup.mode() == Mode::Supervised {
@@ -107,9 +116,10 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             // A plan superseding one that waits for approval carries the same attempt on.
             self.attempt = Some(AttemptUnderWay::new(id.clone(), frame, look.clone(), plan.clone()));
         }
+        let hash = msg.plan_hash.clone();
         self.plans.keep(PlanRecord { id: id.clone(), frame, look: look.clone(), plan, target, msg });
         if accepted {
-            let out = self.sup.plan_ready(&id, now);
+            let out = self.sup.plan_ready(&id, &hash, now);
             self.apply(out)
         } else {
             self.policy.stop_trying();

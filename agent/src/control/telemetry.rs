@@ -140,10 +140,12 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             header,
             state: self.sup.state(),
             mode: self.sup.mode(),
-            lease: self
-                .sup
-                .lease()
-                .map(|l| LeaseInfo { holder: l.holder.clone(), expires_in_s: (l.expires_at - now).max(0.0) }),
+            run_id: self.run_id.clone(),
+            lease: self.sup.lease().map(|l| LeaseInfo {
+                holder: l.holder.clone(),
+                epoch: l.epoch,
+                expires_in_s: (l.expires_at - now).max(0.0),
+            }),
             pending_plan: self.sup.pending_plan().map(str::to_owned),
             executing_plan: self.sup.executing_plan().map(str::to_owned),
             robot: self.robot_name.clone(),

@@ -116,7 +116,7 @@ impl LocalLink {
         let name = command.name().to_string();
         let request = CommandRequest::new(robot_id, LOCAL_OPERATOR, command);
         // The loop holds the receiver for as long as this runs.
-        if self.inbox.send(Inbound::Command { request, reply: tx }).is_ok() {
+        if self.inbox.send(Inbound::command(request, tx)).is_ok() {
             self.replies.push((name, rx));
         }
     }
@@ -176,6 +176,7 @@ pub fn run_attempts(
     })?;
     let mut link = LocalLink { inbox: inbox_tx, replies: Vec::new(), lease_held: false, last_heartbeat: 0.0 };
     let mut asked: Option<String> = None;
+    let mut to_approve: Option<String> = None;
     let (wall0, t0) = (Instant::now(), lp.robot().time());
     let mut interrupted = false;
     let mut attempts: Vec<AttemptReport> = Vec::new();
@@ -204,10 +205,16 @@ pub fn run_attempts(
                     link.lease_held = true;
                     link.last_heartbeat = now;
                 }
-                link.send(&robot_id, Command::Approve { plan_id: id });
+                to_approve = Some(id);
             } else {
                 link.send(&robot_id, Command::Abort);
             }
+        }
+        // The approval names the lease epoch it is sent under: sent once the lease is held.
+        let held = lp.supervisor().lease().filter(|l| l.holder == LOCAL_OPERATOR).map(|l| l.epoch);
+        if let (Some(lease_epoch), Some(id)) = (held, to_approve.take_if(|_| held.is_some())) {
+            let plan_hash = lp.plan_hash(&id).unwrap_or_default().to_string();
+            link.send(&robot_id, Command::Approve { plan_id: id, plan_hash, lease_epoch });
         }
         if link.lease_held && now - link.last_heartbeat >= HEARTBEAT_PERIOD_S {
             link.send(&robot_id, Command::Heartbeat);

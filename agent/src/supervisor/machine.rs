@@ -52,7 +52,15 @@ pub struct Outcome {
 #[derive(Debug, Clone)]
 struct Pending {
     plan_id: String,
+    plan_hash: String,
     expires_at: f64,
+}
+
+/// The run a plan id names (`<robot>-<run>-p<n>`), if it has that shape.
+fn run_of(plan_id: &str) -> Option<&str> {
+    let mut parts = plan_id.rsplitn(3, '-');
+    let (n, run, _robot) = (parts.next()?, parts.next()?, parts.next()?);
+    (n.starts_with('p') && !run.is_empty()).then_some(run)
 }
 
 /// Plans that can no longer be approved are remembered, so that a late approval gets told why.
@@ -64,6 +72,8 @@ const RETIRED_PLANS_KEPT: usize = 64;
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     config: SupervisorConfig,
+    /// This run of the agent, as its plan ids name it.
+    run_id: String,
     state: State,
     mode: Mode,
     lease: LeaseTable,
@@ -73,10 +83,12 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
-    /// Idle in `mode`, nobody holding the lease, no plan.
-    pub fn new(config: SupervisorConfig, mode: Mode) -> Self {
+    /// Idle in `mode`, nobody holding the lease, no plan; `run_id` is this run's, as plan ids
+    /// name it (an approval of a plan from another run is refused as such).
+    pub fn new(config: SupervisorConfig, mode: Mode, run_id: &str) -> Self {
         Self {
             config,
+            run_id: run_id.to_string(),
             state: State::Idle,
             mode,
             lease: LeaseTable::default(),
@@ -153,7 +165,7 @@ impl Supervisor {
 
     /// A checked plan is ready. In autonomous mode it executes at once; in supervised mode it
     /// waits for approval, superseding any plan that was waiting.
-    pub fn plan_ready(&mut self, plan_id: &str, now: f64) -> Outcome {
+    pub fn plan_ready(&mut self, plan_id: &str, plan_hash: &str, now: f64) -> Outcome {
         let mut out = Outcome::default();
         match self.state {
             State::Sensing | State::AwaitingApproval | State::PlanReady => {}
@@ -168,8 +180,11 @@ impl Supervisor {
                 out.action = Some(Action::Execute { plan_id: plan_id.to_string() });
             }
             Mode::Supervised => {
-                self.pending =
-                    Some(Pending { plan_id: plan_id.to_string(), expires_at: now + self.config.approval_timeout_s });
+                self.pending = Some(Pending {
+                    plan_id: plan_id.to_string(),
+                    plan_hash: plan_hash.to_string(),
+                    expires_at: now + self.config.approval_timeout_s,
+                });
                 self.go(&mut out, State::AwaitingApproval, "supervised mode: waiting for an operator", now);
             }
         }
@@ -318,13 +333,20 @@ impl Supervisor {
                 }
                 self.go(&mut out, State::Idle, format!("stop released by {operator}"), now);
             }
-            Command::Approve { plan_id } => {
+            Command::Approve { plan_id, plan_hash, lease_epoch } => {
                 self.require_lease(operator)?;
+                let current = self.lease.current().map_or(0, |l| l.epoch);
+                if *lease_epoch != current {
+                    return Err(RequestError::StaleLease { given: *lease_epoch, current });
+                }
                 if self.state == State::Stopped {
                     return Err(RequestError::EStopped);
                 }
                 match &self.pending {
                     Some(p) if &p.plan_id == plan_id => {
+                        if &p.plan_hash != plan_hash {
+                            return Err(RequestError::PlanHashMismatch { plan_id: plan_id.clone() });
+                        }
                         if now > p.expires_at {
                             return Err(RequestError::StalePlan {
                                 plan_id: plan_id.clone(),
@@ -333,6 +355,12 @@ impl Supervisor {
                         }
                     }
                     _ => {
+                        if run_of(plan_id).is_some_and(|r| r != self.run_id) {
+                            return Err(RequestError::PlanFromEarlierRun {
+                                plan_id: plan_id.clone(),
+                                run: self.run_id.clone(),
+                            });
+                        }
                         if let Some((_, why)) = self.retired.iter().find(|(id, _)| id == plan_id) {
                             return Err(RequestError::StalePlan { plan_id: plan_id.clone(), reason: why.clone() });
                         }
@@ -380,7 +408,12 @@ mod tests {
     use super::*;
 
     fn supervised() -> Supervisor {
-        Supervisor::new(SupervisorConfig::default(), Mode::Supervised)
+        Supervisor::new(SupervisorConfig::default(), Mode::Supervised, "run2")
+    }
+
+    /// An approval of plan `id` with its hash, under the lease's first epoch.
+    fn approve(id: &str) -> Command {
+        Command::Approve { plan_id: id.into(), plan_hash: format!("h-{id}"), lease_epoch: 1 }
     }
 
     fn states(o: &Outcome) -> Vec<State> {
@@ -389,9 +422,9 @@ mod tests {
 
     #[test]
     fn autonomous_plan_executes_at_once() {
-        let mut s = Supervisor::new(SupervisorConfig::default(), Mode::Autonomous);
+        let mut s = Supervisor::new(SupervisorConfig::default(), Mode::Autonomous, "run2");
         s.begin_sensing(0.0);
-        let o = s.plan_ready("p1", 0.1);
+        let o = s.plan_ready("p1", "h-p1", 0.1);
         assert_eq!(states(&o), vec![State::PlanReady, State::Executing]);
         assert_eq!(o.action, Some(Action::Execute { plan_id: "p1".into() }));
         let o = s.motion_finished(2.0);
@@ -404,19 +437,47 @@ mod tests {
     fn supervised_plan_needs_the_lease_holders_approval_of_that_plan() {
         let mut s = supervised();
         s.begin_sensing(0.0);
-        s.plan_ready("p1", 0.0);
+        s.plan_ready("p1", "h-p1", 0.0);
         assert_eq!(s.state(), State::AwaitingApproval);
-        let approve = Command::Approve { plan_id: "p1".into() };
-        assert_eq!(s.command("ann", &approve, 1.0), Err(RequestError::LeaseRequired));
+        let approval = approve("p1");
+        assert_eq!(s.command("ann", &approval, 1.0), Err(RequestError::LeaseRequired));
         s.command("bob", &Command::LeaseTake { force: false }, 1.0).ok();
-        assert_eq!(s.command("ann", &approve, 1.0), Err(RequestError::LeaseHeldBy { holder: "bob".into() }));
+        assert_eq!(s.command("ann", &approval, 1.0), Err(RequestError::LeaseHeldBy { holder: "bob".into() }));
+        assert_eq!(s.command("bob", &approve("p0"), 1.0), Err(RequestError::UnknownPlan { plan_id: "p0".into() }));
+        assert_eq!(s.state(), State::AwaitingApproval, "refusals change nothing");
+        let o = s.command("bob", &approval, 1.0).ok();
+        assert_eq!(o.and_then(|o| o.action), Some(Action::Execute { plan_id: "p1".into() }));
+        assert_eq!(s.state(), State::Executing);
+    }
+
+    #[test]
+    fn an_approval_names_the_plan_it_saw_and_the_lease_it_holds() {
+        let mut s = supervised();
+        s.begin_sensing(0.0);
+        s.plan_ready("r1-run2-p1", "h1", 0.0);
+        s.command("bob", &Command::LeaseTake { force: false }, 0.1).ok();
+        let approval = |hash: &str, epoch: u64, id: &str| Command::Approve {
+            plan_id: id.into(),
+            plan_hash: hash.into(),
+            lease_epoch: epoch,
+        };
         assert_eq!(
-            s.command("bob", &Command::Approve { plan_id: "p0".into() }, 1.0),
-            Err(RequestError::UnknownPlan { plan_id: "p0".into() })
+            s.command("bob", &approval("h0", 1, "r1-run2-p1"), 0.2),
+            Err(RequestError::PlanHashMismatch { plan_id: "r1-run2-p1".into() })
+        );
+        assert_eq!(
+            s.command("bob", &approval("h1", 1, "r1-run1-p1"), 0.2),
+            Err(RequestError::PlanFromEarlierRun { plan_id: "r1-run1-p1".into(), run: "run2".into() })
+        );
+        // Ann takes the lease over and gives it back: bob's approval from before is stale.
+        s.command("ann", &Command::LeaseTake { force: true }, 0.3).ok();
+        s.command("bob", &Command::LeaseTake { force: true }, 0.4).ok();
+        assert_eq!(
+            s.command("bob", &approval("h1", 1, "r1-run2-p1"), 0.5),
+            Err(RequestError::StaleLease { given: 1, current: 3 })
         );
         assert_eq!(s.state(), State::AwaitingApproval, "refusals change nothing");
-        let o = s.command("bob", &approve, 1.0).ok();
-        assert_eq!(o.and_then(|o| o.action), Some(Action::Execute { plan_id: "p1".into() }));
+        assert!(s.command("bob", &approval("h1", 3, "r1-run2-p1"), 0.6).is_ok());
         assert_eq!(s.state(), State::Executing);
     }
 
@@ -425,10 +486,10 @@ mod tests {
         let mut s = supervised();
         s.command("bob", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
-        s.plan_ready("p1", 0.0);
-        s.plan_ready("p2", 0.5);
+        s.plan_ready("p1", "h-p1", 0.0);
+        s.plan_ready("p2", "h-p2", 0.5);
         assert_eq!(s.pending_plan(), Some("p2"));
-        let r = s.command("bob", &Command::Approve { plan_id: "p1".into() }, 0.6);
+        let r = s.command("bob", &approve("p1"), 0.6);
         assert!(matches!(r, Err(RequestError::StalePlan { ref reason, .. }) if reason.contains("superseded")));
     }
 
@@ -437,23 +498,23 @@ mod tests {
         let mut s = supervised();
         s.command("bob", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
-        s.plan_ready("p1", 0.0);
+        s.plan_ready("p1", "h-p1", 0.0);
         // Keep the lease alive, let the approval window pass.
         for t in 1..=31 {
             s.command("bob", &Command::Heartbeat, t as f64).ok();
             s.tick(t as f64);
         }
         assert_eq!(s.state(), State::Idle);
-        let r = s.command("bob", &Command::Approve { plan_id: "p1".into() }, 31.0);
+        let r = s.command("bob", &approve("p1"), 31.0);
         assert!(matches!(r, Err(RequestError::StalePlan { ref reason, .. }) if reason.contains("timed out")));
     }
 
     #[test]
     fn abort_and_estop_work_for_anyone_in_any_state() {
-        let mut s = Supervisor::new(SupervisorConfig::default(), Mode::Autonomous);
+        let mut s = Supervisor::new(SupervisorConfig::default(), Mode::Autonomous, "run2");
         s.command("bob", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
-        s.plan_ready("p1", 0.0);
+        s.plan_ready("p1", "h-p1", 0.0);
         let o = s.command("eve", &Command::Abort, 0.5).ok();
         assert_eq!(o.as_ref().and_then(|o| o.action.clone()), Some(Action::ReturnToStance));
         assert_eq!(s.state(), State::ReturningToStance);
@@ -474,8 +535,8 @@ mod tests {
         let mut s = supervised();
         s.command("bob", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
-        s.plan_ready("p1", 0.0);
-        s.command("bob", &Command::Approve { plan_id: "p1".into() }, 0.1).ok();
+        s.plan_ready("p1", "h-p1", 0.0);
+        s.command("bob", &approve("p1"), 0.1).ok();
         assert_eq!(s.state(), State::Executing);
         let o = s.tick(10.0);
         assert_eq!(o.action, Some(Action::ReturnToStance));
@@ -484,9 +545,9 @@ mod tests {
 
     #[test]
     fn overload_abandons_the_motion() {
-        let mut s = Supervisor::new(SupervisorConfig::default(), Mode::Autonomous);
+        let mut s = Supervisor::new(SupervisorConfig::default(), Mode::Autonomous, "run2");
         s.begin_sensing(0.0);
-        s.plan_ready("p1", 0.0);
+        s.plan_ready("p1", "h-p1", 0.0);
         let o = s.overload("AR coxat at -3210 mA", 1.0);
         assert_eq!(states(&o), vec![State::Aborting, State::ReturningToStance]);
         assert_eq!(o.action, Some(Action::ReturnToStance));
@@ -501,7 +562,7 @@ mod tests {
         );
         s.command("ann", &Command::LeaseTake { force: false }, 0.0).ok();
         s.begin_sensing(0.0);
-        s.plan_ready("p1", 0.0);
+        s.plan_ready("p1", "h-p1", 0.0);
         assert!(s.command("ann", &Command::SetMode { mode: Mode::Autonomous }, 0.1).is_ok());
         assert_eq!(s.mode(), Mode::Autonomous);
         assert_eq!(s.state(), State::Idle);

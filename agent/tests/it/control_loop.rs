@@ -109,6 +109,15 @@ impl Rig {
         r
     }
 
+    /// An approval of `plan_id` as an operator would send it: the plan's hash as published,
+    /// under the lease's current epoch.
+    fn approval(&self, plan_id: impl Into<String>) -> Command {
+        let plan_id = plan_id.into();
+        let plan_hash = self.lp.plan_hash(&plan_id).unwrap_or("none").to_string();
+        let lease_epoch = self.lp.supervisor().lease().map_or(0, |l| l.epoch);
+        Command::Approve { plan_id, plan_hash, lease_epoch }
+    }
+
     fn events(&self) -> Vec<&legi_protocol::Event> {
         self.seen.iter().filter_map(|m| if let Outgoing::Event(e) = m { Some(e.as_ref()) } else { None }).collect()
     }
@@ -142,17 +151,17 @@ fn supervised_plan_waits_for_the_lease_holder_and_runs_when_approved() {
     let start_obj = r.lp.robot().object_states()[0].pose.translation;
     r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
     let plan = r.pending();
-    assert!(plan.starts_with("t1-p"), "{plan}");
+    assert!(plan.starts_with("t1-0-p"), "{plan}: robot, run (the wall clock is 0 here), number");
     // The plan was published before the approval was asked for, and says it waits.
     assert!(r.seen.iter().any(|m| matches!(m, Outgoing::Plan(p) if p.plan_id == plan && p.awaiting_approval)));
 
-    assert_eq!(error_code(&r.cmd("ann", Command::Approve { plan_id: plan.clone() })), "lease_required");
+    assert_eq!(error_code(&r.cmd("ann", r.approval(plan.clone()))), "lease_required");
     assert_eq!(error_code(&r.cmd("ann", Command::LeaseTake { force: false })), "ack");
-    assert_eq!(error_code(&r.cmd("bob", Command::Approve { plan_id: plan.clone() })), "lease_held_by");
+    assert_eq!(error_code(&r.cmd("bob", r.approval(plan.clone()))), "lease_held_by");
     assert_eq!(error_code(&r.cmd("bob", Command::LeaseTake { force: false })), "lease_held_by");
-    assert_eq!(error_code(&r.cmd("ann", Command::Approve { plan_id: "t1-p999".into() })), "unknown_plan");
+    assert_eq!(error_code(&r.cmd("ann", r.approval("t1-p999"))), "unknown_plan");
     assert_eq!(r.state(), State::AwaitingApproval, "refusals change nothing");
-    assert_eq!(error_code(&r.cmd("ann", Command::Approve { plan_id: plan.clone() })), "ack");
+    assert_eq!(error_code(&r.cmd("ann", r.approval(plan.clone()))), "ack");
     assert_eq!(r.state(), State::Executing);
 
     r.run_until(30.0, |r| r.state() == State::Idle);
@@ -194,7 +203,7 @@ fn lease_loss_during_a_supervised_motion_returns_the_leg_to_stance() {
     r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
     let plan = r.pending();
     r.cmd("ann", Command::LeaseTake { force: false });
-    assert_eq!(error_code(&r.cmd("ann", Command::Approve { plan_id: plan })), "ack");
+    assert_eq!(error_code(&r.cmd("ann", r.approval(plan))), "ack");
     // No heartbeat from ann: the lease lapses after 1 s and the push is abandoned.
     r.run_until(3.0, |r| r.state() == State::ReturningToStance);
     assert!(r.event_texts().iter().any(|t| t.contains("lease holder ann lost")), "{:?}", r.event_texts());
@@ -214,7 +223,7 @@ fn an_expired_or_superseded_plan_cannot_be_approved() {
     r.run_until(2.0, |r| r.state() == State::AwaitingApproval && r.pending() != first);
     r.cmd("ann", Command::Heartbeat);
     assert_ne!(r.pending(), first);
-    let reply = r.cmd("ann", Command::Approve { plan_id: first });
+    let reply = r.cmd("ann", r.approval(first));
     match reply {
         ReplyResult::Error { error: RequestError::StalePlan { reason, .. }, .. } => {
             assert!(reason.contains("timed out"), "{reason}")
@@ -261,9 +270,9 @@ fn estop_freezes_the_legs_and_release_walks_them_back() {
     let after = r.lp.robot().joint_positions(LegId::AL);
     let drift = before.iter().zip(after).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     assert!(drift < 0.02, "joints held within {drift} rad during the stop");
-    assert_eq!(error_code(&r.cmd("dee", Command::Approve { plan_id: "t1-p1".into() })), "lease_required");
+    assert_eq!(error_code(&r.cmd("dee", r.approval("t1-p1"))), "lease_required");
     assert_eq!(error_code(&r.cmd("dee", Command::LeaseTake { force: false })), "ack");
-    assert_eq!(error_code(&r.cmd("dee", Command::Approve { plan_id: "t1-p1".into() })), "e_stopped");
+    assert_eq!(error_code(&r.cmd("dee", r.approval("t1-p1"))), "e_stopped");
     assert_eq!(error_code(&r.cmd("dee", Command::ReleaseEstop)), "ack");
     // The leg was frozen mid-push: released, it walks back to stance before anything else.
     r.run_until(1.0, |r| r.state() == State::ReturningToStance);
@@ -308,6 +317,103 @@ fn refused_requests_are_logged_and_change_nothing() {
 }
 
 #[test]
+fn a_command_whose_sender_gave_up_is_never_executed() {
+    let mut r = rig("object2_carpet", Mode::Supervised, |_| {});
+    r.steps(1);
+    let tx = r._inbox.clone();
+    let (reply, answers) = mpsc::channel();
+    let past = Some(std::time::Instant::now() - std::time::Duration::from_millis(1));
+    let request = CommandRequest::new("t1", "ann", Command::LeaseTake { force: false });
+    tx.send(Inbound::Command { request, reply: reply.clone(), deadline: past }).unwrap();
+    r.steps(1);
+    assert!(r.lp.supervisor().lease().is_none(), "a request past its deadline took the lease");
+    assert!(answers.try_recv().is_err(), "the link has answered it already; the loop sends nothing");
+    let logged = r.events().iter().any(|e| {
+        matches!(&e.kind, EventKind::Refused { operator: Some(o), error: RequestError::AgentUnavailable { detail }, .. }
+            if o == "ann" && detail.contains("not executed"))
+    });
+    assert!(logged, "{:?}", r.event_texts());
+    // Positive control: the same request within its deadline is carried out.
+    let future = Some(std::time::Instant::now() + std::time::Duration::from_secs(60));
+    let request = CommandRequest::new("t1", "ann", Command::LeaseTake { force: false });
+    tx.send(Inbound::Command { request, reply, deadline: future }).unwrap();
+    r.steps(1);
+    assert_eq!(r.lp.supervisor().lease().map(|l| l.holder.as_str()), Some("ann"));
+    assert!(matches!(answers.try_recv().unwrap().result, ReplyResult::Ack { .. }));
+}
+
+#[test]
+fn a_request_sent_again_gets_its_first_reply_and_runs_once() {
+    let mut r = rig("object2_carpet", Mode::Supervised, |_| {});
+    r.steps(1);
+    let mut take = CommandRequest::new("t1", "ann", Command::LeaseTake { force: false });
+    take.request_id = Some("ann-1".into());
+    let first = r.lp.handle(&take).unwrap();
+    let again = r.lp.handle(&take).unwrap();
+    assert_eq!(again, first, "the same request again is answered with its first reply");
+    r.collect();
+    let takes = r
+        .events()
+        .iter()
+        .filter(|e| matches!(&e.kind, EventKind::Command { command, .. } if command.name() == "lease_take"))
+        .count();
+    assert_eq!(takes, 1, "executed once");
+    // The id reused for another command is refused; bob may use the same id for his own.
+    let mut other = CommandRequest::new("t1", "ann", Command::LeaseRelease);
+    other.request_id = Some("ann-1".into());
+    assert_eq!(error_code(&r.lp.handle(&other).unwrap().result), "duplicate_request_id");
+    assert_eq!(r.lp.supervisor().lease().map(|l| l.holder.as_str()), Some("ann"), "nothing changed");
+    let mut bobs = CommandRequest::new("t1", "bob", Command::Abort);
+    bobs.request_id = Some("ann-1".into());
+    assert_eq!(error_code(&r.lp.handle(&bobs).unwrap().result), "ack");
+}
+
+#[test]
+fn a_published_plan_carries_the_hash_of_its_content() {
+    use sha2::Digest;
+    let mut r = rig("object2_carpet", Mode::Supervised, |_| {});
+    r.run_until(3.0, |r| r.state() == State::AwaitingApproval);
+    let msg = r
+        .seen
+        .iter()
+        .find_map(|m| if let Outgoing::Plan(p) = m { Some(p.clone()) } else { None })
+        .expect("a plan published");
+    // The hash is of this very plan as serialized on the wire (compact JSON, field order of the
+    // schema): not of another plan, and not of the message around it.
+    let digest = sha2::Sha256::digest(serde_json::to_vec(&msg.plan).unwrap());
+    let hex: String = digest.iter().map(|b| format!("{b:02x}")).collect();
+    assert_eq!(msg.plan_hash, hex);
+    let around = sha2::Sha256::digest(serde_json::to_vec(&msg).unwrap());
+    assert_ne!(msg.plan_hash, around.iter().map(|b| format!("{b:02x}")).collect::<String>());
+    r.cmd("ann", Command::LeaseTake { force: false });
+    let wrong = Command::Approve { plan_id: msg.plan_id.clone(), plan_hash: "0".repeat(64), lease_epoch: 1 };
+    assert_eq!(error_code(&r.cmd("ann", wrong)), "plan_hash_mismatch");
+    assert_eq!(r.state(), State::AwaitingApproval);
+}
+
+#[test]
+fn an_estop_waiting_with_other_commands_is_served_first() {
+    let mut r = rig("object2_carpet", Mode::Supervised, |_| {});
+    r.steps(1);
+    let tx = r._inbox.clone();
+    let (reply, _answers) = mpsc::channel();
+    for (op, c) in [("ann", Command::LeaseTake { force: false }), ("bob", Command::Abort), ("cy", Command::Estop)] {
+        tx.send(Inbound::command(CommandRequest::new("t1", op, c), reply.clone())).unwrap();
+    }
+    r.steps(1);
+    let order: Vec<&str> = r
+        .events()
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::Command { command, .. } => Some(command.name()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(order, ["estop", "lease_take", "abort"], "E-Stop first, the rest in arrival order");
+    assert_eq!(r.state(), State::Stopped);
+}
+
+#[test]
 fn a_requested_shutdown_mid_push_returns_to_stance_first() {
     let mut r = rig("object2_carpet", Mode::Autonomous, |_| {});
     r.run_until(3.0, |r| r.state() == State::Executing);
@@ -328,7 +434,7 @@ fn a_plan_is_superseded_when_the_obstacle_moves_and_withdrawn_when_it_goes() {
     // Someone slides the box 4 cm to the right: the waiting plan no longer fits it.
     r.lp.robot().hand().displace_object(0, [0.0, -0.04, 0.0]);
     r.run_until(2.0, |r| r.state() == State::AwaitingApproval && r.pending() != first);
-    match r.cmd("ann", Command::Approve { plan_id: first.clone() }) {
+    match r.cmd("ann", r.approval(first.clone())) {
         ReplyResult::Error { error: RequestError::StalePlan { reason, .. }, .. } => {
             assert!(reason.contains("superseded"), "{reason}")
         }
@@ -340,7 +446,7 @@ fn a_plan_is_superseded_when_the_obstacle_moves_and_withdrawn_when_it_goes() {
     r.run_until(2.0, |r| r.state() == State::Idle);
     assert!(r.event_texts().iter().any(|t| t.contains("no longer in the path")), "{:?}", r.event_texts());
     assert!(matches!(
-        r.cmd("ann", Command::Approve { plan_id: second }),
+        r.cmd("ann", r.approval(second)),
         ReplyResult::Error { error: RequestError::StalePlan { .. }, .. }
     ));
 }
@@ -556,7 +662,7 @@ fn a_local_operators_approval_is_a_command_like_any_other() {
     // re-plans; the operator is asked once about each plan that passed its checks.
     let accepted: Vec<&str> = run.attempts.iter().filter(|a| a.plan.accepted).map(|a| a.plan_id.as_str()).collect();
     assert_eq!(yes.0, accepted, "asked once per plan");
-    assert_eq!(yes.0[0], "t1-p1");
+    assert!(yes.0[0].starts_with("t1-") && yes.0[0].ends_with("-p1"), "{}: robot, run, first plan", yes.0[0]);
     assert!(run.attempts.len() >= 2, "a second look and a new plan");
     assert_eq!(run.attempts[0].outcome, AttemptOutcome::Completed);
     let first = run.judgements[0];
