@@ -4,6 +4,9 @@
 //! abort mid-motion reaching only the named robot, E-Stop of the fleet, bad commands, and a
 //! killed robot's presence disappearing.
 
+// Test code: a failed unwrap is the test failing.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use legi_fleet_tests::*;
 use std::time::Duration;
 
@@ -252,15 +255,10 @@ fn an_estop_behind_a_burst_of_commands_is_acknowledged_at_once() {
     let _router = router(port);
     let r1 = agent("r1", port, &["--mode", "supervised"]);
     wait_for("r1 listed", LONG, || robots(port).iter().any(|(id, s)| id == "r1" && s.is_object()).then_some(()));
-    // A client of the router: a peer would also link to r1 directly a moment after opening,
-    // and queries in flight while the routes change are lost (seen: 700 of 5000).
-    let mut config = legi_link::ZenohOptions::loopback(None, &[port]).to_config(legi_link::Role::Peer).unwrap();
-    config.insert_json5("mode", "\"client\"").unwrap();
-    config.insert_json5("listen/endpoints", "[]").unwrap();
-    let session = zenoh::open(config.clone()).wait().unwrap();
+    let session = client_session(port);
     // The E-Stop from its own session, as an E-Stop endpoint has: behind the burst on the same
     // link it would wait for the burst's bytes to leave this process first.
-    let stopper = zenoh::open(config).wait().unwrap();
+    let stopper = client_session(port);
     let request = |c: Command| serde_json::to_vec(&CommandRequest::new("r1", "burst", c)).unwrap();
 
     const BURST: usize = 5000;
@@ -325,4 +323,173 @@ fn an_estop_behind_a_burst_of_commands_is_acknowledged_at_once() {
     eprintln!("E-Stop acknowledged in {latency:?} behind {BURST} commands ({busy} answered busy)");
     session.close().wait().unwrap();
     stopper.close().wait().unwrap();
+}
+
+/// Events of `robot` as they arrive, with their arrival instants.
+type Arrivals = std::sync::Arc<std::sync::Mutex<Vec<(std::time::Instant, serde_json::Value)>>>;
+
+/// A client of the router at `port`: a peer would also link to the agents directly a moment
+/// after opening, and queries in flight while the routes change are lost (seen: 700 of 5000).
+fn client_session(port: u16) -> zenoh::Session {
+    use zenoh::Wait;
+    let mut config = legi_link::ZenohOptions::loopback(None, &[port]).to_config(legi_link::Role::Peer).unwrap();
+    config.insert_json5("mode", "\"client\"").unwrap();
+    config.insert_json5("listen/endpoints", "[]").unwrap();
+    zenoh::open(config).wait().unwrap()
+}
+
+fn watch_events(session: &zenoh::Session, robot: &str) -> (zenoh::pubsub::Subscriber<()>, Arrivals) {
+    use zenoh::Wait;
+    let got: Arrivals = Arrivals::default();
+    let keep = std::sync::Arc::clone(&got);
+    let sub = session
+        .declare_subscriber(legi_protocol::keys::Topic::Events.key(robot))
+        .callback(move |s| {
+            if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&s.payload().to_bytes()) {
+                keep.lock().unwrap().push((std::time::Instant::now(), v));
+            }
+        })
+        .wait()
+        .unwrap();
+    (sub, got)
+}
+
+/// The first transition to `to` whose reason contains `why`, with when it arrived.
+fn transition(got: &Arrivals, to: &str, why: &str) -> Option<(std::time::Instant, String)> {
+    got.lock().unwrap().iter().find_map(|(at, e)| {
+        let t = &e["kind"]["transition"];
+        let reason = t["reason"].as_str().unwrap_or("");
+        (e["kind"]["type"] == "transition" && t["to"] == to && reason.contains(why)).then(|| (*at, reason.to_string()))
+    })
+}
+
+/// How an E-Stop keeper falls silent.
+enum Silence {
+    /// SIGSTOP (and SIGCONT to speak again).
+    Frozen,
+    /// A proxy between it and the router drops every byte (and forwards them again).
+    Network,
+}
+
+/// An E-Stop keeper holding r1 as a client of the router (through a proxy for
+/// [`Silence::Network`]), a push approved and under way; the keeper then falls silent. The
+/// robot settles within the keeper's timeout and a tick, cuts its motors past the cut timeout,
+/// stays stopped when the keeper speaks again, and moves only when released.
+fn keeper_falls_silent_mid_push(how: Silence) {
+    let port = free_port();
+    let _router = router(port);
+    let r1 = agent("r1", port, &["--mode", "supervised"]);
+    wait_for("r1 listed", LONG, || robots(port).iter().any(|(id, s)| id == "r1" && s.is_object()).then_some(()));
+    let session = client_session(port);
+    let (_sub, events) = watch_events(&session, "r1");
+    let proxy = matches!(how, Silence::Network).then(|| Blackhole::start(port));
+    let via = proxy.as_ref().map_or(port, |p| p.port);
+    let keep = ["estop", "keep", "r1", "--endpoint", "k1", "--timeout-ms", "500", "--cut-timeout-ms", "1500"];
+    let mut c = cli_command(via, "alice", &[]);
+    c.arg("--zenoh-config").arg(client_only_config()).args(keep).args(["--period-ms", "100"]);
+    let keeper = Proc::spawn("keeper", c);
+    wait_for("the keeper registered", LONG, || {
+        events.lock().unwrap().iter().any(|(_, e)| e["kind"]["command"]["type"] == "estop_register").then_some(())
+    });
+    // Alice holds the lease (her keeper's check-ins keep it alive) and approves the push.
+    wait_for("a plan to approve", LONG, || {
+        (state_of(port, "r1").as_deref() == Some("awaiting_approval")).then_some(())
+    });
+    assert_eq!(cli(port, "alice", &["lease", "take", "r1"]).code, 0);
+    let approve = cli(port, "alice", &["approve", "r1", "--yes"]);
+    assert_eq!(approve.code, 0, "{} {}\n{}", approve.stdout, approve.stderr, r1.log());
+    wait_for("the push under way", LONG, || transition(&events, "executing", "").map(|_| ()));
+    std::thread::sleep(Duration::from_millis(300));
+
+    let frozen = std::time::Instant::now();
+    match &proxy {
+        Some(p) => p.set_dropping(true),
+        None => keeper.signal(rustix::process::Signal::STOP),
+    }
+    let (settled_at, why) = wait_for("the robot settling", LONG, || transition(&events, "aborting", "silent"));
+    let latency = settled_at.duration_since(frozen);
+    // Its last check-in came before the silence: the robot settles at most 0.5 s after it, at
+    // a tick's edge (10 ms); the margin is the event's trip here.
+    assert!(latency < Duration::from_millis(500 + 10 + 150), "settled {latency:?} after the silence: {why}");
+    // Stopped: at stance if the leg got there before the cut timeout, else by the cut.
+    wait_for("stopped", LONG, || transition(&events, "stopped", "").map(|_| ()));
+    let (cut_at, cut) = wait_for("the motors cut", LONG, || {
+        events.lock().unwrap().iter().find_map(|(at, e)| {
+            let text = e["text"].as_str().unwrap_or("");
+            (text.contains("motors off")).then(|| (*at, text.to_string()))
+        })
+    });
+    assert!(cut_at.duration_since(frozen) < Duration::from_millis(1500 + 10 + 150), "{cut}");
+    eprintln!("keeper silent: settled after {latency:?}, motors cut after {:?}", cut_at.duration_since(frozen));
+
+    // The keeper speaks again and checks in: the robot stays stopped until released.
+    match &proxy {
+        Some(p) => p.set_dropping(false),
+        None => keeper.signal(rustix::process::Signal::CONT),
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    assert_eq!(state_of(port, "r1").as_deref(), Some("stopped"), "{}", r1.log());
+    let bob = cli(port, "bob", &["--json", "estop", "--release", "r1"]);
+    assert_ne!(bob.code, 0, "bob holds no endpoint (nor the lease): {}", bob.stdout);
+    let release = cli(port, "alice", &["--json", "estop", "--release", "r1"]);
+    assert_eq!(release.code, 0, "{} {}\n{}", release.stdout, release.stderr, keeper.log());
+    wait_for("moving on after the release", LONG, || {
+        matches!(
+            state_of(port, "r1").as_deref(),
+            Some("idle" | "returning_to_stance" | "awaiting_approval" | "sensing")
+        )
+        .then_some(())
+    });
+}
+
+#[test]
+fn a_frozen_estop_keeper_settles_the_robot_and_only_a_release_resumes_it() {
+    keeper_falls_silent_mid_push(Silence::Frozen);
+}
+
+#[test]
+fn an_estop_keeper_behind_a_silent_network_settles_the_robot_the_same_way() {
+    keeper_falls_silent_mid_push(Silence::Network);
+}
+
+/// The operator holding the lease is killed mid supervised push: the lease lapses a TTL after
+/// its last heartbeat and the leg returns to stance. (A TTL of 2 s, shorter than the push.)
+#[test]
+fn a_killed_lease_holder_mid_push_brings_the_leg_back_to_stance() {
+    let port = free_port();
+    let _router = router(port);
+    let config = std::env::temp_dir().join(format!("legi-fleet-ttl-{}.toml", std::process::id()));
+    std::fs::write(&config, "[supervisor]\nlease_ttl_s = 2.0\n").unwrap();
+    let config_arg = config.to_string_lossy().into_owned();
+    let r1 = agent("r1", port, &["--mode", "supervised", "--config", &config_arg]);
+    wait_for("r1 listed", LONG, || robots(port).iter().any(|(id, s)| id == "r1" && s.is_object()).then_some(()));
+    let session = client_session(port);
+    let (_sub, events) = watch_events(&session, "r1");
+    wait_for("a plan to approve", LONG, || {
+        (state_of(port, "r1").as_deref() == Some("awaiting_approval")).then_some(())
+    });
+    let mut holder = Proc::spawn("holder", cli_command(port, "alice", &["lease", "take", "r1", "--hold"]));
+    wait_for("alice holds the lease", LONG, || {
+        robots(port).iter().any(|(id, s)| id == "r1" && s["lease"]["holder"] == "alice").then_some(())
+    });
+    let approve = cli(port, "alice", &["approve", "r1", "--yes"]);
+    assert_eq!(approve.code, 0, "{} {}\n{}", approve.stdout, approve.stderr, r1.log());
+    wait_for("the push under way", LONG, || transition(&events, "executing", "").map(|_| ()));
+    std::thread::sleep(Duration::from_millis(300));
+    let killed = std::time::Instant::now();
+    holder.signal(rustix::process::Signal::KILL);
+    let _ = holder.child.wait();
+    let transitions = || -> Vec<String> {
+        let got = events.lock().unwrap();
+        got.iter().filter_map(|(_, e)| e["kind"]["transition"]["reason"].as_str().map(str::to_owned)).collect()
+    };
+    let lost = (0..100).find_map(|_| {
+        std::thread::sleep(Duration::from_millis(100));
+        transition(&events, "aborting", "lease holder alice lost")
+    });
+    let (lost_at, why) = lost.unwrap_or_else(|| panic!("the lease never lapsed: {:?}", transitions()));
+    let (back_at, _) = wait_for("the leg back at stance", LONG, || transition(&events, "idle", "stance"));
+    let (lost, back) = (lost_at.duration_since(killed), back_at.duration_since(killed));
+    eprintln!("lease holder killed: lease lost after {lost:?}, leg at stance after {back:?} ({why})");
+    assert!(lost <= Duration::from_millis(2000 + 150), "the lease outlived its TTL: {lost:?}");
 }

@@ -316,6 +316,12 @@ fn serve_commands(
         .spawn(move || {
             for query in work_rx {
                 let reply = match read_request(&query, &id, Topic::Command) {
+                    // The stop itself is taken on either key; the endpoints' traffic has its own.
+                    Ok(r) if r.command.is_estop_path() && r.command != Command::Estop => {
+                        let detail = format!("{} goes to the E-Stop key, not the command key", r.command.name());
+                        let error = RequestError::MalformedRequest { detail };
+                        CommandReply::error(&id, r.request_id, error)
+                    }
                     Ok(request) => ask_loop(&inbox, &id, request, timeout),
                     Err(refusal) => {
                         refused(&inbox, &refusal);
@@ -357,9 +363,9 @@ fn serve_estops(
         .complete(true)
         .callback(move |query| {
             let request = match read_request(&query, &id, Topic::Estop) {
-                Ok(r) if r.command == Command::Estop => r,
+                Ok(r) if r.command.is_estop_path() => r,
                 Ok(r) => {
-                    let detail = format!("only estop goes to an E-Stop key, not {}", r.command.name());
+                    let detail = format!("{} goes to the command key, not an E-Stop key", r.command.name());
                     let error = RequestError::MalformedRequest { detail };
                     return answer(&query, &CommandReply::error(&id, r.request_id, error));
                 }

@@ -48,12 +48,22 @@ pub struct AbortArgs {
 }
 
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct EstopArgs {
     /// Robots to stop (default: every robot alive).
     robots: Vec<String>,
     /// Release the stop instead (name the robots).
     #[arg(long)]
     release: bool,
+    #[command(subcommand)]
+    keep: Option<EstopCmd>,
+}
+
+#[derive(clap::Subcommand)]
+pub enum EstopCmd {
+    /// Hold robots as an E-Stop endpoint: they settle, then cut their motors, if this stops
+    /// checking in.
+    Keep(crate::keeper::KeepArgs),
 }
 
 #[derive(clap::Args)]
@@ -91,7 +101,7 @@ const NOT_FOUND: u8 = 3;
 const DECLINED: u8 = 4;
 const SESSION: u8 = 5;
 
-fn code_for(e: &ClientError) -> u8 {
+pub fn code_for(e: &ClientError) -> u8 {
     match e {
         ClientError::Refused { .. } => REFUSED,
         ClientError::NoSuchRobot { .. } | ClientError::Timeout { .. } | ClientError::BadReply { .. } => NOT_FOUND,
@@ -137,6 +147,7 @@ pub fn run(cli: Cli) -> ExitCode {
             let targets = if a.all { None } else { a.robot.map(|r| vec![r]) };
             fleet_command(&client, json, targets, Command::Abort)
         }
+        Cmd::Estop(EstopArgs { keep: Some(EstopCmd::Keep(k)), .. }) => crate::keeper::keep(&client, k),
         Cmd::Estop(a) => {
             if a.release {
                 if a.robots.is_empty() {
@@ -331,16 +342,26 @@ fn lease(client: &FleetClient, json: bool, a: LeaseArgs) -> ExitCode {
             if !json {
                 println!("holding the lease of {} until Ctrl-C", a.robot);
             }
-            let mut last = Instant::now();
+            // The lease is alive until its TTL after the last heartbeat the robot acknowledged:
+            // a heartbeat lost on the way (a timeout, a router restarting) is retried until
+            // then; a refusal (taken over, released) ends the hold at once.
+            let (mut last, mut last_ok, mut ttl) = (Instant::now(), Instant::now(), Duration::from_secs(1));
             while !stop.load(Ordering::SeqCst) {
                 std::thread::sleep(Duration::from_millis(50));
                 if last.elapsed() < Duration::from_millis(1000) {
                     continue;
                 }
                 last = Instant::now();
-                if let Err(e) = client.command(&a.robot, Command::Heartbeat) {
-                    // Lost it (taken over, or the robot went away): say so and stop holding.
-                    return fail(json, &e);
+                match client.command(&a.robot, Command::Heartbeat) {
+                    Ok(ack) => {
+                        last_ok = Instant::now();
+                        if let Some(l) = ack.lease {
+                            ttl = Duration::from_secs_f64(l.expires_in_s.max(0.0));
+                        }
+                    }
+                    Err(e @ ClientError::Refused { .. }) => return fail(json, &e),
+                    Err(e) if last_ok.elapsed() >= ttl => return fail(json, &e),
+                    Err(e) => eprintln!("warning: heartbeat lost ({e}); retrying until the lease's TTL"),
                 }
             }
             one(client, json, &a.robot, Command::LeaseRelease)

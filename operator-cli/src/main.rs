@@ -4,6 +4,7 @@
 //! 3 no such robot, or it did not answer; 4 declined at the prompt; 5 Zenoh session failure.
 
 mod commands;
+mod keeper;
 mod render;
 
 use clap::{Parser, Subcommand};

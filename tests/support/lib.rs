@@ -253,3 +253,60 @@ pub fn state_of(router_port: u16, robot: &str) -> Option<String> {
         .find(|(id, _)| id == robot)
         .and_then(|(_, s)| s["state"].as_str().map(str::to_owned))
 }
+
+/// A TCP proxy on 127.0.0.1 in front of `target` that can be switched to drop every byte in
+/// both directions while keeping its connections open: a network that goes silent, as a
+/// lost radio link does, without any connection closing.
+pub struct Blackhole {
+    pub port: u16,
+    dropping: Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Blackhole {
+    pub fn start(target: u16) -> Blackhole {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").expect("bind the proxy");
+        let port = listener.local_addr().expect("proxy address").port();
+        let dropping = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&dropping);
+        std::thread::spawn(move || {
+            for inbound in listener.incoming().map_while(Result::ok) {
+                let Ok(outbound) = std::net::TcpStream::connect(("127.0.0.1", target)) else { continue };
+                for (from, to) in [(&inbound, &outbound), (&outbound, &inbound)] {
+                    let (Ok(mut from), Ok(mut to)) = (from.try_clone(), to.try_clone()) else { continue };
+                    let flag = Arc::clone(&flag);
+                    std::thread::spawn(move || {
+                        use std::io::{Read, Write};
+                        let mut buf = [0u8; 16384];
+                        while let Ok(n) = from.read(&mut buf) {
+                            if n == 0 {
+                                break;
+                            }
+                            if !flag.load(Ordering::SeqCst) && to.write_all(&buf[..n]).is_err() {
+                                break;
+                            }
+                        }
+                        let _ = to.shutdown(std::net::Shutdown::Both);
+                    });
+                }
+            }
+        });
+        Blackhole { port, dropping }
+    }
+
+    /// Drops (true) or forwards (false) every byte from now on.
+    pub fn set_dropping(&self, drop: bool) {
+        self.dropping.store(drop, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+/// A Zenoh config file making a process a client that listens nowhere (so it cannot be
+/// reached around a proxy in front of its router).
+pub fn client_only_config() -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("legi-fleet-scenarios-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("client-only.json5");
+    std::fs::write(&path, "{ mode: 'client', listen: { endpoints: [] }, scouting: { multicast: { enabled: false } } }")
+        .expect("write the config");
+    path
+}

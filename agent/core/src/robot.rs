@@ -32,6 +32,9 @@ pub enum MotorStatus {
     Ok,
     /// Passed its protective limit: no longer follows targets until power-cycled.
     Shutdown,
+    /// Switched off on purpose (an E-Stop cut): limp, follows no target and reports no
+    /// effort until switched on again ([`RobotIo::set_motors`]).
+    TorqueOff,
 }
 
 /// All 30 joints at one instant, indexed `[leg.index()][joint.index()]`.
@@ -172,5 +175,14 @@ pub trait RobotIo: Send {
     /// robot that cannot pose its body refuses (the default).
     fn command_body(&mut self, pose: BodyPose) -> Result<(), RobotError> {
         Err(RobotError::InvalidCommand(format!("this robot cannot pose its body (asked for {pose:?})")))
+    }
+    /// Switches every motor's torque off (`false`: limp, as an E-Stop cut needs) or back on
+    /// (`true`: each joint holds where it is). A robot that cannot refuses (the default): the
+    /// agent then holds the joints frozen and says so.
+    fn set_motors(&mut self, on: bool) -> Result<(), RobotError> {
+        Err(RobotError::InvalidCommand(format!(
+            "this robot cannot switch its motors {} from the agent",
+            if on { "on" } else { "off" }
+        )))
     }
 }

@@ -105,6 +105,8 @@ pub struct Ack {
     pub lease: Option<LeaseInfo>,
     /// What was done, for people.
     pub message: String,
+    /// The next challenge, when this answered an E-Stop endpoint's registration or check-in.
+    pub challenge: Option<u64>,
 }
 
 /// A robot seen on the network: present by its liveliness token, with its last status.
@@ -125,6 +127,8 @@ pub struct FleetClient {
     pub timeout: Duration,
     /// How long a fresh session may take to learn who is on the network.
     pub discovery: Duration,
+    /// Requests sent, to make request ids unique.
+    sent: std::sync::atomic::AtomicU64,
 }
 
 fn z<E: std::fmt::Display>(e: E) -> ClientError {
@@ -154,7 +158,13 @@ impl FleetClient {
         };
         validate_operator(&operator)?;
         let session = zenoh::open(config).wait().map_err(|e| ClientError::Open(e.to_string()))?;
-        Ok(Self { session, operator, timeout: Duration::from_secs(3), discovery: Duration::from_millis(1500) })
+        Ok(Self {
+            session,
+            operator,
+            timeout: Duration::from_secs(3),
+            discovery: Duration::from_millis(1500),
+            sent: std::sync::atomic::AtomicU64::new(0),
+        })
     }
 
     /// The Zenoh session, for subscriptions (`watch`) the client does not wrap.
@@ -251,20 +261,26 @@ impl FleetClient {
     /// Sends a command and returns the robot's acknowledgement or its typed refusal.
     pub fn command(&self, robot: &str, command: Command) -> Result<Ack, ClientError> {
         self.find(robot)?;
+        self.command_within(robot, command, self.timeout)
+    }
+
+    /// As [`FleetClient::command`] for a robot known to be alive, waiting at most `timeout`:
+    /// for traffic that repeats quickly (an E-Stop endpoint's check-ins).
+    pub fn command_within(&self, robot: &str, command: Command, timeout: Duration) -> Result<Ack, ClientError> {
         let mut req = CommandRequest::new(robot, &self.operator, command.clone());
-        req.request_id = Some(format!("{}-{}", self.operator, crate::wall_time_ns()));
+        let n = self.sent.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        req.request_id = Some(format!("{}-{}-{n}", self.operator, crate::wall_time_ns()));
         let payload = serde_json::to_vec(&req).map_err(|e| ClientError::Zenoh(e.to_string()))?;
         // E-Stops have their own key and path on the robot, never queued behind commands.
-        let key = if command == Command::Estop {
-            estop_key(robot, &self.operator)
-        } else {
-            command_key(robot, &self.operator)
-        };
-        let bytes = self.query(robot, &key, Some(payload))?;
+        let key =
+            if command.is_estop_path() { estop_key(robot, &self.operator) } else { command_key(robot, &self.operator) };
+        let bytes = self.query_within(robot, &key, Some(payload), timeout)?;
         let reply: CommandReply = serde_json::from_slice(&bytes)
             .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })?;
         match reply.result {
-            ReplyResult::Ack { state, mode, lease, message } => Ok(Ack { state, mode, lease, message }),
+            ReplyResult::Ack { state, mode, lease, message, challenge } => {
+                Ok(Ack { state, mode, lease, message, challenge })
+            }
             ReplyResult::Error { error, message } => {
                 Err(ClientError::Refused { robot: robot.to_string(), error, message })
             }
@@ -285,7 +301,17 @@ impl FleetClient {
 
     /// One query to one robot's queryable; an error reply is decoded into its typed error.
     fn query(&self, robot: &str, key: &str, payload: Option<Vec<u8>>) -> Result<Vec<u8>, ClientError> {
-        let mut get = self.session.get(key).timeout(self.timeout);
+        self.query_within(robot, key, payload, self.timeout)
+    }
+
+    fn query_within(
+        &self,
+        robot: &str,
+        key: &str,
+        payload: Option<Vec<u8>>,
+        timeout: Duration,
+    ) -> Result<Vec<u8>, ClientError> {
+        let mut get = self.session.get(key).timeout(timeout);
         if let Some(p) = payload {
             get = get.payload(p);
         }
@@ -308,7 +334,7 @@ impl FleetClient {
                 }
             },
             Err(_) => {
-                if started.elapsed() + Duration::from_millis(50) < self.timeout {
+                if started.elapsed() + Duration::from_millis(50) < timeout {
                     // The query ended at once with no reply: nobody serves that key.
                     let alive = self.alive_now()?;
                     if !alive.contains(robot) {
@@ -318,7 +344,7 @@ impl FleetClient {
                         });
                     }
                 }
-                Err(ClientError::Timeout { robot: robot.to_string(), timeout_ms: self.timeout.as_millis() })
+                Err(ClientError::Timeout { robot: robot.to_string(), timeout_ms: timeout.as_millis() })
             }
         }
     }

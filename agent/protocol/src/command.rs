@@ -128,8 +128,34 @@ pub enum Command {
     Abort,
     /// Emergency stop: every joint holds where it is. Anyone, any state.
     Estop,
-    /// Leave the emergency stop. Needs the lease if someone holds it.
+    /// Leave the emergency stop. Needs the lease if someone holds it; while E-Stop endpoints
+    /// are registered, every one must be fresh and the sender must hold one of them.
     ReleaseEstop,
+    /// Registers (or renews) an E-Stop endpoint of the sender's, on the E-Stop key: from now on
+    /// it must answer each challenge within `timeout_s` or the robot settles (abandons its
+    /// motion, returns the leg to stance and holds), and within `cut_timeout_s` or the robot
+    /// cuts (freezes and switches its motors off). The reply carries the first challenge.
+    EstopRegister {
+        /// The endpoint's name, one per keeper (1 to 64 letters, digits, '.', '-', '_').
+        endpoint: String,
+        /// Silence after which the robot settles, s.
+        timeout_s: f64,
+        /// Silence after which the robot cuts its motors, s (more than `timeout_s`).
+        cut_timeout_s: f64,
+    },
+    /// An endpoint's check-in, answering the last challenge the robot gave it (a replayed or
+    /// late check-in names an older one and does not count). The reply carries the next.
+    EstopCheckIn {
+        /// The endpoint's name.
+        endpoint: String,
+        /// The challenge being answered.
+        challenge: u64,
+    },
+    /// Withdraws an endpoint of the sender's: the robot no longer waits for its check-ins.
+    EstopDeregister {
+        /// The endpoint's name.
+        endpoint: String,
+    },
     /// Needs the lease.
     SetMode {
         /// The mode to switch to.
@@ -159,7 +185,22 @@ impl Command {
             Command::LeaseTake { .. } => "lease_take",
             Command::LeaseRelease => "lease_release",
             Command::Heartbeat => "heartbeat",
+            Command::EstopRegister { .. } => "estop_register",
+            Command::EstopCheckIn { .. } => "estop_check_in",
+            Command::EstopDeregister { .. } => "estop_deregister",
         }
+    }
+
+    /// Whether it belongs on the E-Stop key (`legi/<id>/estop/<operator>`) rather than the
+    /// command key: the stop itself and the endpoints' check-ins.
+    pub fn is_estop_path(&self) -> bool {
+        matches!(
+            self,
+            Command::Estop
+                | Command::EstopRegister { .. }
+                | Command::EstopCheckIn { .. }
+                | Command::EstopDeregister { .. }
+        )
     }
 }
 
@@ -316,6 +357,36 @@ pub enum RequestError {
         /// The id.
         request_id: String,
     },
+    #[error("E-Stop endpoint {endpoint:?} is not registered by this operator")]
+    /// A check-in or withdrawal for an endpoint the sender never registered (or has withdrawn).
+    UnknownEndpoint {
+        /// The endpoint named.
+        endpoint: String,
+    },
+    #[error("check-in of {endpoint:?} answers an old challenge: a replayed or late check-in does not count")]
+    /// The check-in's challenge is not the one the robot gave the endpoint last.
+    StaleCheckIn {
+        /// The endpoint named.
+        endpoint: String,
+    },
+    #[error("E-Stop endpoint timeouts are bad: {detail}")]
+    /// Timeouts that are not positive, a cut timeout not past the settle timeout, or longer
+    /// than the robot allows.
+    BadEstopTimeouts {
+        /// What is wrong.
+        detail: String,
+    },
+    #[error(
+        "E-Stop endpoints {endpoints:?} are not fresh (or too few are registered): nothing moves until they check in"
+    )]
+    /// Motion or a release while an endpoint is silent, or fewer are registered than the robot requires.
+    EndpointsNotFresh {
+        /// The silent ones (empty: too few registered).
+        endpoints: Vec<String>,
+    },
+    #[error("only an operator holding a registered E-Stop endpoint may release the stop")]
+    /// A release from an operator with no endpoint, while endpoints are registered.
+    NotAnEndpoint,
     #[error("nothing is waiting for approval (the robot is {state})")]
     /// No plan is waiting for approval.
     NothingToApprove {
@@ -368,6 +439,9 @@ pub enum ReplyResult {
         lease: Option<LeaseInfo>,
         /// What was done, for people.
         message: String,
+        /// The next challenge for an E-Stop endpoint (the reply to its registration or check-in).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        challenge: Option<u64>,
     },
     /// Refused; nothing changed.
     Error {
@@ -401,6 +475,9 @@ pub const MAX_FIELD_CHARS: usize = 128;
 fn plan_id(c: &Command) -> Option<&str> {
     match c {
         Command::Approve { plan_id, .. } => Some(plan_id),
+        Command::EstopRegister { endpoint, .. }
+        | Command::EstopCheckIn { endpoint, .. }
+        | Command::EstopDeregister { endpoint } => Some(endpoint),
         _ => None,
     }
 }
@@ -429,7 +506,7 @@ pub fn parse_request(
     }
     let req: CommandRequest = serde_json::from_value(value)
         .map_err(|e| (request_id.clone(), RequestError::MalformedRequest { detail: e.to_string() }))?;
-    let long = [("request_id", req.request_id.as_deref()), ("plan_id", plan_id(&req.command))]
+    let long = [("request_id", req.request_id.as_deref()), ("plan_id or endpoint", plan_id(&req.command))]
         .into_iter()
         .find(|(_, v)| v.is_some_and(|v| v.chars().count() > MAX_FIELD_CHARS));
     if let Some((field, _)) = long {

@@ -670,6 +670,15 @@ impl RobotIo for SimRobot {
         Ok(())
     }
 
+    fn set_motors(&mut self, on: bool) -> Result<(), RobotError> {
+        // As a Dynamixel's torque enable: off, the joint goes limp where it is; on, it holds
+        // there. A motor that shut itself down stays down.
+        for servo in self.legs.iter_mut().flat_map(|l| l.servos.iter_mut()) {
+            servo.set_torque(on);
+        }
+        Ok(())
+    }
+
     fn depth_frame(&mut self) -> Result<DepthFrame, RobotError> {
         let pose = self.base * self.model.camera_mount.to_isometry();
         let cloud = self.camera.capture(&self.world.ray_scene(), &pose, &mut self.rng);

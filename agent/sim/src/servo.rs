@@ -57,7 +57,7 @@ impl Servo {
 
     /// Advances one control period.
     pub fn track(&mut self, dt: f64) {
-        if self.status == MotorStatus::Shutdown {
+        if self.status != MotorStatus::Ok {
             self.velocity = 0.0;
             return;
         }
@@ -70,7 +70,7 @@ impl Servo {
     /// Sets the effort from the torque the joint must exert; returns true when this trips
     /// the protective shutdown.
     pub fn load(&mut self, effort_ma: f64, shutdown_ma: f64) -> bool {
-        if self.status == MotorStatus::Shutdown {
+        if self.status != MotorStatus::Ok {
             self.effort_ma = 0.0;
             return false;
         }
@@ -89,7 +89,24 @@ impl Servo {
     pub fn stiffness(&self) -> f64 {
         match self.status {
             MotorStatus::Ok => JOINT_STIFFNESS_NM_PER_RAD,
-            MotorStatus::Shutdown => JOINT_STIFFNESS_NM_PER_RAD * LIMP_STIFFNESS_FRACTION,
+            MotorStatus::Shutdown | MotorStatus::TorqueOff => JOINT_STIFFNESS_NM_PER_RAD * LIMP_STIFFNESS_FRACTION,
+        }
+    }
+
+    /// Torque off (limp, no effort, no tracking) or back on, holding where the joint is. A
+    /// shut-down motor stays shut down: only a power cycle brings it back.
+    pub fn set_torque(&mut self, on: bool) {
+        match (self.status, on) {
+            (MotorStatus::Ok, false) => {
+                self.status = MotorStatus::TorqueOff;
+                self.effort_ma = 0.0;
+                self.velocity = 0.0;
+            }
+            (MotorStatus::TorqueOff, true) => {
+                self.status = MotorStatus::Ok;
+                self.goal = self.position;
+            }
+            _ => {}
         }
     }
 
@@ -115,6 +132,20 @@ mod tests {
         assert_eq!(s.position, 1.0);
         s.set_goal(f64::NAN);
         assert_eq!(s.goal, 1.0);
+    }
+
+    #[test]
+    fn torque_off_goes_limp_and_on_holds_where_it_is() {
+        let mut s = Servo::new(0.0, -1.0, 1.0, 5.0);
+        s.set_goal(0.5);
+        s.set_torque(false);
+        s.track(0.01);
+        assert_eq!((s.position, s.status), (0.0, MotorStatus::TorqueOff), "no tracking");
+        assert!(!s.load(9000.0, 3500.0) && s.effort_ma == 0.0, "no effort, no trip");
+        assert!(s.stiffness() < JOINT_STIFFNESS_NM_PER_RAD);
+        s.set_torque(true);
+        s.track(0.01);
+        assert_eq!((s.position, s.goal, s.status), (0.0, 0.0, MotorStatus::Ok), "holds where it was");
     }
 
     #[test]

@@ -185,7 +185,11 @@ impl<R: RobotIo> ControlLoop<'_, R> {
                 // Any accepted command from the lease holder keeps the lease alive.
                 self.sup.touch_lease(&req.operator, now);
                 let level = if matches!(req.command, Command::Estop) { Level::Warn } else { Level::Info };
-                if req.command != Command::Heartbeat {
+                let challenge = outcome.challenge;
+                // Heartbeats and check-ins come several times a second: the audit log has the
+                // lease and the endpoints' registrations, and every refusal.
+                let routine = matches!(req.command, Command::Heartbeat | Command::EstopCheckIn { .. });
+                if !routine {
                     self.event(
                         level,
                         format!("{} by {}", req.command.name(), req.operator),
@@ -220,12 +224,14 @@ impl<R: RobotIo> ControlLoop<'_, R> {
                     schema_version: SCHEMA_VERSION,
                     robot_id: self.cfg.robot_id.clone(),
                     request_id: req.request_id.clone(),
-                    result: ReplyResult::Ack { state: s.state, mode: s.mode, lease: s.lease, message },
+                    result: ReplyResult::Ack { state: s.state, mode: s.mode, lease: s.lease, message, challenge },
                 }
             }
             Err(error) => self.refuse(req, error),
         };
-        self.publish_status();
+        if !matches!(req.command, Command::EstopCheckIn { .. }) {
+            self.publish_status();
+        }
         Ok(reply)
     }
 }

@@ -131,6 +131,8 @@ pub struct ControlLoop<'m, R: RobotIo> {
     next_status_at: f64,
     shutdown_requested: bool,
     finished: bool,
+    /// An E-Stop cut switched the motors off (a release switches them back on).
+    motors_off: bool,
 }
 
 impl<'m, R: RobotIo> ControlLoop<'m, R> {
@@ -187,6 +189,7 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             next_status_at: now,
             shutdown_requested: false,
             finished: false,
+            motors_off: false,
         };
         let (mode, robot) = (me.sup.mode(), me.robot_name.clone());
         me.event(Level::Info, format!("agent up: {mode} mode, robot {robot}"), EventKind::Started { mode, robot });
@@ -339,6 +342,20 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             Some(Action::Execute { plan_id }) => self.start_push(&plan_id)?,
             Some(Action::ReturnToStance) => self.start_recovery(&why)?,
             Some(Action::Freeze) => self.freeze(&why)?,
+            Some(Action::CutMotors) => {
+                self.freeze(&why)?;
+                match self.robot.set_motors(false) {
+                    Ok(()) => self.motors_off = true,
+                    Err(e) => {
+                        // The joints hold where they are; power must be cut at the robot.
+                        let text = format!("motors could not be switched off ({e}): the joints hold where they are");
+                        self.event(Level::Error, text, EventKind::Note);
+                    }
+                }
+            }
+            // Only motors this loop switched off are switched back on.
+            Some(Action::RestoreMotors) if std::mem::take(&mut self.motors_off) => self.robot.set_motors(true)?,
+            Some(Action::RestoreMotors) => {}
             None => {}
         }
         if changed {

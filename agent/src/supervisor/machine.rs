@@ -1,5 +1,6 @@
 //! Named states, modes and the rules between them.
 
+use super::estop::{EstopDemand, EstopEndpoints};
 use super::lease::{LeaseRefusal, LeaseTable};
 pub use legi_protocol::{Command, Mode, RequestError, State, Transition};
 use serde::{Deserialize, Serialize};
@@ -15,11 +16,22 @@ pub struct SupervisorConfig {
     pub lease_ttl_s: f64,
     /// Return the leg to stance when the lease holder is lost during a supervised motion.
     pub return_to_stance_on_lease_loss: bool,
+    /// E-Stop endpoints (`operator-cli estop keep`) that must be registered and fresh before
+    /// anything moves (0: none needed; those registered are always watched).
+    pub estop_endpoints_required: usize,
+    /// The longest settle timeout an E-Stop endpoint may ask for, s.
+    pub estop_max_timeout_s: f64,
 }
 
 impl Default for SupervisorConfig {
     fn default() -> Self {
-        Self { approval_timeout_s: 30.0, lease_ttl_s: 5.0, return_to_stance_on_lease_loss: true }
+        Self {
+            approval_timeout_s: 30.0,
+            lease_ttl_s: 5.0,
+            return_to_stance_on_lease_loss: true,
+            estop_endpoints_required: 0,
+            estop_max_timeout_s: 5.0,
+        }
     }
 }
 
@@ -36,6 +48,10 @@ pub enum Action {
     ReturnToStance,
     /// Hold every joint where it is.
     Freeze,
+    /// Hold every joint where it is, then switch the motors off (an E-Stop cut).
+    CutMotors,
+    /// Switch the motors back on, each joint holding where it is (a release after a cut).
+    RestoreMotors,
 }
 
 /// What one event or command did: the transitions, in the order made, for the shell to publish
@@ -47,6 +63,8 @@ pub struct Outcome {
     pub transitions: Vec<Transition>,
     /// What the loop must do now, if anything.
     pub action: Option<Action>,
+    /// The next challenge for the E-Stop endpoint whose registration or check-in this was.
+    pub challenge: Option<u64>,
 }
 
 #[derive(Debug, Clone)]
@@ -80,14 +98,27 @@ pub struct Supervisor {
     pending: Option<Pending>,
     executing: Option<String>,
     retired: VecDeque<(String, String)>,
+    /// The E-Stop endpoints and their check-ins.
+    estop: EstopEndpoints,
+    /// Settling: once the legs are back at stance, stop (rather than go idle).
+    stop_at_stance: bool,
+    /// The motors were cut: a release switches them back on.
+    cut: bool,
 }
 
 impl Supervisor {
     /// Idle in `mode`, nobody holding the lease, no plan; `run_id` is this run's, as plan ids
     /// name it (an approval of a plan from another run is refused as such).
     pub fn new(config: SupervisorConfig, mode: Mode, run_id: &str) -> Self {
+        let estop = EstopEndpoints::new(
+            config.estop_endpoints_required,
+            config.estop_max_timeout_s,
+            // Challenges differ from one run to the next.
+            u64::from_str_radix(run_id, 16).unwrap_or(0) ^ 0x6c65_6769_6573_7470,
+        );
         Self {
             config,
+            estop,
             run_id: run_id.to_string(),
             state: State::Idle,
             mode,
@@ -95,7 +126,14 @@ impl Supervisor {
             pending: None,
             executing: None,
             retired: VecDeque::new(),
+            stop_at_stance: false,
+            cut: false,
         }
+    }
+
+    /// The registered E-Stop endpoints.
+    pub fn estop_endpoints(&self) -> &EstopEndpoints {
+        &self.estop
     }
 
     /// The current state.
@@ -237,7 +275,12 @@ impl Supervisor {
     pub fn stance_reached(&mut self, now: f64) -> Outcome {
         let mut out = Outcome::default();
         if matches!(self.state, State::ReturningToStance | State::Aborting) {
-            self.go(&mut out, State::Idle, "legs back at stance", now);
+            if std::mem::take(&mut self.stop_at_stance) {
+                let why = "settled: legs back at stance, holding until every E-Stop endpoint is fresh and one releases";
+                self.go(&mut out, State::Stopped, why, now);
+            } else {
+                self.go(&mut out, State::Idle, "legs back at stance", now);
+            }
         }
         out
     }
@@ -300,7 +343,49 @@ impl Supervisor {
                 self.abort_motion(&mut out, &format!("lease holder {} lost", lapsed.holder), now);
             }
         }
+        self.watch_endpoints(&mut out, now);
         out
+    }
+
+    /// A silent E-Stop endpoint settles the robot (a motion is abandoned and the legs stop at
+    /// stance; otherwise it stops at once); past its cut timeout every joint freezes and the
+    /// motors go off, whatever else this tick decided.
+    fn watch_endpoints(&mut self, out: &mut Outcome, now: f64) {
+        match self.estop.demand(now) {
+            EstopDemand::Fresh => {}
+            EstopDemand::Cut { reason } => {
+                if !self.cut && self.state != State::Fault {
+                    self.cut = true;
+                    self.stop_at_stance = false;
+                    self.retire_pending("E-Stop endpoint silent");
+                    self.executing = None;
+                    self.go(out, State::Stopped, reason, now);
+                    out.action = Some(Action::CutMotors);
+                }
+            }
+            EstopDemand::Settle { reason } => match self.state {
+                State::Executing => {
+                    self.abort_motion(out, &reason, now);
+                    self.stop_at_stance = true;
+                }
+                State::Aborting | State::ReturningToStance => self.stop_at_stance = true,
+                State::Stopped | State::Fault => {}
+                State::Idle | State::Sensing | State::PlanReady | State::AwaitingApproval => {
+                    self.retire_pending("E-Stop endpoint silent");
+                    self.go(out, State::Stopped, reason, now);
+                }
+            },
+        }
+    }
+
+    /// Motion starts, and a stop is left, only while every E-Stop endpoint is fresh (and as
+    /// many are registered as the robot requires).
+    fn require_fresh_endpoints(&self, now: f64) -> Result<(), RequestError> {
+        if self.estop.all_fresh(now) {
+            Ok(())
+        } else {
+            Err(RequestError::EndpointsNotFresh { endpoints: self.estop.silent(now) })
+        }
     }
 
     fn require_lease(&self, operator: &str) -> Result<(), RequestError> {
@@ -331,8 +416,23 @@ impl Supervisor {
                 if self.lease.current().is_some() {
                     self.require_lease(operator)?;
                 }
+                self.require_fresh_endpoints(now)?;
+                if !self.estop.is_empty() && !self.estop.held_by(operator) {
+                    return Err(RequestError::NotAnEndpoint);
+                }
+                self.stop_at_stance = false;
                 self.go(&mut out, State::Idle, format!("stop released by {operator}"), now);
+                if std::mem::take(&mut self.cut) {
+                    out.action = Some(Action::RestoreMotors);
+                }
             }
+            Command::EstopRegister { endpoint, timeout_s, cut_timeout_s } => {
+                out.challenge = Some(self.estop.register(operator, endpoint, *timeout_s, *cut_timeout_s, now)?);
+            }
+            Command::EstopCheckIn { endpoint, challenge } => {
+                out.challenge = Some(self.estop.check_in(operator, endpoint, *challenge, now)?);
+            }
+            Command::EstopDeregister { endpoint } => self.estop.deregister(operator, endpoint)?,
             Command::Approve { plan_id, plan_hash, lease_epoch } => {
                 self.require_lease(operator)?;
                 let current = self.lease.current().map_or(0, |l| l.epoch);
@@ -342,6 +442,7 @@ impl Supervisor {
                 if self.state == State::Stopped {
                     return Err(RequestError::EStopped);
                 }
+                self.require_fresh_endpoints(now)?;
                 match &self.pending {
                     Some(p) if &p.plan_id == plan_id => {
                         if &p.plan_hash != plan_hash {
@@ -448,6 +549,46 @@ mod tests {
         let o = s.command("bob", &approval, 1.0).ok();
         assert_eq!(o.and_then(|o| o.action), Some(Action::Execute { plan_id: "p1".into() }));
         assert_eq!(s.state(), State::Executing);
+    }
+
+    #[test]
+    fn a_silent_endpoint_settles_the_motion_then_cuts_and_only_a_fresh_endpoint_releases() {
+        let mut s = Supervisor::new(SupervisorConfig::default(), Mode::Autonomous, "run2");
+        let c =
+            s.command("ann", &Command::EstopRegister { endpoint: "k".into(), timeout_s: 0.5, cut_timeout_s: 1.5 }, 0.0);
+        let c = c.unwrap().challenge.unwrap();
+        s.begin_sensing(0.1);
+        s.plan_ready("p1", "h-p1", 0.1);
+        assert_eq!(s.state(), State::Executing);
+        let c = s.command("ann", &Command::EstopCheckIn { endpoint: "k".into(), challenge: c }, 0.4).unwrap().challenge;
+        assert_eq!(s.tick(0.8).action, None, "fresh: checked in 0.4 s ago");
+        // Silent past 0.5 s: the motion is abandoned and the legs stop at stance.
+        let o = s.tick(0.95);
+        assert_eq!(o.action, Some(Action::ReturnToStance));
+        assert_eq!(s.stance_reached(1.2).transitions.last().map(|t| t.to), Some(State::Stopped));
+        // Past 1.5 s: motors off.
+        assert_eq!(s.tick(2.0).action, Some(Action::CutMotors));
+        assert_eq!(s.tick(2.1).action, None, "cut once");
+        // Release needs every endpoint fresh, then gives the motors back.
+        let release = Command::ReleaseEstop;
+        assert!(matches!(s.command("ann", &release, 2.2), Err(RequestError::EndpointsNotFresh { .. })));
+        s.command("ann", &Command::EstopCheckIn { endpoint: "k".into(), challenge: c.unwrap() }, 2.3).unwrap();
+        assert_eq!(s.command("bob", &release, 2.3), Err(RequestError::NotAnEndpoint));
+        assert_eq!(s.command("ann", &release, 2.3).unwrap().action, Some(Action::RestoreMotors));
+        assert_eq!(s.state(), State::Idle);
+    }
+
+    #[test]
+    fn with_an_endpoint_required_nothing_moves_until_one_checks_in_and_releases() {
+        let cfg = SupervisorConfig { estop_endpoints_required: 1, ..Default::default() };
+        let mut s = Supervisor::new(cfg, Mode::Autonomous, "run2");
+        s.tick(0.0);
+        assert_eq!(s.state(), State::Stopped, "no endpoint yet");
+        assert!(matches!(s.command("ann", &Command::ReleaseEstop, 0.1), Err(RequestError::EndpointsNotFresh { .. })));
+        s.command("ann", &Command::EstopRegister { endpoint: "k".into(), timeout_s: 1.0, cut_timeout_s: 2.0 }, 0.2)
+            .unwrap();
+        s.command("ann", &Command::ReleaseEstop, 0.3).unwrap();
+        assert_eq!(s.state(), State::Idle);
     }
 
     #[test]

@@ -4,8 +4,10 @@
 //! an overload) and operators' commands; it answers with the transitions it made, which the
 //! shell publishes as events, and with what the loop must do next.
 
+mod estop;
 mod lease;
 mod machine;
 
+pub use estop::{EstopDemand, EstopEndpoints};
 pub use lease::{Lease, LeaseTable};
 pub use machine::{Action, Command, Mode, Outcome, RequestError, State, Supervisor, SupervisorConfig, Transition};
