@@ -261,6 +261,12 @@ fn an_estop_behind_a_burst_of_commands_is_acknowledged_at_once() {
     let stopper = client_session(port);
     let request = |c: Command| serde_json::to_vec(&CommandRequest::new("r1", "burst", c)).unwrap();
 
+    let overruns = || -> u64 {
+        let listed = robots(port);
+        let s = listed.iter().find(|(id, _)| id == "r1").map(|(_, s)| s.clone()).unwrap_or_default();
+        s["tick_overruns"].as_u64().expect("r1's status with tick_overruns")
+    };
+    let overruns_before = overruns();
     const BURST: usize = 5000;
     let (answered, busy) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
     let heartbeat = request(Command::Heartbeat);
@@ -320,7 +326,11 @@ fn an_estop_behind_a_burst_of_commands_is_acknowledged_at_once() {
     );
     let busy = busy.load(Ordering::SeqCst);
     assert!(busy > 0 && busy < BURST, "{busy} of {BURST} answered busy: the queue took some and refused the rest");
-    eprintln!("E-Stop acknowledged in {latency:?} behind {BURST} commands ({busy} answered busy)");
+    // The control loop kept its ticks through it all (the status is published every 0.5 s).
+    std::thread::sleep(Duration::from_millis(600));
+    let overruns_after = overruns();
+    assert_eq!(overruns_after, overruns_before, "ticks missed during the burst");
+    eprintln!("E-Stop acknowledged in {latency:?} behind {BURST} commands ({busy} answered busy, {overruns_before} ticks missed before, none during)");
     session.close().wait().unwrap();
     stopper.close().wait().unwrap();
 }
@@ -492,4 +502,81 @@ fn a_killed_lease_holder_mid_push_brings_the_leg_back_to_stance() {
     let (lost, back) = (lost_at.duration_since(killed), back_at.duration_since(killed));
     eprintln!("lease holder killed: lease lost after {lost:?}, leg at stance after {back:?} ({why})");
     assert!(lost <= Duration::from_millis(2000 + 150), "the lease outlived its TTL: {lost:?}");
+}
+
+/// The router dies and comes back on the same port: the robots are listed again within 15 s,
+/// commands are acknowledged, status sequence numbers continue, and a watcher that missed
+/// events while the router was down refills the gap from the robot's history.
+#[test]
+fn a_restarted_router_finds_the_fleet_again_and_gaps_are_refilled() {
+    let port = free_port();
+    let mut router_proc = router(port);
+    let r1 = agent("r1", port, &["--mode", "supervised"]);
+    let status_seq = || robots(port).into_iter().find(|(id, _)| id == "r1").and_then(|(_, s)| s["seq"].as_u64());
+    wait_for("a plan to approve", LONG, || {
+        (state_of(port, "r1").as_deref() == Some("awaiting_approval")).then_some(())
+    });
+    let seq_before = status_seq().expect("r1's status");
+    let mut watcher = Proc::spawn_keeping_stdout("watch", {
+        // A client of the router only: as a peer it would also link to r1 directly and miss nothing.
+        let mut c = cli_command(port, "watcher", &[]);
+        c.arg("--zenoh-config").arg(client_only_config());
+        c.args(["--json", "watch", "r1", "--topics", "events", "--duration", "60"]);
+        c.stdout(std::process::Stdio::piped());
+        c
+    });
+    let out = watcher.child.stdout.take().expect("watch stdout");
+    let lines = std::sync::Arc::new(std::sync::Mutex::new(Vec::<serde_json::Value>::new()));
+    {
+        let keep = std::sync::Arc::clone(&lines);
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for l in std::io::BufReader::new(out).lines().map_while(Result::ok) {
+                if let Ok(v) = serde_json::from_str(&l) {
+                    keep.lock().unwrap().push(v);
+                }
+            }
+        });
+    }
+    // An abort makes events (transitions, a new plan) that the watcher sees: it is connected.
+    wait_for("the watcher seeing events", LONG, || {
+        assert_eq!(cli(port, "alice", &["abort", "r1"]).code, 0);
+        std::thread::sleep(Duration::from_millis(500));
+        (!lines.lock().unwrap().is_empty()).then_some(())
+    });
+
+    // Down: the abort just before makes the robot re-plan while nobody can see it.
+    assert_eq!(cli(port, "alice", &["abort", "r1"]).code, 0);
+    router_proc.signal(rustix::process::Signal::KILL);
+    let _ = router_proc.child.wait();
+    std::thread::sleep(Duration::from_secs(2));
+    let restarted = std::time::Instant::now();
+    let _router2 = router(port);
+    wait_for("r1 listed again", Duration::from_secs(15), || {
+        robots(port).iter().any(|(id, s)| id == "r1" && s.is_object()).then_some(())
+    });
+    eprintln!("r1 listed again {:?} after the router restarted", restarted.elapsed());
+    let ack = cli(port, "alice", &["--json", "abort", "r1"]);
+    assert_eq!(ack.code, 0, "{} {}\n{}", ack.stdout, ack.stderr, r1.log());
+    assert!(status_seq().expect("r1's status") > seq_before, "status sequence numbers continue");
+
+    // The watcher (reconnected by Zenoh) saw a gap and refilled it: its events, live and
+    // refilled, have every sequence number from its first to its last.
+    let seqs = (0..200).find_map(|_| {
+        std::thread::sleep(Duration::from_millis(200));
+        let got = lines.lock().unwrap();
+        let refilled = got.iter().any(|v| v["refilled"] == true);
+        let mut seqs: Vec<u64> = got.iter().filter_map(|v| v["message"]["seq"].as_u64()).collect();
+        seqs.sort_unstable();
+        seqs.dedup();
+        let whole = seqs.windows(2).all(|w| w[1] == w[0] + 1);
+        (refilled && whole && seqs.len() > 2).then_some(seqs)
+    });
+    let seqs = seqs.unwrap_or_else(|| {
+        let got: Vec<String> =
+            lines.lock().unwrap().iter().map(|v| format!("{} {}", v["message"]["seq"], v["refilled"])).collect();
+        panic!("no gap refilled: {got:?}\nwatcher: {}", watcher.log())
+    });
+    eprintln!("watcher holds events {}..={} with no gap", seqs[0], seqs[seqs.len() - 1]);
+    drop(watcher);
 }

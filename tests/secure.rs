@@ -254,7 +254,7 @@ fn each_peer_does_only_its_own_part() {
     let rogue = certs.open(r2_leaf, port).expect("r2's second session");
     let asked_rogue_r1 = Arc::new(AtomicUsize::new(0));
     let count = Arc::clone(&asked_rogue_r1);
-    let _rogue_cmd = rogue
+    let rogue_cmd = rogue
         .declare_queryable("legi/r1/command/*")
         .complete(true)
         .callback(move |q| {
@@ -295,6 +295,12 @@ fn each_peer_does_only_its_own_part() {
 
     // Robots do not query: the rogue's status query goes nowhere, alice's same query is answered.
     assert!(replies(&rogue, "legi/r1/status", None).is_empty(), "a robot queried another");
+    // Nor command: r2's certificate gets no answer on any command key of r1 (alice's, above, did).
+    // (Its own queryable on those keys would answer its own session, without the router.)
+    drop(rogue_cmd);
+    let as_robot = serde_json::to_vec(&CommandRequest::new("r1", "r2", Command::Abort)).expect("request");
+    assert!(replies(&rogue, &command_key("r1", "r2"), Some(as_robot.clone())).is_empty(), "r2 commanded r1");
+    assert!(replies(&rogue, &estop_key("r1", "alice"), Some(as_robot)).is_empty(), "r2 reached r1's E-Stop key");
 
     // Liveliness: r2 declares under its own prefix only.
     let tokens = wait_for("r2's probe token", LONG, || {
@@ -314,10 +320,11 @@ fn each_peer_does_only_its_own_part() {
     let alice_session = alice.session();
     put_for_a_while(&rogue, "legi/r2/events", "r2-as-itself");
     put_for_a_while(&rogue, "legi/r1/status", "r2-as-r1");
+    put_for_a_while(&rogue, "legi/r1/events", "r2-events-as-r1");
     put_for_a_while(alice_session, "legi/r1/status", "alice-as-r1");
     put_for_a_while(alice_session, "legi/alice/status", "alice-anywhere");
     assert!(has(&seen, "r2-as-itself"), "the control put did not arrive: {:?}", seen.lock().unwrap().len());
-    assert!(!has(&seen, "r2-as-r1"), "r2 published as r1");
+    assert!(!has(&seen, "r2-as-r1") && !has(&seen, "r2-events-as-r1"), "r2 published as r1");
     assert!(!has(&seen, "alice-as-r1") && !has(&seen, "alice-anywhere"), "an operator published");
     let real_r1 = seen.lock().unwrap().iter().filter(|(k, _)| k == "legi/r1/status").count();
     assert!(real_r1 > 0, "r1's own status reaches bob's subscriber on the same path");

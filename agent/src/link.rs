@@ -5,7 +5,7 @@
 
 use crate::control::{Inbound, Outbox, Outgoing};
 use legi_protocol::command::parse_request;
-use legi_protocol::keys::{command_keys, operator_key, parse_operator_key, Topic};
+use legi_protocol::keys::{command_keys, operator_key, parse_operator_key, Topic, EVENT_HISTORY};
 use legi_protocol::{Command, CommandReply, CommandRequest, RequestError};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender, SyncSender, TrySendError};
@@ -33,6 +33,8 @@ fn z<E: std::fmt::Display>(e: E) -> LinkError {
 struct Latest {
     status: Option<Vec<u8>>,
     plan: Option<Vec<u8>>,
+    /// The last [`EVENT_HISTORY`] events as published: (seq, JSON).
+    events: std::collections::VecDeque<(u64, Vec<u8>)>,
 }
 
 /// The control loop's end of the bounded queue to the publisher thread. Never blocks on
@@ -75,7 +77,7 @@ pub struct Link {
     publisher: Option<JoinHandle<()>>,
     workers: Vec<JoinHandle<()>>,
     _token: zenoh::liveliness::LivelinessToken,
-    _queryables: [zenoh::query::Queryable<()>; 4],
+    _queryables: [zenoh::query::Queryable<()>; 5],
 }
 
 fn reply_bytes(r: &CommandReply) -> Vec<u8> {
@@ -141,7 +143,16 @@ impl Link {
                         Outgoing::Detection(d) => (&detections_pub, serde_json::to_vec(d).unwrap_or_default()),
                         Outgoing::Plan(p) => (&plans_pub, serde_json::to_vec(p).unwrap_or_default()),
                         Outgoing::Efforts(e) => (&efforts_pub, serde_json::to_vec(e).unwrap_or_default()),
-                        Outgoing::Event(e) => (&events_pub, serde_json::to_vec(e).unwrap_or_default()),
+                        Outgoing::Event(e) => {
+                            let b = serde_json::to_vec(e).unwrap_or_default();
+                            if let Ok(mut l) = latest_pub.lock() {
+                                l.events.push_back((e.header.seq, b.clone()));
+                                while l.events.len() > EVENT_HISTORY {
+                                    l.events.pop_front();
+                                }
+                            }
+                            (&events_pub, b)
+                        }
                     };
                     if let Err(e) = publisher.put(bytes).wait() {
                         eprintln!("warning: publishing on {} failed: {e}", publisher.key_expr());
@@ -160,6 +171,7 @@ impl Link {
         )?;
         let plan_q =
             serve_latest(&session, robot_id, Topic::Plan, &latest, |l| l.plan.clone(), || RequestError::NoPlan)?;
+        let history_q = serve_history(&session, robot_id, &latest)?;
 
         let (commands, command_q) = serve_commands(&session, robot_id, in_tx.clone(), command_timeout)?;
         let (estops, estop_q) = serve_estops(&session, robot_id, in_tx, command_timeout)?;
@@ -172,7 +184,7 @@ impl Link {
                 publisher: Some(publisher),
                 workers: vec![commands, estops],
                 _token: token,
-                _queryables: [status_q, plan_q, command_q, estop_q],
+                _queryables: [status_q, plan_q, history_q, command_q, estop_q],
             },
             LinkOutbox { tx: out_tx, dropped },
             in_rx,
@@ -221,6 +233,44 @@ fn serve_latest(
             };
             if let Err(e) = sent {
                 eprintln!("warning: answering a query on {key} failed: {e}");
+            }
+        })
+        .wait()
+        .map_err(z)
+}
+
+/// The history queryable: every kept event with `seq >= since` (the query's `since`
+/// parameter, default 0), oldest first, one reply each; a `since` that is not a number is an
+/// error reply.
+fn serve_history(
+    session: &zenoh::Session,
+    robot_id: &str,
+    latest: &Arc<Mutex<Latest>>,
+) -> Result<zenoh::query::Queryable<()>, LinkError> {
+    let (id, key, latest) = (robot_id.to_string(), Topic::History.key(robot_id), Arc::clone(latest));
+    session
+        .declare_queryable(Topic::History.key(robot_id))
+        .callback(move |query| {
+            let since = match query.parameters().get("since").map(str::parse::<u64>) {
+                None => 0,
+                Some(Ok(n)) => n,
+                Some(Err(e)) => {
+                    let detail = format!("since must be an event sequence number: {e}");
+                    let error = RequestError::MalformedRequest { detail };
+                    return answer(&query, &CommandReply::error(&id, None, error));
+                }
+            };
+            // Copied out so the lock is not held while replying.
+            let kept: Vec<Vec<u8>> = latest
+                .lock()
+                .map(|l| l.events.iter().filter(|(seq, _)| *seq >= since).map(|(_, b)| b.clone()).collect())
+                .unwrap_or_default();
+            for bytes in kept {
+                // Each an event as it was published.
+                if let Err(e) = query.reply(key.as_str(), bytes).wait() {
+                    eprintln!("warning: answering a history query failed: {e}");
+                    return;
+                }
             }
         })
         .wait()

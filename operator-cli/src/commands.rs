@@ -4,6 +4,7 @@ use crate::{render, Cli, Cmd};
 use legi_link::{Ack, ClientError, FleetClient};
 use legi_protocol::keys::{parse_key, Topic};
 use legi_protocol::{Command, Mode};
+use std::collections::BTreeMap;
 use std::io::{BufRead, IsTerminal, Write};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -369,6 +370,29 @@ fn lease(client: &FleetClient, json: bool, a: LeaseArgs) -> ExitCode {
     }
 }
 
+/// Prints `robot`'s events `from..to` (exclusive) from its history, marked as refilled, and
+/// says which of them it no longer has.
+fn refill(client: &FleetClient, json: bool, robot: &str, from: u64, to: u64) {
+    let got = match client.history(robot, from) {
+        Ok(events) => events.into_iter().filter(|e| e.header.seq < to).collect::<Vec<_>>(),
+        Err(e) => {
+            eprintln!("[{robot}] events {from}..{} missed, and the history did not answer: {e}", to - 1);
+            return;
+        }
+    };
+    let missing = (to - from) as usize - got.len();
+    for e in &got {
+        if json {
+            println!("{}", serde_json::json!({"robot": robot, "topic": "events", "message": e, "refilled": true}));
+        } else if let Ok(bytes) = serde_json::to_vec(e) {
+            println!("{} (refilled)", render::line(Topic::Events, robot, &bytes));
+        }
+    }
+    if missing > 0 {
+        eprintln!("[{robot}] {missing} of events {from}..{} are gone from the robot's history too", to - 1);
+    }
+}
+
 fn watch(client: &FleetClient, json: bool, a: WatchArgs) -> ExitCode {
     let topics: Vec<Topic> = if a.topics.is_empty() {
         vec![Topic::Status, Topic::Detections, Topic::Plans, Topic::Efforts, Topic::Events]
@@ -433,6 +457,7 @@ fn watch(client: &FleetClient, json: bool, a: WatchArgs) -> ExitCode {
     let _ = ctrlc::set_handler(move || s.store(true, Ordering::SeqCst));
     let start = Instant::now();
     let mut seen = 0usize;
+    let mut last_event: BTreeMap<String, u64> = BTreeMap::new();
     while !stop.load(Ordering::SeqCst) {
         if a.duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) || a.count.is_some_and(|c| seen >= c) {
             break;
@@ -453,6 +478,18 @@ fn watch(client: &FleetClient, json: bool, a: WatchArgs) -> ExitCode {
         }
         if !topics.contains(&topic) {
             continue;
+        }
+        if topic == Topic::Events {
+            // A gap in an event sequence (this watcher was away, or its link was): refill it
+            // from the robot's history before the event that shows it.
+            let seq = serde_json::from_slice::<serde_json::Value>(&bytes).ok().and_then(|v| v["seq"].as_u64());
+            if let Some(seq) = seq {
+                if let Some(last) = last_event.insert(robot.to_string(), seq) {
+                    if seq > last + 1 {
+                        refill(client, json, robot, last + 1, seq);
+                    }
+                }
+            }
         }
         seen += 1;
         if json {

@@ -63,7 +63,7 @@ pub struct Latency {
 
 impl Latency {
     /// `None` for no samples.
-    fn of(ms: Vec<f64>) -> Option<Self> {
+    pub(crate) fn of(ms: Vec<f64>) -> Option<Self> {
         let s = Sorted::new(ms);
         Some(Self { samples: s.len(), p50_ms: s.median()?, p99_ms: s.quantile(0.99)?, max_ms: s.max()? })
     }
@@ -108,7 +108,7 @@ impl Drop for Agents {
 
 /// `--agent`, else the workspace's `agent` beside this executable (one target folder holds
 /// both, per profile), or how to build it.
-fn agent_binary(given: Option<&Path>) -> anyhow::Result<PathBuf> {
+pub(crate) fn agent_binary(given: Option<&Path>) -> anyhow::Result<PathBuf> {
     let path = match given {
         Some(p) => p.to_path_buf(),
         None => {

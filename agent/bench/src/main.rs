@@ -10,6 +10,7 @@ mod perception;
 mod plan;
 mod ros2;
 mod sim;
+mod soak;
 mod stats;
 mod viz;
 
@@ -38,6 +39,9 @@ enum Which {
     Fleet(fleet::Args),
     /// What Rerun logging costs: tick time and perception rate, off / save / serve / connect.
     Viz(viz::Args),
+    /// A fleet left running with the router killed on a timer: round trips, E-Stop check-ins,
+    /// loss-to-stop, reconnects, event gaps refilled, resources over time.
+    Soak(soak::Args),
 }
 
 /// A report as pretty JSON on stdout; a closed pipe (`| head`) ends it quietly.
@@ -56,6 +60,7 @@ fn main() -> ExitCode {
         Which::Sim(a) => sim::run(a),
         Which::Fleet(a) => fleet::run(a),
         Which::Viz(a) => viz::run(a),
+        Which::Soak(a) => soak::run(a),
     };
     match result {
         Ok(code) => code,

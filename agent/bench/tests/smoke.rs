@@ -90,3 +90,26 @@ fn bench_fleet_says_how_to_build_a_missing_agent() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/agent") && err.contains("cargo build -p legi-agent"), "{err}");
 }
+
+#[test]
+fn bench_soak_injects_faults_and_reports_what_it_measured() {
+    // A quarter minute, one robot, the router killed once: the report's shape, not its figures.
+    // Exit 1 means a spurious timeout was seen (a loaded test machine can starve a check-in);
+    // the report is printed either way.
+    let out = Command::new(env!("CARGO_BIN_EXE_legi-bench"))
+        .args(["soak", "--minutes", "0.25", "--robots", "1", "--fault-every-s", "6", "--outage-s", "1.5"])
+        .args(["--sample-every-s", "2", "--json"])
+        .output()
+        .expect("run legi-bench");
+    assert!(matches!(out.status.code(), Some(0 | 1)), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    assert!(r["faults"].as_u64().unwrap_or(0) >= 1, "{r}");
+    assert!(r["round_trip"]["check_in"]["samples"].as_u64().unwrap_or(0) > 10, "{r}");
+    assert!(
+        r["loss_to_stop"]["samples"].as_u64().unwrap_or(0) >= 1,
+        "the robot settled when its endpoint lost the router: {r}"
+    );
+    let names: Vec<&str> = r["resources"].as_array().unwrap().iter().filter_map(|p| p["process"].as_str()).collect();
+    assert!(names.contains(&"router") && names.contains(&"soak0"), "{r}");
+    assert_eq!(out.status.code() == Some(0), r["spurious_timeouts"] == 0, "{r}");
+}

@@ -70,7 +70,7 @@ pub fn access_control(fleet: &Fleet) -> Result<Value, AclError> {
         let own = format!("{PREFIX}/{id}/**");
         let cn = format!("{ROBOT_PREFIX}{id}");
         // Fleet-wide status and plan queries (`legi/*/status`) reach every robot under the key asked.
-        let asked = vec![own.clone(), Topic::Status.fleet_key(), Topic::Plan.fleet_key()];
+        let asked = vec![own.clone(), Topic::Status.fleet_key(), Topic::Plan.fleet_key(), Topic::History.fleet_key()];
         grant(
             cn.clone(),
             vec![cn.clone()],

@@ -7,7 +7,7 @@ use legi_protocol::keys::{
     command_key, estop_key, parse_key, validate_operator, validate_robot_id, OperatorNameError, RobotIdError, Topic,
 };
 use legi_protocol::{
-    Command, CommandReply, CommandRequest, LeaseInfo, Mode, PlanMsg, ReplyResult, RequestError, State, Status,
+    Command, CommandReply, CommandRequest, Event, LeaseInfo, Mode, PlanMsg, ReplyResult, RequestError, State, Status,
 };
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
@@ -256,6 +256,36 @@ impl FleetClient {
         let bytes = self.query(robot, &Topic::Plan.key(robot), None)?;
         serde_json::from_slice(&bytes)
             .map_err(|e| ClientError::BadReply { robot: robot.to_string(), detail: e.to_string() })
+    }
+
+    /// `robot`'s kept events from sequence number `since` on, oldest first (the robot keeps its
+    /// last `EVENT_HISTORY`): what refills a gap after a reconnection.
+    pub fn history(&self, robot: &str, since: u64) -> Result<Vec<Event>, ClientError> {
+        validate_robot_id(robot)?;
+        let key = format!("{}?since={since}", Topic::History.key(robot));
+        // Every reply is on the history key: Zenoh's default consolidation would keep one.
+        let replies = self
+            .session
+            .get(key)
+            .consolidation(zenoh::query::ConsolidationMode::None)
+            .timeout(self.timeout)
+            .wait()
+            .map_err(z)?;
+        let mut events = Vec::new();
+        while let Ok(reply) = replies.recv() {
+            match reply.result() {
+                Ok(sample) => match serde_json::from_slice::<Event>(&sample.payload().to_bytes()) {
+                    Ok(e) => events.push(e),
+                    Err(e) => return Err(ClientError::BadReply { robot: robot.into(), detail: e.to_string() }),
+                },
+                Err(e) => {
+                    let detail = String::from_utf8_lossy(&e.payload().to_bytes()).into_owned();
+                    return Err(ClientError::BadReply { robot: robot.into(), detail });
+                }
+            }
+        }
+        events.sort_by_key(|e| e.header.seq);
+        Ok(events)
     }
 
     /// Sends a command and returns the robot's acknowledgement or its typed refusal.

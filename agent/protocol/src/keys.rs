@@ -6,6 +6,9 @@ use thiserror::Error;
 /// The first segment of every key: `legi/<robot-id>/<topic>`.
 pub const PREFIX: &str = "legi";
 
+/// How many of its latest events a robot keeps for [`Topic::History`].
+pub const EVENT_HISTORY: usize = 1024;
+
 /// What a robot publishes or serves, and the last key segment it lives under.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Topic {
@@ -21,6 +24,10 @@ pub enum Topic {
     Efforts,
     /// [`crate::Event`]: the audit log.
     Events,
+    /// Queryable answering the recent events (the last [`EVENT_HISTORY`]) from a sequence
+    /// number on (`legi/<id>/history?since=<seq>`), one reply per event: what an operator that
+    /// was away or reconnected refills a gap with.
+    History,
     /// Queryables taking a [`crate::CommandRequest`], answering a [`crate::CommandReply`]: one key
     /// per operator, `legi/<id>/command/<operator>` ([`command_key`]), so that a router's access
     /// control can say who may command whom.
@@ -34,13 +41,14 @@ pub enum Topic {
 
 impl Topic {
     /// Every topic, in the order the protocol's README lists them.
-    pub const ALL: [Topic; 9] = [
+    pub const ALL: [Topic; 10] = [
         Topic::Status,
         Topic::Detections,
         Topic::Plans,
         Topic::Plan,
         Topic::Efforts,
         Topic::Events,
+        Topic::History,
         Topic::Command,
         Topic::Estop,
         Topic::Alive,
@@ -60,6 +68,7 @@ impl Topic {
             Topic::Plan => "plan",
             Topic::Efforts => "efforts",
             Topic::Events => "events",
+            Topic::History => "history",
             Topic::Command => "command",
             Topic::Estop => "estop",
             Topic::Alive => "alive",

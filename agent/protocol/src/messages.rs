@@ -60,6 +60,9 @@ pub struct Status {
     pub overloads: u64,
     /// Telemetry messages dropped because the link could not keep up.
     pub dropped_messages: u64,
+    /// Control ticks paced to the wall clock that ended more than a control period late (a
+    /// missed tick), since start-up.
+    pub tick_overruns: u64,
 }
 
 /// `legi/<id>/detections`: one perception frame.

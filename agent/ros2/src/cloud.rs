@@ -61,14 +61,19 @@ pub fn read_point_cloud2(msg: &PointCloud2<'_>, out: &mut PointCloud) -> Result<
     out.width = 0;
     out.height = 1;
     let [x, y, z] = [coord(msg, "x")?, coord(msg, "y")?, coord(msg, "z")?];
-    let (w, h) = (msg.width as u64, msg.height as u64);
-    let (step, row) = (msg.point_step as u64, msg.row_step as u64);
-    if w * step > row && h > 0 {
+    // u128: the header's u32 products and their sum cannot overflow.
+    let (w, h) = (u128::from(msg.width), u128::from(msg.height));
+    let (step, row) = (u128::from(msg.point_step), u128::from(msg.row_step));
+    if w == 0 || h == 0 {
+        // No points, whatever the rows say (found by the fuzzer: rows past the data).
+        return Ok(());
+    }
+    if w * step > row {
         return Err(bad(format!("PointCloud2 row_step {row} is less than width {w} x point_step {step}")));
     }
-    let needed = if h == 0 || w == 0 { 0 } else { (h - 1) * row + w * step };
+    let needed = (h - 1) * row + w * step;
     let data: &[u8] = &msg.data.0;
-    if (data.len() as u64) < needed {
+    if (data.len() as u128) < needed {
         return Err(bad(format!(
             "PointCloud2 of {w}x{h} points ({step} bytes each, rows of {row}) needs {needed} bytes of data, has {}",
             data.len()

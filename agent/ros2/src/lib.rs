@@ -11,6 +11,7 @@ pub mod cdr;
 pub mod cloud;
 pub mod config;
 pub mod error;
+pub mod fuzz;
 pub mod joints;
 pub mod keys;
 pub mod msg;

@@ -204,6 +204,22 @@ fn any_field_layout_either_byte_order_ordered_or_not() {
     assert_eq!(from_point_cloud2(&c).unwrap().points, vec![[0.5, -0.25, 1.5]]);
 }
 
+/// Found by the fuzzer (`agent/fuzz`, target cdr): a cloud of width 0 whose rows reach past its
+/// data read out of bounds. No points is no points, whatever the rows say; and header fields
+/// near u32::MAX cannot overflow the size check.
+#[test]
+fn a_cloud_of_no_width_or_huge_rows_is_empty_or_refused_not_a_panic() {
+    let mut c = cloud(&[[0.1, 0.2, 0.3]; 4], 2, [0, 4, 8], 16, false);
+    (c.width, c.height, c.row_step) = (0, 3, 40_000);
+    let pc = from_point_cloud2(&c).unwrap();
+    assert!(pc.points.is_empty());
+    let mut c = cloud(&[[0.1, 0.2, 0.3]; 4], 2, [0, 4, 8], 16, false);
+    (c.width, c.height, c.row_step, c.point_step) = (u32::MAX, u32::MAX, u32::MAX, 16);
+    assert!(from_point_cloud2(&c).is_err(), "rows shorter than width x step");
+    (c.width, c.row_step) = (1, u32::MAX);
+    assert!(from_point_cloud2(&c).is_err(), "4e18 bytes needed, 64 there");
+}
+
 #[test]
 fn a_big_endian_payload_decodes_like_the_little_endian_one() {
     // Pose in big-endian CDR: header 00 00, then every f64 byte-swapped.

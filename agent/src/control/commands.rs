@@ -94,6 +94,11 @@ impl<R: RobotIo> ControlLoop<'_, R> {
     /// Serves commands as they arrive until `deadline`: the wait between two ticks when paced
     /// to the wall clock, so a command is handled when it comes, not at the next tick.
     pub fn serve_until(&mut self, deadline: std::time::Instant) -> Result<(), ControlError> {
+        // Reaching the end of a tick more than a whole period after it was due is a missed tick.
+        let late = std::time::Instant::now().saturating_duration_since(deadline);
+        if late.as_secs_f64() > self.robot.control_period() {
+            self.tick_overruns += 1;
+        }
         loop {
             let Some(wait) = deadline.checked_duration_since(std::time::Instant::now()) else { return Ok(()) };
             match self.inbox.recv_timeout(wait) {

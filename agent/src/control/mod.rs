@@ -133,6 +133,8 @@ pub struct ControlLoop<'m, R: RobotIo> {
     finished: bool,
     /// An E-Stop cut switched the motors off (a release switches them back on).
     motors_off: bool,
+    /// Ticks paced to the wall clock that ended more than a period late.
+    tick_overruns: u64,
 }
 
 impl<'m, R: RobotIo> ControlLoop<'m, R> {
@@ -190,6 +192,7 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             shutdown_requested: false,
             finished: false,
             motors_off: false,
+            tick_overruns: 0,
         };
         let (mode, robot) = (me.sup.mode(), me.robot_name.clone());
         me.event(Level::Info, format!("agent up: {mode} mode, robot {robot}"), EventKind::Started { mode, robot });

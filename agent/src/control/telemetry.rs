@@ -154,6 +154,7 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             plans: self.plans.made(),
             overloads: self.overloads,
             dropped_messages: self.telemetry.dropped(),
+            tick_overruns: self.tick_overruns,
         }
     }
 

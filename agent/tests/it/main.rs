@@ -8,6 +8,7 @@
 mod commands;
 mod control_loop;
 mod fake_shc;
+mod fuzz_corpus;
 mod recording;
 mod ros2_robot;
 
