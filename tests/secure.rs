@@ -59,16 +59,21 @@ impl Certs {
 
     /// `agent router` with the fleet's generated access control, on TLS only.
     fn router(&self, port: u16, robots: &str, operators: &str) -> Proc {
-        let acl = self.pki.dir.join("acl.json5");
-        let out = Process::new(bin("agent"))
-            .args(["acl", "--robots", robots, "--operators", operators, "-o"])
-            .arg(&acl)
-            .output()
-            .expect("run agent acl");
+        self.router_of(&self.router, port, None, &["acl", "--robots", robots, "--operators", operators])
+    }
+
+    /// `agent router` as `leaf`, listening on `port` (and connecting to the router at
+    /// `upstream`), with the access control `agent acl` makes from `acl_args`.
+    fn router_of(&self, leaf: &Leaf, port: u16, upstream: Option<u16>, acl_args: &[&str]) -> Proc {
+        let acl = self.pki.dir.join(format!("acl-{port}.json5"));
+        let out = Process::new(bin("agent")).args(acl_args).arg("-o").arg(&acl).output().expect("run agent acl");
         assert!(out.status.success(), "agent acl: {}", String::from_utf8_lossy(&out.stderr));
         let mut c = Process::new(bin("agent"));
-        c.args(["router", "--listen", &tls_endpoint(port), "--zenoh-config"]).arg(&acl).args(self.flags(&self.router));
-        Proc::spawn("router", c)
+        c.args(["router", "--listen", &tls_endpoint(port), "--zenoh-config"]).arg(&acl).args(self.flags(leaf));
+        if let Some(up) = upstream {
+            c.args(["--connect", &tls_endpoint(up)]);
+        }
+        Proc::spawn(&format!("router {port}"), c)
     }
 }
 
@@ -332,4 +337,42 @@ fn each_peer_does_only_its_own_part() {
     let mut procs = vec![r1, r2];
     terminate_all(&mut procs, Duration::from_secs(10));
     drop(router);
+}
+
+/// Two routers, each with the generated access control: r1 on one, alice on the other. The
+/// routers authenticate each other as router-<name>; alice still commands r1 only on her key.
+#[test]
+fn a_fleet_spans_two_routers() {
+    let certs = Certs::new("two-routers");
+    let (a, b) = (free_port(), free_port());
+    let acl = ["acl", "--robots", "r1", "--operators", "alice,bob", "--routers", "hub,edge"];
+    let _hub = certs.router_of(&certs.router, a, None, &acl);
+    let edge_leaf = certs.pki.leaf("router-edge", false);
+    let alice_leaf = certs.pki.leaf("op-alice", false);
+    let bob_leaf = certs.pki.leaf("op-bob", false);
+    let _up = wait_router(&certs, &alice_leaf, a);
+    let edge = certs.router_of(&edge_leaf, b, Some(a), &acl);
+    let r1_leaf = certs.pki.leaf("robot-r1", false);
+    let r1 = agent_with("r1", &[vec!["--connect".into(), tls_endpoint(a)], certs.flags(&r1_leaf)].concat(), &[]);
+    let mut alice =
+        wait_for("alice on the edge router", LONG, || FleetClient::open(&certs.options(&alice_leaf, b), None).ok());
+    alice.discovery = LONG;
+    wait_for("r1 seen across both routers", LONG, || {
+        alice.robots().ok().filter(|l| l.iter().any(|p| p.robot_id == "r1" && p.status.is_some()))
+    })
+    .len();
+    let abort = |op: &str| serde_json::to_vec(&CommandRequest::new("r1", op, Command::Abort)).expect("request");
+    let acked = replies(alice.session(), &command_key("r1", "alice"), Some(abort("alice")));
+    assert_eq!(
+        acked,
+        [command_key("r1", "alice")],
+        "alice's abort through two routers\nedge: {}\nr1: {}",
+        edge.log(),
+        r1.log()
+    );
+    let bob = certs.open(&bob_leaf, b).expect("bob on the edge router");
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(replies(&bob, &command_key("r1", "alice"), Some(abort("alice"))).is_empty(), "bob used alice's key");
+    let mut procs = vec![r1];
+    terminate_all(&mut procs, Duration::from_secs(10));
 }
