@@ -5,7 +5,7 @@
 //! cut. Lines on stdin: `s` stops every robot, `r` releases them, `q` withdraws and exits.
 
 use legi_link::{ClientError, FleetClient};
-use legi_protocol::Command;
+use legi_protocol::{Command, RequestError};
 use std::collections::BTreeMap;
 use std::io::BufRead;
 use std::process::ExitCode;
@@ -86,8 +86,9 @@ pub fn keep(client: &FleetClient, a: KeepArgs) -> ExitCode {
             eprintln!("warning: no Ctrl-C handler ({e}): quit with q");
         }
     }
+    let ui = UiBeat { start, turned_ms: &ui_turned_ms };
     std::thread::scope(|scope| {
-        scope.spawn(|| check_in_loop(client, &endpoint, challenges, period, start, &ui_turned_ms, &done));
+        scope.spawn(|| check_in_loop(client, &endpoint, challenges, &register, period, ui, &done));
         ui_loop(client, &a, period, start, &ui_turned_ms, &done);
     });
     for r in &a.robots {
@@ -98,16 +99,24 @@ pub fn keep(client: &FleetClient, a: KeepArgs) -> ExitCode {
     ExitCode::SUCCESS
 }
 
+/// When the UI loop last turned (ms after `start`): what the check-in thread watches.
+#[derive(Clone, Copy)]
+struct UiBeat<'a> {
+    start: Instant,
+    turned_ms: &'a AtomicU64,
+}
+
 /// Answers every robot's challenge once a period while the UI loop is alive.
 fn check_in_loop(
     client: &FleetClient,
     endpoint: &str,
     mut challenges: BTreeMap<String, u64>,
+    register: &Command,
     period: Duration,
-    start: Instant,
-    ui_turned_ms: &AtomicU64,
+    ui: UiBeat<'_>,
     done: &AtomicBool,
 ) {
+    let UiBeat { start, turned_ms: ui_turned_ms } = ui;
     if let Err(e) = rustix::process::setpriority_process(Some(rustix::thread::gettid()), CHECK_IN_NICE) {
         eprintln!("warning: check-ins run at normal priority (raising it needs CAP_SYS_NICE: {e})");
     }
@@ -134,8 +143,18 @@ fn check_in_loop(
                             *challenge = c;
                         }
                     }
-                    // A lost reply: the same challenge again next period.
+                    // A lost check-in: the same challenge again next period.
                     Err(ClientError::Timeout { .. }) => {}
+                    // A check-in counted whose reply was lost moved the challenge on (or the
+                    // robot restarted): register again for a fresh one.
+                    Err(ClientError::Refused {
+                        error: RequestError::StaleCheckIn { .. } | RequestError::UnknownEndpoint { .. },
+                        ..
+                    }) => match client.command_within(robot, register.clone(), period).map(|a| a.challenge) {
+                        Ok(Some(c)) => *challenge = c,
+                        Ok(None) => eprintln!("{robot} acknowledged the registration without a challenge"),
+                        Err(e) => eprintln!("registering again with {robot}: {e}"),
+                    },
                     Err(e) => eprintln!("check-in with {robot}: {e}"),
                 }
             }

@@ -168,6 +168,7 @@ fn endpoint(client: &FleetClient, robot: &str, shared: &Shared, stop: &AtomicBoo
     let mut challenge: Option<u64> = None;
     let mut last_ok: Option<Instant> = None;
     let mut stopped_seen = false;
+    let mut restarts_seen = 0;
     let mut next = Instant::now();
     while !stop.load(Ordering::SeqCst) {
         let t = Instant::now();
@@ -186,9 +187,12 @@ fn endpoint(client: &FleetClient, robot: &str, shared: &Shared, stop: &AtomicBoo
                     let gap = now.duration_since(prev);
                     if gap < CHECK_IN_PERIOD * 3 {
                         r.jitter_ms.push(gap.as_secs_f64() * 1e3 - CHECK_IN_PERIOD.as_secs_f64() * 1e3);
-                    } else if r.restarted.last().is_some_and(|at| *at <= now) {
-                        r.reconnected.push((robot.to_string(), now));
                     }
+                }
+                // The first counted check-in after each router restart is this endpoint's reconnection.
+                if r.restarted.len() > restarts_seen {
+                    restarts_seen = r.restarted.len();
+                    r.reconnected.push((robot.to_string(), now));
                 }
                 r.last_check_in.insert(robot.to_string(), now);
                 drop(r);
