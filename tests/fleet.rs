@@ -463,7 +463,8 @@ fn an_estop_keeper_behind_a_silent_network_settles_the_robot_the_same_way() {
 }
 
 /// The operator holding the lease is killed mid supervised push: the lease lapses a TTL after
-/// its last heartbeat and the leg returns to stance. (A TTL of 2 s, shorter than the push.)
+/// its last heartbeat and the leg retreats to stance, timed by its joints. (A TTL of 2 s,
+/// shorter than the push.)
 #[test]
 fn a_killed_lease_holder_mid_push_brings_the_leg_back_to_stance() {
     let port = free_port();
@@ -502,6 +503,11 @@ fn a_killed_lease_holder_mid_push_brings_the_leg_back_to_stance() {
     let (lost, back) = (lost_at.duration_since(killed), back_at.duration_since(killed));
     eprintln!("lease holder killed: lease lost after {lost:?}, leg at stance after {back:?} ({why})");
     assert!(lost <= Duration::from_millis(2000 + 150), "the lease outlived its TTL: {lost:?}");
+    // The retreat is timed by the joints (retreat_to_stance): 0.5-0.8 s from where the first
+    // half of a push goes (return_to_stance took 1.5 s). The lapse itself comes 1-2 s after
+    // the kill, as the kill falls in the holder's heartbeat period (1 s).
+    let retreat = back.saturating_sub(lost);
+    assert!(retreat <= Duration::from_millis(800 + 150), "the leg took {retreat:?} from the lapse back to stance");
 }
 
 /// The router dies and comes back on the same port: the robots are listed again within 15 s,

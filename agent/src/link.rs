@@ -317,19 +317,32 @@ fn answer(query: &Query, reply: &CommandReply) {
     }
 }
 
+/// The `agent_unavailable` reply: the request was not carried out, for the reason given.
+fn unavailable(robot_id: &str, request_id: Option<String>, detail: impl Into<String>) -> CommandReply {
+    CommandReply::error(robot_id, request_id, RequestError::AgentUnavailable { detail: detail.into() })
+}
+
+/// A named thread that runs `handle` on each item `work` receives, until its senders are gone.
+fn spawn_worker<T: Send + 'static>(
+    name: &str,
+    work: Receiver<T>,
+    mut handle: impl FnMut(T) + Send + 'static,
+) -> Result<std::thread::JoinHandle<()>, LinkError> {
+    std::thread::Builder::new().name(name.into()).spawn(move || work.into_iter().for_each(&mut handle)).map_err(z)
+}
+
 /// Hands `request` to the control loop and waits for its reply until `timeout` has passed
 /// (then the loop will not execute it either).
 fn ask_loop(inbox: &Sender<Inbound>, robot_id: &str, request: CommandRequest, timeout: Duration) -> CommandReply {
     let request_id = request.request_id.clone();
-    let unavailable =
-        |detail: String| CommandReply::error(robot_id, request_id.clone(), RequestError::AgentUnavailable { detail });
     let (tx, rx) = mpsc::channel();
     let deadline = Some(Instant::now() + timeout);
     if inbox.send(Inbound::Command { request, reply: tx, deadline }).is_err() {
-        return unavailable("the control loop has stopped".into());
+        return unavailable(robot_id, request_id, "the control loop has stopped");
     }
     rx.recv_timeout(timeout).unwrap_or_else(|_| {
-        unavailable(format!("no answer from the control loop within {} ms (not executed)", timeout.as_millis()))
+        let detail = format!("no answer from the control loop within {} ms (not executed)", timeout.as_millis());
+        unavailable(robot_id, request_id, detail)
     })
 }
 
@@ -353,35 +366,26 @@ fn serve_commands(
             Err(TrySendError::Full(q)) => {
                 answer(&q, &CommandReply::error(&id, None, RequestError::Busy { queued: COMMAND_QUEUE }))
             }
-            Err(TrySendError::Disconnected(q)) => {
-                let detail = "the agent is shutting down".to_string();
-                answer(&q, &CommandReply::error(&id, None, RequestError::AgentUnavailable { detail }))
-            }
+            Err(TrySendError::Disconnected(q)) => answer(&q, &unavailable(&id, None, "the agent is shutting down")),
         })
         .wait()
         .map_err(z)?;
     let id = robot_id.to_string();
-    let worker = std::thread::Builder::new()
-        .name("zenoh-commands".into())
-        .spawn(move || {
-            for query in work_rx {
-                let reply = match read_request(&query, &id, Topic::Command) {
-                    // The stop itself is taken on either key; the endpoints' traffic has its own.
-                    Ok(r) if r.command.is_estop_path() && r.command != Command::Estop => {
-                        let detail = format!("{} goes to the E-Stop key, not the command key", r.command.name());
-                        let error = RequestError::MalformedRequest { detail };
-                        CommandReply::error(&id, r.request_id, error)
-                    }
-                    Ok(request) => ask_loop(&inbox, &id, request, timeout),
-                    Err(refusal) => {
-                        refused(&inbox, &refusal);
-                        *refusal
-                    }
-                };
-                answer(&query, &reply);
+    let worker = spawn_worker("zenoh-commands", work_rx, move |query| {
+        let reply = match read_request(&query, &id, Topic::Command) {
+            // The stop itself is taken on either key; the endpoints' traffic has its own.
+            Ok(r) if r.command.is_estop_path() && r.command != Command::Estop => {
+                let detail = format!("{} goes to the E-Stop key, not the command key", r.command.name());
+                CommandReply::error(&id, r.request_id, RequestError::MalformedRequest { detail })
             }
-        })
-        .map_err(z)?;
+            Ok(request) => ask_loop(&inbox, &id, request, timeout),
+            Err(refusal) => {
+                refused(&inbox, &refusal);
+                *refusal
+            }
+        };
+        answer(&query, &reply);
+    })?;
     Ok((worker, queryable))
 }
 
@@ -424,30 +428,24 @@ fn serve_estops(
             // No deadline: a stop is carried out however late it reaches the loop.
             let (tx, rx) = mpsc::channel();
             if inbox.send(Inbound::command(request, tx)).is_err() {
-                let detail = "the control loop has stopped".to_string();
-                return answer(&query, &CommandReply::error(&id, None, RequestError::AgentUnavailable { detail }));
+                return answer(&query, &unavailable(&id, None, "the control loop has stopped"));
             }
             if let Err(TrySendError::Full((q, _)) | TrySendError::Disconnected((q, _))) = work_tx.try_send((query, rx))
             {
                 // The stop is with the loop already; only its acknowledgement cannot wait here.
-                let detail = "E-Stop handed to the control loop; too many waiting to confirm each".to_string();
-                answer(&q, &CommandReply::error(&id, None, RequestError::AgentUnavailable { detail }));
+                let detail = "E-Stop handed to the control loop; too many waiting to confirm each";
+                answer(&q, &unavailable(&id, None, detail));
             }
         })
         .wait()
         .map_err(z)?;
     let id = robot_id.to_string();
-    let worker = std::thread::Builder::new()
-        .name("zenoh-estops".into())
-        .spawn(move || {
-            for (query, rx) in work_rx {
-                let reply = rx.recv_timeout(timeout).unwrap_or_else(|_| {
-                    let detail = format!("the control loop did not confirm the stop within {} ms", timeout.as_millis());
-                    CommandReply::error(&id, None, RequestError::AgentUnavailable { detail })
-                });
-                answer(&query, &reply);
-            }
-        })
-        .map_err(z)?;
+    let worker = spawn_worker("zenoh-estops", work_rx, move |(query, rx): (Query, Receiver<CommandReply>)| {
+        let reply = rx.recv_timeout(timeout).unwrap_or_else(|_| {
+            let detail = format!("the control loop did not confirm the stop within {} ms", timeout.as_millis());
+            unavailable(&id, None, detail)
+        });
+        answer(&query, &reply);
+    })?;
     Ok((worker, queryable))
 }

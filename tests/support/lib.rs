@@ -304,9 +304,5 @@ impl Blackhole {
 /// reached around a proxy in front of its router).
 pub fn client_only_config() -> PathBuf {
     let dir = std::env::temp_dir().join(format!("legi-fleet-scenarios-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let path = dir.join("client-only.json5");
-    std::fs::write(&path, "{ mode: 'client', listen: { endpoints: [] }, scouting: { multicast: { enabled: false } } }")
-        .expect("write the config");
-    path
+    legi_link::write_client_only_config(&dir, "client-only.json5").expect("write the client-only config")
 }

@@ -14,8 +14,11 @@ use std::fmt;
 /// to a safe pose in front, then a cubic sweep through key point 5.
 pub const PUSH_ASIDE_TOML: &str = include_str!("../../behaviours/push_aside.toml");
 /// The built-in `return_to_stance` (leg "any"): lift, travel above the stance tip, set down;
-/// the recovery after an overload.
+/// how a behaviour ends.
 pub const RETURN_TO_STANCE_TOML: &str = include_str!("../../behaviours/return_to_stance.toml");
+/// The built-in `retreat_to_stance` (leg "any"): `return_to_stance`'s path as fast as the
+/// joints allow; the recovery after an overload or an abort.
+pub const RETREAT_TO_STANCE_TOML: &str = include_str!("../../behaviours/retreat_to_stance.toml");
 /// The built-in `dual_push`: both front legs push the obstacle's front face forward together.
 pub const DUAL_PUSH_TOML: &str = include_str!("../../behaviours/dual_push.toml");
 /// The built-in `push_aside_near`: `push_aside` through key point 4, within the Bullet proxy
@@ -207,6 +210,11 @@ pub struct SegmentSpec {
     /// Mean tip speed along the curve, m/s.
     #[serde(default)]
     pub speed: Option<f64>,
+    /// As fast as the joints allow: the duration at which the segment's sustained
+    /// (90th-percentile) joint speed is this fraction of each joint's `max_vel`, in (0, 1].
+    /// The duration then follows from how far the joints have to go, not from a constant.
+    #[serde(default)]
+    pub joint_speed: Option<f64>,
     /// What the tip's orientation does along the segment; default down.
     #[serde(default)]
     pub orientation: OrientationSpec,
@@ -267,6 +275,7 @@ impl Behaviour {
         let text = match name {
             "push_aside" => PUSH_ASIDE_TOML,
             "return_to_stance" => RETURN_TO_STANCE_TOML,
+            "retreat_to_stance" => RETREAT_TO_STANCE_TOML,
             "dual_push" => DUAL_PUSH_TOML,
             "push_aside_near" => PUSH_ASIDE_NEAR_TOML,
             "push_aside_free" => PUSH_ASIDE_FREE_TOML,
@@ -277,8 +286,16 @@ impl Behaviour {
     }
 
     /// The names [`Behaviour::builtin`] accepts.
-    pub fn builtin_names() -> [&'static str; 6] {
-        ["push_aside", "return_to_stance", "dual_push", "push_aside_near", "push_aside_free", "push_aside_clear"]
+    pub fn builtin_names() -> [&'static str; 7] {
+        [
+            "push_aside",
+            "return_to_stance",
+            "retreat_to_stance",
+            "dual_push",
+            "push_aside_near",
+            "push_aside_free",
+            "push_aside_clear",
+        ]
     }
 
     /// The behaviour a robot runs unless told otherwise: the paper's push-aside through key
@@ -386,9 +403,10 @@ fn validate_segment(seg: &SegmentSpec) -> Result<(), BehaviourError> {
         check_offset(&seg.name, &p.offset)?;
     }
     let ok = |v: Option<f64>| v.is_some_and(|x| x.is_finite() && x > 0.0);
-    match (seg.duration, seg.speed) {
-        (Some(_), None) if ok(seg.duration) => {}
-        (None, Some(_)) if ok(seg.speed) => {}
+    match (seg.duration, seg.speed, seg.joint_speed) {
+        (Some(_), None, None) if ok(seg.duration) => {}
+        (None, Some(_), None) if ok(seg.speed) => {}
+        (None, None, Some(f)) if ok(seg.joint_speed) && f <= 1.0 => {}
         _ => return Err(BehaviourError::Timing { segment: seg.name.clone() }),
     }
     if let Some(params) = &seg.params {

@@ -48,8 +48,9 @@ pub enum BehaviourError {
         /// The segment's name.
         segment: String,
     },
-    /// A segment gives neither or both of duration and speed, or one that is not finite and > 0.
-    #[error("segment {segment:?}: give exactly one of duration (s) or speed (m/s), finite and > 0")]
+    /// A segment gives not exactly one of duration, speed and joint_speed, or one that is not
+    /// finite and > 0 (joint_speed at most 1).
+    #[error("segment {segment:?}: give exactly one of duration (s), speed (m/s) or joint_speed (fraction of max_vel, at most 1), finite and > 0")]
     Timing {
         /// The segment's name.
         segment: String,
@@ -75,7 +76,7 @@ pub enum BehaviourError {
         leg: String,
     },
     /// No built-in behaviour of that name.
-    #[error("no built-in behaviour {0:?}: built-ins are push_aside, push_aside_near, push_aside_free, return_to_stance, dual_push")]
+    #[error("no built-in behaviour {0:?}: built-ins are push_aside, push_aside_near, push_aside_free, push_aside_clear, return_to_stance, retreat_to_stance, dual_push")]
     UnknownBuiltin(String),
     /// The behaviour file could not be read.
     #[error("cannot read behaviour {path}: {reason}")]

@@ -34,6 +34,7 @@ pub mod plan;
 mod planner;
 pub mod posing;
 mod profile;
+mod retime;
 mod sampling;
 pub mod stepping;
 pub mod strokes;

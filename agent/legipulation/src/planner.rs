@@ -11,7 +11,8 @@ use crate::effort;
 use crate::error::PlanError;
 use crate::plan::{KeyPointUsed, LegPlan, Plan};
 use crate::profile::{PlanProfile, Still, Stopwatch};
-use crate::sampling::{next_stretch, Ctx, LegRun, LegSampler};
+use crate::retime::{Retimer, JOINT_SPEED_EXTRA_PASSES};
+use crate::sampling::{Ctx, LegRun, LegSampler};
 use crate::target::ObstacleTarget;
 use legi_core::{BodyPose, Clock, LegId, RobotState, LEG_COUNT};
 use legi_kinematics::{IkOptions, JointFrames, RobotModel};
@@ -286,8 +287,8 @@ impl<'m> Planner<'m> {
         Ok((plan, profile))
     }
 
-    /// Plan what to do after an overload: return-to-stance (or `alternative`) for the legs
-    /// in `reached`, from the joint angles they reached; other legs as in `start`.
+    /// Plan what to do after an overload or an abort: `retreat_to_stance` (or `alternative`)
+    /// for the legs in `reached`, from the joint angles they reached; other legs as in `start`.
     pub fn plan_recovery(
         &self,
         reached: &[(LegId, [f64; 5])],
@@ -302,7 +303,7 @@ impl<'m> Planner<'m> {
         let legs: Vec<LegId> = reached.iter().map(|(l, _)| *l).collect();
         match alternative {
             Some(b) => self.plan_from(b, target, &s, &legs),
-            None => self.plan_from(&Behaviour::builtin("return_to_stance")?, None, &s, &legs),
+            None => self.plan_from(&Behaviour::builtin("retreat_to_stance")?, None, &s, &legs),
         }
     }
 
@@ -316,18 +317,30 @@ impl<'m> Planner<'m> {
     ) -> Result<LegRun, PlanError> {
         let mut sampler = LegSampler::new(self.model.leg(leg), lb, ctx, &self.ik, self.model.time_delta, q0, frames)?;
         let mut stretch = vec![1.0; lb.segments.len()];
-        let passes = self.config.max_retime_passes;
+        let joint_timed = lb.segments.iter().any(|s| s.joint_speed.is_some());
+        let passes = self.config.max_retime_passes + if joint_timed { JOINT_SPEED_EXTRA_PASSES } else { 0 };
+        let mut retimer = Retimer::new(lb.segments.len());
         // A pass is provisional when a retiming pass follows it.
         sampler.sample_from(0, &stretch, passes > 0)?;
         for pass in 0..passes {
             let before = stretch.clone();
             for (k, &ratio) in sampler.p90_ratios().iter().enumerate() {
-                stretch[k] = next_stretch(stretch[k], ratio);
+                stretch[k] = retimer.next(k, &lb.segments[k], stretch[k], ratio);
             }
             // Sampling is deterministic: unchanged durations would give the same samples.
             match (0..stretch.len()).find(|&k| stretch[k] != before[k]) {
                 Some(first) => sampler.sample_from(first, &stretch, pass + 1 < passes)?,
                 None => break,
+            }
+        }
+        if joint_timed && self.config.max_retime_passes > 0 {
+            // The passes ran out on a duration that was too fast: the shortest that fitted.
+            let before = stretch.clone();
+            for (k, &ratio) in sampler.p90_ratios().iter().enumerate() {
+                stretch[k] = retimer.settled(k, &lb.segments[k], stretch[k], ratio);
+            }
+            if let Some(first) = (0..stretch.len()).find(|&k| stretch[k] != before[k]) {
+                sampler.sample_from(first, &stretch, false)?;
             }
         }
         Ok(sampler.finish())

@@ -120,6 +120,7 @@ fn retreat_to_safe() -> crate::behaviour::SegmentSpec {
         params: None,
         duration: Some(1.5),
         speed: None,
+        joint_speed: None,
         orientation: crate::behaviour::OrientationSpec::Down,
         join: crate::behaviour::Join::Position,
         contact: false,

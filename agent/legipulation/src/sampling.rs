@@ -30,6 +30,10 @@ pub(crate) fn next_stretch(stretch: f64, ratio: f64) -> f64 {
     }
 }
 
+/// A `joint_speed` segment's first guess: this mean tip speed, m/s. Slow on purpose: the
+/// joint speeds it asks for stay under the limits, where they scale with 1 / duration.
+const JOINT_SPEED_GUESS_MPS: f64 = 0.1;
+
 /// What control points are resolved against.
 pub(crate) struct Ctx<'a> {
     pub target: Option<&'a ObstacleTarget>,
@@ -340,7 +344,8 @@ impl<'a> LegSampler<'a> {
         let base = match (seg.duration, seg.speed) {
             (Some(d), _) => d,
             (None, Some(v)) => plain.arc_length(64) / v,
-            (None, None) => unreachable!("validated: duration or speed"),
+            // joint_speed (validated: exactly one of the three): retiming finds the duration.
+            (None, None) => plain.arc_length(64) / JOINT_SPEED_GUESS_MPS,
         };
         let ticks = ((base * stretch / dt) - 1e-9).ceil().max(1.0) as u64;
         let duration = ticks as f64 * dt;

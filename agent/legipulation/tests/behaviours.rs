@@ -64,6 +64,10 @@ fn bad_behaviour_files_are_rejected_with_a_reason() {
         err(&GOOD.replace("duration = 1.0", "duration = 1.0\nspeed = 0.1")),
         BehaviourError::Timing { .. }
     ));
+    for bad in ["joint_speed = 0.0", "joint_speed = 1.5", "joint_speed = nan", "duration = 1.0\njoint_speed = 0.5"] {
+        assert!(matches!(err(&GOOD.replace("duration = 1.0", bad)), BehaviourError::Timing { .. }), "{bad}");
+    }
+    assert!(Behaviour::from_toml_str(&GOOD.replace("duration = 1.0", "joint_speed = 1.0")).is_ok());
     assert!(matches!(
         err(&GOOD.replace("[{ frame = \"current\" }", "[{ frame = \"body\" }")),
         BehaviourError::MustStartAtCurrent { .. }

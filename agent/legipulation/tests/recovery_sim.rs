@@ -1,10 +1,11 @@
-//! The return to stance, planned from wherever the simulated leg got to on a push (an abort,
-//! an E-Stop released, a lost lease, an overload), ends at stance.
+//! The retreat to stance, planned from wherever the simulated leg got to on a push (an abort,
+//! an E-Stop released, a lost lease, an overload), ends at stance, timed by the joints.
 
 use legi_core::LegId;
 use legi_kinematics::RobotModel;
 use legi_legipulation::*;
 use legi_sim::{Scenario, SimRobot};
+use nalgebra::Vector3;
 
 /// Wherever a push is stopped (abort, E-Stop released, lease lost, overload), the return to
 /// stance planned from the joints the simulated leg reached must end at stance: the planner
@@ -24,6 +25,7 @@ fn recovery_from_anywhere_on_the_push_ends_at_stance() {
         robot.wait_tick().unwrap();
     }
     let mut worst = (0usize, 0.0f64);
+    let mut retreats = Vec::new();
     for k in 1..leg.samples.len() {
         robot.command_joints(&[LegJointCommand { leg: leg.leg, positions: leg.samples[k].joints }]).unwrap();
         robot.wait_tick().unwrap();
@@ -38,10 +40,77 @@ fn recovery_from_anywhere_on_the_push_ends_at_stance() {
         let rec =
             planner.plan_recovery(&[(leg.leg, s.leg_positions(leg.leg))], &start, None, plan.target.as_ref()).unwrap();
         let end = rec.legs[0].samples.last().unwrap().joints;
+        let from = (l.fk(&s.leg_positions(leg.leg)).translation.vector - stance).norm();
+        retreats.push((from, rec.duration, p90_joint_speed(&model, &rec.legs[0])));
         let err = (l.fk(&end).translation.vector - stance).norm();
         if err > worst.1 {
             worst = (k, err);
         }
     }
     assert!(worst.1 < 1e-3, "the return planned from tick {} ends {:.4} m from stance", worst.0, worst.1);
+    // Timed by the joints (retreat_to_stance: half of max_vel sustained): never faster than
+    // that, and quick from where the first half of the push goes. (Further out the way back
+    // passes near the coxa's axis, where the joints need seconds whatever the timing.)
+    for &(from, duration, ratio) in &retreats {
+        assert!(ratio <= 0.5 * 1.05 + 1e-9, "from {from:.3} m: {duration:.2} s at {ratio:.3} of max_vel");
+        if from < 0.2 {
+            assert!(duration < 1.0, "from {from:.3} m the retreat takes {duration:.2} s");
+        }
+    }
+}
+
+/// The 90th-percentile of the fastest joint's |dq| / (dt max_vel) over a leg plan's ticks.
+fn p90_joint_speed(model: &RobotModel, leg: &LegPlan) -> f64 {
+    let vmax = model.leg(leg.leg).max_velocity();
+    let mut ratios: Vec<f64> = leg
+        .samples
+        .windows(2)
+        .map(|w| {
+            let dt = w[1].time - w[0].time;
+            (0..5).map(|i| (w[1].joints[i] - w[0].joints[i]).abs() / (dt * vmax[i])).fold(0.0, f64::max)
+        })
+        .collect();
+    ratios.sort_by(|a, b| a.total_cmp(b));
+    ratios[(ratios.len() * 9) / 10]
+}
+
+/// The retreat after an abort is timed by the joints: from near stance it is short, from
+/// the far end of a push longer, and either way the sustained joint speed is the fraction
+/// `retreat_to_stance.toml` asks for (half of max_vel), not a fixed duration.
+#[test]
+fn the_retreat_takes_as_long_as_the_joints_need() {
+    let model = RobotModel::bullet();
+    let planner = Planner::new(&model, PlanConfig::default()).unwrap();
+    let push = planner.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
+    let leg = &push.legs[0];
+    let stance = model.leg(leg.leg).stance_tip;
+    let far = leg
+        .samples
+        .iter()
+        .max_by(|a, b| (Vector3::from(a.reached) - stance).norm().total_cmp(&(Vector3::from(b.reached) - stance).norm()))
+        .unwrap();
+    let near = leg.samples.iter().find(|s| (Vector3::from(s.reached) - stance).norm() > 0.05).unwrap();
+    let retreat = |q: [f64; 5]| {
+        let p = planner.plan_recovery(&[(leg.leg, q)], &StartJoints::stance(&model), None, None).unwrap();
+        assert!(p.accepted, "{:?}", p.failed_checks().collect::<Vec<_>>());
+        let end = Vector3::from(p.legs[0].samples.last().unwrap().reached);
+        assert!((end - stance).norm() < 1e-3, "ends at stance: {end:?}");
+        (p.duration, p90_joint_speed(&model, &p.legs[0]))
+    };
+    let (short, short_speed) = retreat(near.joints);
+    let (long, long_speed) = retreat(far.joints);
+    println!("retreat from 5 cm: {short:.2} s at {short_speed:.3}; from the push's far end: {long:.2} s at {long_speed:.3}");
+    assert!(short < long, "a short way back is quicker: {short} s vs {long} s");
+    for ratio in [short_speed, long_speed] {
+        assert!((ratio - 0.5).abs() < 0.03, "sustained joint speed {ratio:.3} of max_vel, asked 0.5");
+    }
+    // The way back as a behaviour's end walks it, at its fixed 1.5 s, is slower.
+    let slow = planner.plan_from(&Behaviour::builtin("return_to_stance").unwrap(), None, &start_at(&model, leg.leg, far.joints), &[leg.leg]).unwrap();
+    assert!(long < slow.duration, "{long} s vs return_to_stance's {} s", slow.duration);
+}
+
+fn start_at(model: &RobotModel, leg: LegId, q: [f64; 5]) -> StartJoints {
+    let mut s = StartJoints::stance(model);
+    s.set(leg, q);
+    s
 }

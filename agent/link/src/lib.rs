@@ -12,7 +12,9 @@ pub mod identity;
 mod options;
 
 pub use client::{default_operator_name, Ack, ClientError, FleetClient, RobotPresence};
-pub use options::{OptionsError, Role, Security, ZenohOptions, MAX_MESSAGE_BYTES};
+pub use options::{
+    write_client_only_config, OptionsError, Role, Security, ZenohOptions, CLIENT_ONLY_JSON5, MAX_MESSAGE_BYTES,
+};
 
 /// Wall clock, ns since the Unix epoch: stamps messages so latency can be measured on one machine.
 pub fn wall_time_ns() -> u64 {

@@ -12,6 +12,20 @@ pub enum Role {
     Router,
 }
 
+/// A Zenoh config for a client of the routers it connects to: it listens nowhere and does
+/// not scout, so every link it has goes through a router (or a proxy in front of one).
+pub const CLIENT_ONLY_JSON5: &str =
+    "{ mode: 'client', listen: { endpoints: [] }, scouting: { multicast: { enabled: false } } }";
+
+/// Writes [`CLIENT_ONLY_JSON5`] to `dir`/`name` (making `dir`), for `--zenoh-config` or
+/// [`ZenohOptions::zenoh_config`].
+pub fn write_client_only_config(dir: &Path, name: &str) -> std::io::Result<PathBuf> {
+    std::fs::create_dir_all(dir)?;
+    let path = dir.join(name);
+    std::fs::write(&path, CLIENT_ONLY_JSON5)?;
+    Ok(path)
+}
+
 /// The same Zenoh flags for `agent run`, `agent router` and `operator-cli`.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ZenohOptions {

@@ -345,10 +345,15 @@ impl<'m, R: RobotIo> ControlLoop<'m, R> {
             Some(Action::Execute { plan_id }) => self.start_push(&plan_id)?,
             Some(Action::ReturnToStance) => self.start_recovery(&why)?,
             Some(Action::Freeze) => self.freeze(&why)?,
-            Some(Action::CutMotors) => {
-                self.freeze(&why)?;
+            Some(Action::CutMotors { reason }) => {
+                self.freeze(&reason)?;
                 match self.robot.set_motors(false) {
-                    Ok(()) => self.motors_off = true,
+                    Ok(()) => {
+                        self.motors_off = true;
+                        // Also when the robot was stopped already (settled at stance before the
+                        // cut timeout): no transition then says it.
+                        self.event(Level::Warn, format!("motors switched off: {reason}"), EventKind::Note);
+                    }
                     Err(e) => {
                         // The joints hold where they are; power must be cut at the robot.
                         let text = format!("motors could not be switched off ({e}): the joints hold where they are");

@@ -48,8 +48,12 @@ pub enum Action {
     ReturnToStance,
     /// Hold every joint where it is.
     Freeze,
-    /// Hold every joint where it is, then switch the motors off (an E-Stop cut).
-    CutMotors,
+    /// Hold every joint where it is, then switch the motors off (an E-Stop cut), for the
+    /// reason given (said even when the robot was stopped already, with no transition).
+    CutMotors {
+        /// Which endpoint fell silent, for how long.
+        reason: String,
+    },
     /// Switch the motors back on, each joint holding where it is (a release after a cut).
     RestoreMotors,
 }
@@ -359,8 +363,8 @@ impl Supervisor {
                     self.stop_at_stance = false;
                     self.retire_pending("E-Stop endpoint silent");
                     self.executing = None;
-                    self.go(out, State::Stopped, reason, now);
-                    out.action = Some(Action::CutMotors);
+                    self.go(out, State::Stopped, reason.clone(), now);
+                    out.action = Some(Action::CutMotors { reason });
                 }
             }
             EstopDemand::Settle { reason } => match self.state {
@@ -567,7 +571,7 @@ mod tests {
         assert_eq!(o.action, Some(Action::ReturnToStance));
         assert_eq!(s.stance_reached(1.2).transitions.last().map(|t| t.to), Some(State::Stopped));
         // Past 1.5 s: motors off.
-        assert_eq!(s.tick(2.0).action, Some(Action::CutMotors));
+        assert!(matches!(s.tick(2.0).action, Some(Action::CutMotors { reason }) if reason.contains("motors off")));
         assert_eq!(s.tick(2.1).action, None, "cut once");
         // Release needs every endpoint fresh, then gives the motors back.
         let release = Command::ReleaseEstop;

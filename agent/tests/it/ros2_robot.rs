@@ -78,13 +78,18 @@ fn router(port: u16) -> zenoh::Session {
     zenoh::open(c).wait().unwrap()
 }
 
+/// How long the tests let the joint-state stream pause before it counts as lost: 100 control
+/// periods (1 s), not the default 5. The fake OpenSHC and the Python peer share CI's two cores
+/// with the other tests' simulators and agents, and CI saw them (or legi's receive thread)
+/// descheduled for more than 0.2 s; the stall test below measures detection against this value.
+const TEST_STALE_PERIODS: u32 = 100;
+
 fn ros_config(port: u16) -> RosConfig {
-    // Longer than the fake's toggle (0.3 s), as it would be set for OpenSHC's; the fake shares
-    // the test machine's two cores with everything else, so a stall is 20 periods, not 5.
+    // Longer than the fake's toggle (0.3 s), as it would be set for OpenSHC's.
     RosConfig {
         connect: vec![format!("tcp/127.0.0.1:{port}")],
         manual_transition_s: 0.5,
-        stale_periods: 20,
+        stale_periods: TEST_STALE_PERIODS,
         ..Default::default()
     }
 }
@@ -171,7 +176,7 @@ fn a_stalled_joint_state_stream_is_a_disconnection_and_the_leg_goes_back_to_open
     let stalled = Instant::now();
     let err = loop {
         match run.lp.step() {
-            Ok(()) => assert!(stalled.elapsed() < Duration::from_secs(2), "no disconnection noticed"),
+            Ok(()) => assert!(stalled.elapsed().as_secs_f64() < stale_s + 1.0, "no disconnection noticed"),
             Err(e) => break e,
         }
     };
@@ -200,7 +205,7 @@ fn agent_run_with_the_ros_robot_pushes_through_openshc() {
     let dir = std::env::temp_dir().join(format!("legi-ros-run-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("ros.toml");
-    let text = format!("connect = [\"tcp/127.0.0.1:{port}\"]\nmanual_transition_s = 0.5\nstale_periods = 20\n");
+    let text = format!("connect = [\"tcp/127.0.0.1:{port}\"]\nmanual_transition_s = 0.5\nstale_periods = {TEST_STALE_PERIODS}\n");
     std::fs::write(&file, text).unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_agent"))
         .args(["run", "--robot", "ros", "--mode", "autonomous", "--robot-id", "r1", "--duration", "15"])
