@@ -261,7 +261,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     // A client of the router only, so a router's death is a loss of every link.
     let mut options = ZenohOptions::loopback(None, &[port]);
-    let file = legi_link::write_client_only_config(&std::env::temp_dir(), &format!("legi-soak-{}.json5", std::process::id()))?;
+    let file =
+        legi_link::write_client_only_config(&std::env::temp_dir(), &format!("legi-soak-{}.json5", std::process::id()))?;
     options.zenoh_config = Some(file);
     // The router process may not listen yet: a client fails at once when it finds none.
     let opened = Instant::now();

@@ -81,13 +81,16 @@ fn p90_joint_speed(model: &RobotModel, leg: &LegPlan) -> f64 {
 fn the_retreat_takes_as_long_as_the_joints_need() {
     let model = RobotModel::bullet();
     let planner = Planner::new(&model, PlanConfig::default()).unwrap();
-    let push = planner.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
+    let push =
+        planner.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
     let leg = &push.legs[0];
     let stance = model.leg(leg.leg).stance_tip;
     let far = leg
         .samples
         .iter()
-        .max_by(|a, b| (Vector3::from(a.reached) - stance).norm().total_cmp(&(Vector3::from(b.reached) - stance).norm()))
+        .max_by(|a, b| {
+            (Vector3::from(a.reached) - stance).norm().total_cmp(&(Vector3::from(b.reached) - stance).norm())
+        })
         .unwrap();
     let near = leg.samples.iter().find(|s| (Vector3::from(s.reached) - stance).norm() > 0.05).unwrap();
     let retreat = |q: [f64; 5]| {
@@ -99,13 +102,22 @@ fn the_retreat_takes_as_long_as_the_joints_need() {
     };
     let (short, short_speed) = retreat(near.joints);
     let (long, long_speed) = retreat(far.joints);
-    println!("retreat from 5 cm: {short:.2} s at {short_speed:.3}; from the push's far end: {long:.2} s at {long_speed:.3}");
+    println!(
+        "retreat from 5 cm: {short:.2} s at {short_speed:.3}; from the push's far end: {long:.2} s at {long_speed:.3}"
+    );
     assert!(short < long, "a short way back is quicker: {short} s vs {long} s");
     for ratio in [short_speed, long_speed] {
         assert!((ratio - 0.5).abs() < 0.03, "sustained joint speed {ratio:.3} of max_vel, asked 0.5");
     }
     // The way back as a behaviour's end walks it, at its fixed 1.5 s, is slower.
-    let slow = planner.plan_from(&Behaviour::builtin("return_to_stance").unwrap(), None, &start_at(&model, leg.leg, far.joints), &[leg.leg]).unwrap();
+    let slow = planner
+        .plan_from(
+            &Behaviour::builtin("return_to_stance").unwrap(),
+            None,
+            &start_at(&model, leg.leg, far.joints),
+            &[leg.leg],
+        )
+        .unwrap();
     assert!(long < slow.duration, "{long} s vs return_to_stance's {} s", slow.duration);
 }
 

@@ -205,7 +205,9 @@ fn agent_run_with_the_ros_robot_pushes_through_openshc() {
     let dir = std::env::temp_dir().join(format!("legi-ros-run-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("ros.toml");
-    let text = format!("connect = [\"tcp/127.0.0.1:{port}\"]\nmanual_transition_s = 0.5\nstale_periods = {TEST_STALE_PERIODS}\n");
+    let text = format!(
+        "connect = [\"tcp/127.0.0.1:{port}\"]\nmanual_transition_s = 0.5\nstale_periods = {TEST_STALE_PERIODS}\n"
+    );
     std::fs::write(&file, text).unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_agent"))
         .args(["run", "--robot", "ros", "--mode", "autonomous", "--robot-id", "r1", "--duration", "15"])
