@@ -57,6 +57,58 @@ struct Report {
     plan: Vec<PlanCase>,
     /// One tick of the overload monitor, ns.
     monitor_tick_ns: Quantiles,
+    /// The retreat after an abort, planned inside a control tick: from every 25th sample of
+    /// push_aside_near on the paper's box.
+    retreat: RetreatTiming,
+}
+
+/// Planning `retreat_to_stance` (joint-timed, so searched over several sampling passes) from
+/// poses along a push, µs, and the durations planned, s.
+#[derive(Serialize)]
+struct RetreatTiming {
+    starts: usize,
+    plan_us: Quantiles,
+    plan_us_max: f64,
+    duration_s: Quantiles,
+    /// The same starts planned with the fixed-time `return_to_stance`, side by side.
+    fixed_plan_us: Quantiles,
+    fixed_duration_s: Quantiles,
+}
+
+/// Times `plan_recovery` `runs` times from every 25th sample of push_aside_near's leg.
+fn time_retreats(model: &RobotModel, planner: &Planner, runs: usize) -> anyhow::Result<RetreatTiming> {
+    use legi_legipulation::{ObstacleTarget, StartJoints};
+    let push = planner.plan(&Behaviour::builtin("push_aside_near")?, Some(&ObstacleTarget::paper_box()))?;
+    let leg = push.legs.first().ok_or_else(|| anyhow::anyhow!("push_aside_near planned no leg"))?;
+    let stance = StartJoints::stance(model);
+    let fixed = Behaviour::builtin("return_to_stance")?;
+    let (mut times, mut durations, mut fixed_times, mut fixed_durations) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let starts: Vec<[f64; 5]> = leg.samples.iter().step_by(25).map(|s| s.joints).collect();
+    for q in &starts {
+        let mut from = stance;
+        from.set(leg.leg, *q);
+        for _ in 0..runs {
+            let t0 = Instant::now();
+            let plan = planner.plan_recovery(black_box(&[(leg.leg, *q)]), &stance, None, None)?;
+            times.push(t0.elapsed().as_secs_f64() * 1e6);
+            durations.push(plan.duration);
+            let t0 = Instant::now();
+            let plan = planner.plan_from(black_box(&fixed), None, &from, &[leg.leg])?;
+            fixed_times.push(t0.elapsed().as_secs_f64() * 1e6);
+            fixed_durations.push(plan.duration);
+        }
+    }
+    let max = times.iter().copied().fold(0.0, f64::max);
+    let none = || anyhow::anyhow!("no retreat timed");
+    Ok(RetreatTiming {
+        starts: starts.len(),
+        plan_us: Quantiles::of(times).ok_or_else(none)?,
+        plan_us_max: max,
+        duration_s: Quantiles::of(durations).ok_or_else(none)?,
+        fixed_plan_us: Quantiles::of(fixed_times).ok_or_else(none)?,
+        fixed_duration_s: Quantiles::of(fixed_durations).ok_or_else(none)?,
+    })
 }
 
 /// The detection in a cloud file, with the agent's default perception config.
@@ -115,6 +167,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         build: if cfg!(debug_assertions) { "debug (use --release for real figures)" } else { "release" },
         plan: plan_cases,
         monitor_tick_ns: Quantiles::of(per_tick).ok_or_else(|| anyhow::anyhow!("no monitor ticks timed"))?,
+        retreat: time_retreats(&model, &planner, runs.min(5))?,
     };
     if args.json {
         crate::print_json(&report)?;
@@ -145,6 +198,23 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         println!(
             "  overload monitor tick (2 legs): median {:.1} ns (p10 {:.1}, p90 {:.1}; {} batches of 1000)",
             m.median, m.p10, m.p90, m.runs
+        );
+        let r = &report.retreat;
+        println!(
+            "  retreat_to_stance from {} poses along push_aside_near: plan median {:.3} ms (p90 {:.3}, max {:.3}; {} plans), retreat median {:.2} s (p10 {:.2}, p90 {:.2}); return_to_stance from the same: plan median {:.3} ms (p90 {:.3}), {:.2} s (p10 {:.2}, p90 {:.2})",
+            r.starts,
+            r.plan_us.median / 1e3,
+            r.plan_us.p90 / 1e3,
+            r.plan_us_max / 1e3,
+            r.plan_us.runs,
+            r.duration_s.median,
+            r.duration_s.p10,
+            r.duration_s.p90,
+            r.fixed_plan_us.median / 1e3,
+            r.fixed_plan_us.p90 / 1e3,
+            r.fixed_duration_s.median,
+            r.fixed_duration_s.p10,
+            r.fixed_duration_s.p90
         );
     }
     Ok(ExitCode::SUCCESS)
