@@ -76,7 +76,8 @@ pub enum BehaviourError {
         leg: String,
     },
     /// No built-in behaviour of that name.
-    #[error("no built-in behaviour {0:?}: built-ins are push_aside, push_aside_near, push_aside_free, push_aside_clear, return_to_stance, retreat_to_stance, dual_push")]
+    // The list is builtin_names() itself: a copy typed here had drifted from it.
+    #[error("no built-in behaviour {0:?}: built-ins are {names}", names = crate::Behaviour::builtin_names().join(", "))]
     UnknownBuiltin(String),
     /// The behaviour file could not be read.
     #[error("cannot read behaviour {path}: {reason}")]
