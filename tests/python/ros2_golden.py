@@ -27,6 +27,7 @@ TYPES = [
     "sensor_msgs/msg/PointCloud2",
     "sensor_msgs/msg/Image",
     "sensor_msgs/msg/CameraInfo",
+    "geometry_msgs/msg/Twist",
 ]
 
 
@@ -74,6 +75,10 @@ def cloud_msg(pts):
     )
 
 
+def v3(x, y, z):
+    return T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
+
+
 def messages(pcd):
     p = T["geometry_msgs/msg/Point"](x=0.45, y=-0.35, z=-0.2)
     q = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
@@ -117,6 +122,9 @@ def messages(pcd):
         "point_cloud2": ("sensor_msgs/msg/PointCloud2", cloud_msg(np.ascontiguousarray(pts))),
         "image": ("sensor_msgs/msg/Image", img),
         "camera_info": ("sensor_msgs/msg/CameraInfo", info),
+        # OpenSHC's /shc/pose: the body's offset from its neutral pose (linear, m) and its roll,
+        # pitch, yaw (angular, rad) in a Twist.
+        "twist": ("geometry_msgs/msg/Twist", T["geometry_msgs/msg/Twist"](linear=v3(0.02, -0.01, 0.005), angular=v3(0.01, -0.03, 0.05))),
     }
 
 

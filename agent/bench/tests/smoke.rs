@@ -113,3 +113,60 @@ fn bench_soak_injects_faults_and_reports_what_it_measured() {
     assert!(names.contains(&"router") && names.contains(&"soak0"), "{r}");
     assert_eq!(out.status.code() == Some(0), r["spurious_timeouts"] == 0, "{r}");
 }
+
+/// Python rosbags is there, or the test is skipped because LEGI_SKIP_PYTHON says so (a silent
+/// skip would hide a broken install on CI).
+#[cfg(test)]
+fn python_rosbags() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import rosbags, numpy"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok && std::env::var_os("LEGI_SKIP_PYTHON").is_some() {
+        eprintln!("SKIPPED: Python rosbags not installed and LEGI_SKIP_PYTHON is set");
+        return false;
+    }
+    assert!(ok, "Python rosbags missing: pip install -r tests/python/requirements.txt (or set LEGI_SKIP_PYTHON=1)");
+    true
+}
+
+#[test]
+fn bench_perception_times_a_ros2_bags_frame_and_detects_what_the_detector_does() {
+    if !python_rosbags() {
+        return;
+    }
+    use legi_perception::{Detector, PerceptionConfig};
+    let dir = std::env::temp_dir().join(format!("legi-bench-bag-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    // The simulated D435's first frame of Object 2, through a PCD, into a bag rosbags writes.
+    let scenario = legi_sim::Scenario::builtin("object2_carpet").expect("scenario");
+    let mut robot = legi_sim::SimRobot::new(legi_kinematics::RobotModel::bullet(), scenario, 7).expect("sim");
+    let frame = legi_core::RobotIo::depth_frame(&mut robot).expect("frame");
+    let pcd = dir.join("frame.pcd");
+    std::fs::write(&pcd, legi_perception::formats::pcd::write_binary(&frame.cloud, None)).expect("write PCD");
+    let bag = dir.join("bag");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/ros2_bag.py");
+    let st = Command::new("python3").arg(script).arg(&pcd).arg(&bag).arg("2").status().expect("python3");
+    assert!(st.success(), "ros2_bag.py");
+
+    let r = bench_json(&["perception", "--runs", "3", "--warmup", "1", "--json", bag.to_str().expect("path")]);
+    let r = &r[0];
+    println!("{r}");
+    assert_eq!(r["pcl_note"], "skipped: the PCL reference reads PCD files, not bags", "{r}");
+    assert_eq!(r["deterministic"], true, "{r}");
+    assert!(r["total"]["median_ms"].as_f64().is_some_and(|t| t > 0.0 && t.is_finite()), "{r}");
+    // What the detector makes of that frame, from the camera pose bags are read with.
+    let config = PerceptionConfig::default();
+    let pose = legi_agent::cmd::detect::bag_camera_pose(&config);
+    let mut det = Detector::new(config).expect("detector");
+    let direct = det.detect(&frame.cloud, &pose, &legi_core::ManualClock::default());
+    assert!(direct.outcome.is_ok(), "{:?}", direct.outcome);
+    // Through JSON text as the bench's figures came (serde_json reads a float back to within an
+    // ulp of what it wrote).
+    let via_text = |v: serde_json::Value| -> serde_json::Value { serde_json::from_str(&v.to_string()).expect("JSON") };
+    let outcome = via_text(serde_json::to_value(&direct.outcome).expect("JSON"));
+    assert_eq!(r["frame"]["outcome"], outcome, "the bag's frame is the simulator's");
+    assert_eq!(r["frame"]["counts"], via_text(serde_json::to_value(direct.counts).expect("JSON")));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -282,7 +282,13 @@ impl RobotModel {
     /// The camera's optical frame in base_footprint with the body at its neutral pose (base_link
     /// `body.clearance` above the floor): where the camera is when nothing says otherwise.
     pub fn camera_in_footprint(&self) -> nalgebra::Isometry3<f64> {
-        nalgebra::Isometry3::translation(0.0, 0.0, self.body.clearance) * self.camera_mount.to_isometry()
+        self.camera_in_footprint_posed(&nalgebra::Isometry3::identity())
+    }
+
+    /// The camera's optical frame in base_footprint with the body at `body`, its pose in the
+    /// neutral body frame (base_link `body.clearance` above the floor; OpenSHC's `/shc/pose`).
+    pub fn camera_in_footprint_posed(&self, body: &nalgebra::Isometry3<f64>) -> nalgebra::Isometry3<f64> {
+        nalgebra::Isometry3::translation(0.0, 0.0, self.body.clearance) * body * self.camera_mount.to_isometry()
     }
 
     /// Total mass, kg: body, mounts and all links.

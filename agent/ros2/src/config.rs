@@ -20,6 +20,9 @@ pub struct Topics {
     pub depth_image: String,
     /// `sensor_msgs/CameraInfo` of the depth image.
     pub camera_info: String,
+    /// OpenSHC's body pose (`geometry_msgs/Twist`: offset from the neutral pose and roll, pitch,
+    /// yaw); empty to take the body as always at its neutral pose.
+    pub body_pose: String,
     /// OpenSHC's primary manipulated tip pose (`geometry_msgs/Pose`, base_link).
     pub primary_tip_pose: String,
     /// OpenSHC's secondary manipulated tip pose.
@@ -46,6 +49,7 @@ impl Default for Topics {
             cloud: s("/camera/camera/depth/color/points"),
             depth_image: s("/camera/camera/depth/image_rect_raw"),
             camera_info: s("/camera/camera/depth/camera_info"),
+            body_pose: s("/shc/pose"),
             primary_tip_pose: s("/syropod_manipulation/primary_tip_pose"),
             secondary_tip_pose: s("/syropod_manipulation/secondary_tip_pose"),
             system_state: s("/syropod_remote/system_state"),

@@ -36,6 +36,9 @@ pub enum Ros2Error {
     /// Joint states that do not give all 30 joints.
     #[error("joint states: {0}")]
     Joints(String),
+    /// A body pose (`/shc/pose`) that is not one.
+    #[error("body pose: {0}")]
+    BodyPose(String),
     /// A bag that cannot be read, or has no such topic.
     #[error("bag: {0}")]
     Bag(String),

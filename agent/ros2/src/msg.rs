@@ -133,6 +133,42 @@ pub struct Pose {
 }
 ros_type!(Pose, "geometry_msgs/msg/Pose", "RIHS01_d501954e9476cea2996984e812054b68026ae0bfae789d9a10b23daf35cc90fa");
 
+/// `geometry_msgs/msg/Vector3`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Vector3 {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// `geometry_msgs/msg/Twist`. OpenSHC publishes its body pose on `/shc/pose` in one: `linear`
+/// the body's offset from its neutral pose (m), `angular` its roll, pitch, yaw (rad, applied
+/// about the fixed x, y, z axes in that order), as `StateController::publishPose` fills it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Twist {
+    /// Linear part.
+    pub linear: Vector3,
+    /// Angular part.
+    pub angular: Vector3,
+}
+ros_type!(Twist, "geometry_msgs/msg/Twist", "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a");
+
+impl Twist {
+    /// `/shc/pose` read as the body's pose in its neutral frame; `None` unless every value is
+    /// finite.
+    pub fn as_body_pose(&self) -> Option<nalgebra::Isometry3<f64>> {
+        let (l, a) = (self.linear, self.angular);
+        if ![l.x, l.y, l.z, a.x, a.y, a.z].iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let rotation = nalgebra::UnitQuaternion::from_euler_angles(a.x, a.y, a.z);
+        Some(nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(l.x, l.y, l.z), rotation))
+    }
+}
+
 /// `std_msgs/msg/Int8`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Int8 {

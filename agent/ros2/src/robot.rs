@@ -15,7 +15,13 @@
 //!   model's mount with the body at its neutral pose. A look waits up to `frame_wait_s` for a
 //!   frame newer than the last one it returned.
 //! - The body: OpenSHC poses and walks its body itself; `command_body` is refused (run the
-//!   agent with stepping and posing off).
+//!   agent with stepping and posing off). Its pose (`/shc/pose`) places the camera: a frame's
+//!   camera pose is the mount's with the body where it was when the frame came. legi's stance
+//!   and plans are for the body at its neutral pose, and OpenSHC applies no posing to a
+//!   MANUAL leg (its tip stays put in base_link and moves with the body), so legi manipulates
+//!   only while the body is within `BODY_MOVED_M` / `BODY_TURNED_RAD` of neutral: a leg is not
+//!   taken while it is farther (`InvalidCommand`), and a body moved that far while a leg is
+//!   MANUAL hands the legs back and fails the motion (`Fault`), each saying by how much.
 
 use crate::attachment::{gid_of_token, Attachment};
 use crate::cdr::{decode, encode};
@@ -23,13 +29,13 @@ use crate::cloud::{from_depth_image, from_point_cloud2};
 use crate::config::RosConfig;
 use crate::joints::robot_state;
 use crate::keys::{Distro, EntityKind, KeyStyle, NodeIdentity, Qos, TopicKey};
-use crate::msg::{CameraInfo, Image, Int8, JointState, Point, PointCloud2, Pose, Quaternion, RosMessage};
+use crate::msg::{CameraInfo, Image, Int8, JointState, Point, PointCloud2, Pose, Quaternion, RosMessage, Twist};
 use crate::remote::{Remote, Slot};
 use legi_core::{
     DepthFrame, LegId, LegJointCommand, LegTipCommand, PointCloud, Pose as CorePose, RobotError, RobotIo, RobotState,
 };
 use legi_kinematics::RobotModel;
-use nalgebra::Vector3;
+use nalgebra::{Isometry3, Vector3};
 use serde::Serialize;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -48,6 +54,10 @@ const SETTLED_M: f64 = 0.001;
 const SETTLED_S: f64 = 0.1;
 /// syropod_remote's publishing rate, Hz: the remote interface is repeated at it.
 const REMOTE_HZ: f64 = 10.0;
+/// A body this far from its neutral pose carries a MANUAL leg's tip off legi's plan, m ...
+const BODY_MOVED_M: f64 = 0.005;
+/// ... or turned this far, rad (5 mm at a tip half a metre out).
+const BODY_TURNED_RAD: f64 = 0.01;
 /// Longest wait for a fresh camera frame, s.
 const FRAME_WAIT_S: f64 = 0.5;
 
@@ -59,7 +69,10 @@ fn z(e: impl std::fmt::Display) -> RobotError {
 #[derive(Default)]
 struct Inbox {
     joints: Option<(Instant, RobotState)>,
-    cloud: Option<(Instant, PointCloud)>,
+    /// The latest frame, when it came and the body's pose then.
+    cloud: Option<(Instant, PointCloud, Isometry3<f64>)>,
+    /// OpenSHC's body pose (`/shc/pose`) in its neutral frame; identity until one comes.
+    body: Isometry3<f64>,
     frames: u64,
     camera_info: Option<CameraInfo>,
     /// Samples refused (wrong type, malformed), and why the last one was.
@@ -133,7 +146,7 @@ pub struct RosRobot {
     next_remote_at: f64,
     last_frame: u64,
     _subscribers: Vec<Subscription>,
-    _node_token: zenoh::liveliness::LivelinessToken,
+    _node_token: Option<zenoh::liveliness::LivelinessToken>,
     session: zenoh::Session,
 }
 
@@ -236,11 +249,17 @@ impl RosRobot {
             namespace: cfg.namespace.clone(),
             name: cfg.node_name.clone(),
         };
-        let node_token = session.liveliness().declare_token(identity.node_token()).wait().map_err(z)?;
+        let style = cfg.key_style().map_err(RobotError::Fault)?;
+        // The ROS graph's liveliness tokens are rmw_zenoh's; behind zenoh-bridge-ros2dds the
+        // graph is DDS's, whose entities the bridge announces itself.
+        let node_token = match style {
+            KeyStyle::RmwZenoh => Some(session.liveliness().declare_token(identity.node_token()).wait().map_err(z)?),
+            KeyStyle::Bridge => None,
+        };
         let mut node = Node {
             session: &session,
             identity,
-            style: cfg.key_style().map_err(RobotError::Fault)?,
+            style,
             distro: cfg.distro().map_err(RobotError::Fault)?,
             domain: cfg.domain_id,
             entity: 0,
@@ -282,15 +301,24 @@ impl RosRobot {
                     return Err(crate::Ros2Error::Cloud("a depth image before any camera_info".into()));
                 };
                 let cloud = from_depth_image(&img, info)?;
-                ib.cloud = Some((Instant::now(), cloud));
+                ib.cloud = Some((Instant::now(), cloud, ib.body));
                 ib.frames += 1;
                 Ok(())
             })?);
         } else {
             subscribers.push(node.subscribe::<PointCloud2, _>(&t.cloud, &inbox, |p, ib| {
                 let cloud = from_point_cloud2(&decode::<PointCloud2>(p)?)?;
-                ib.cloud = Some((Instant::now(), cloud));
+                ib.cloud = Some((Instant::now(), cloud, ib.body));
                 ib.frames += 1;
+                Ok(())
+            })?);
+        }
+        if !t.body_pose.is_empty() {
+            subscribers.push(node.subscribe::<Twist, _>(&t.body_pose, &inbox, |p, ib| {
+                let twist: Twist = decode(p)?;
+                ib.body = twist
+                    .as_body_pose()
+                    .ok_or_else(|| crate::Ros2Error::BodyPose(format!("a non-finite value in {twist:?}")))?;
                 Ok(())
             })?);
         }
@@ -441,9 +469,27 @@ impl RosRobot {
         Ok(())
     }
 
+    /// How far OpenSHC has the body from its neutral pose (metres, radians), when farther than
+    /// legi's plans can bear.
+    fn body_posed(&self) -> Option<(f64, f64)> {
+        let body = self.inbox.lock().map(|ib| ib.body).ok()?;
+        let (m, r) = (body.translation.vector.norm(), body.rotation.angle());
+        (m > BODY_MOVED_M || r > BODY_TURNED_RAD).then_some((m, r))
+    }
+
     /// One round of the driver's own work: the remote interface when due, the manual legs' tip
     /// positions, legs home handed back, left legs' slots freed.
     fn service(&mut self) -> Result<(), RobotError> {
+        // Legs already going back are OpenSHC's again.
+        let manipulating = self.manual.iter().flatten().any(|m| m.leaving_since.is_none());
+        if let Some((m, r)) = self.body_posed().filter(|_| manipulating) {
+            let released = self.make_safe();
+            return Err(RobotError::Fault(format!(
+                "OpenSHC moved the body {:.1} mm and turned it {:.2} deg from its neutral pose with a leg MANUAL (its tip moves with the body){released}",
+                m * 1e3,
+                r.to_degrees()
+            )));
+        }
         let state = self.fresh_joints()?;
         let now = self.now();
         let mut toggled = false;
@@ -502,6 +548,13 @@ impl RosRobot {
         // finishes that first.
         while self.manual.iter().flatten().any(|m| m.leg == leg) || self.transition_in_progress(self.now()) {
             self.serve_for(self.period)?;
+        }
+        if let Some((m, r)) = self.body_posed() {
+            return Err(RobotError::InvalidCommand(format!(
+                "{leg}: OpenSHC holds the body {:.1} mm and {:.2} deg from its neutral pose; legi's stance and plans are for the neutral body (reset OpenSHC's pose first)",
+                m * 1e3,
+                r.to_degrees()
+            )));
         }
         let Some(slot) = Slot::BOTH.into_iter().find(|s| self.manual[s.index()].is_none()) else {
             return Err(RobotError::InvalidCommand(format!(
@@ -635,10 +688,10 @@ impl RobotIo for RosRobot {
                 let n = ib.frames;
                 (n > self.last_frame).then(|| ib.cloud.take()).flatten().map(|c| (n, c))
             });
-            if let Some((n, (at, cloud))) = fresh {
+            if let Some((n, (at, cloud, body))) = fresh {
                 self.last_frame = n;
                 let age = at.elapsed().as_secs_f64();
-                let pose = CorePose::from_isometry(&self.model.camera_in_footprint());
+                let pose = CorePose::from_isometry(&self.model.camera_in_footprint_posed(&body));
                 return Ok(DepthFrame { time: self.now() - age, cloud, camera_pose: pose });
             }
             if Instant::now() > deadline {

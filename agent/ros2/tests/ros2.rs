@@ -25,6 +25,10 @@ fn pose() -> Pose {
     Pose { position: Point { x: 0.45, y: -0.35, z: -0.2 }, orientation: Quaternion::default() }
 }
 
+fn twist() -> Twist {
+    Twist { linear: Vector3 { x: 0.02, y: -0.01, z: 0.005 }, angular: Vector3 { x: 0.01, y: -0.03, z: 0.05 } }
+}
+
 fn joint_state() -> JointState {
     let names = ["AR", "BR", "CR", "CL", "BL", "AL"]
         .iter()
@@ -76,6 +80,8 @@ fn legis_encoder_writes_rosbags_bytes_and_its_decoder_reads_them_back() {
     assert_eq!(encode(&joint_state()), golden("joint_state.cdr"));
     assert_eq!(encode(&image()), golden("image.cdr"));
     assert_eq!(encode(&camera_info()), golden("camera_info.cdr"));
+    assert_eq!(encode(&twist()), golden("twist.cdr"));
+    assert_eq!(decode::<Twist>(&golden("twist.cdr")), Ok(twist()));
     assert_eq!(decode::<Pose>(&golden("pose.cdr")), Ok(pose()));
     assert_eq!(decode::<Int8>(&golden("int8.cdr")), Ok(Int8 { data: -2 }));
     assert_eq!(decode::<JointState>(&golden("joint_state.cdr")), Ok(joint_state()));
@@ -92,6 +98,23 @@ fn legis_encoder_writes_rosbags_bytes_and_its_decoder_reads_them_back() {
 }
 
 #[test]
+fn openshcs_body_pose_twist_is_roll_pitch_yaw_about_fixed_axes() {
+    use nalgebra::{Matrix3, Vector3 as V};
+    let t = twist();
+    let iso = t.as_body_pose().unwrap();
+    assert_eq!(iso.translation.vector, V::new(0.02, -0.01, 0.005));
+    // OpenSHC's quaternionToEulerAngles: Eigen's eulerAngles(2, 1, 0) reversed, so the rotation
+    // is Rz(yaw) Ry(pitch) Rx(roll).
+    let (r, p, y) = (0.01f64, -0.03f64, 0.05f64);
+    let rx = Matrix3::new(1.0, 0.0, 0.0, 0.0, r.cos(), -r.sin(), 0.0, r.sin(), r.cos());
+    let ry = Matrix3::new(p.cos(), 0.0, p.sin(), 0.0, 1.0, 0.0, -p.sin(), 0.0, p.cos());
+    let rz = Matrix3::new(y.cos(), -y.sin(), 0.0, y.sin(), y.cos(), 0.0, 0.0, 0.0, 1.0);
+    assert!((iso.rotation.to_rotation_matrix().into_inner() - rz * ry * rx).norm() < 1e-12);
+    let bad = Twist { angular: Vector3 { x: f64::NAN, ..t.angular }, ..t };
+    assert_eq!(bad.as_body_pose(), None);
+}
+
+#[test]
 fn the_type_hashes_are_those_rosbags_computes() {
     let text = String::from_utf8(golden("hashes.json")).unwrap();
     let hashes: std::collections::BTreeMap<String, String> = serde_json::from_str(&text).unwrap();
@@ -102,6 +125,7 @@ fn the_type_hashes_are_those_rosbags_computes() {
         (PointCloud2::TYPE_NAME, PointCloud2::TYPE_HASH),
         (Image::TYPE_NAME, Image::TYPE_HASH),
         (CameraInfo::TYPE_NAME, CameraInfo::TYPE_HASH),
+        (Twist::TYPE_NAME, Twist::TYPE_HASH),
     ];
     assert_eq!(hashes.len(), ours.len());
     for (name, hash) in ours {
@@ -254,7 +278,7 @@ fn bad_clouds_and_payloads_are_typed_errors() {
     assert_eq!(decode::<Pose>(&[0, 1]), Err(Ros2Error::NoHeader(2)));
     assert_eq!(decode::<Pose>(&[0, 7, 0, 0, 1, 2]), Err(Ros2Error::Encapsulation(0, 7)));
     // Every truncation of every golden message is an error, never a panic.
-    for name in ["pose.cdr", "joint_state.cdr", "point_cloud2.cdr", "image.cdr", "camera_info.cdr"] {
+    for name in ["pose.cdr", "joint_state.cdr", "point_cloud2.cdr", "image.cdr", "camera_info.cdr", "twist.cdr"] {
         let bytes = golden(name);
         for n in (0..bytes.len()).step_by(1 + bytes.len() / 400) {
             let cut = &bytes[..n];
@@ -263,6 +287,7 @@ fn bad_clouds_and_payloads_are_typed_errors() {
                 "joint_state.cdr" => decode::<JointState>(cut).is_ok(),
                 "point_cloud2.cdr" => decode::<PointCloud2>(cut).is_ok(),
                 "image.cdr" => decode::<Image>(cut).is_ok(),
+                "twist.cdr" => decode::<Twist>(cut).is_ok(),
                 _ => decode::<CameraInfo>(cut).is_ok(),
             };
             assert!(!any_ok, "{name} cut to {n} bytes decoded");

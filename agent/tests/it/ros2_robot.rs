@@ -2,7 +2,7 @@
 //! OpenSHC on the simulator (`fake_shc`) through a Zenoh router on loopback: the same push as on
 //! the simulator directly, and a stalled joint-state stream.
 
-use crate::fake_shc::FakeShc;
+use crate::fake_shc::{FakeShc, Posing};
 use legi_agent::config::AgentConfig;
 use legi_agent::control::{AttemptOutcome, AttemptReport, ChannelOutbox, ControlLoop, Inbound, LoopParts, Outgoing};
 use legi_agent::supervisor::Mode;
@@ -98,17 +98,28 @@ fn key_point(a: &AttemptReport) -> [f64; 3] {
     a.plan.key_point.as_ref().unwrap().position_base_footprint
 }
 
-#[test]
-fn a_push_over_ros2_against_openshc_matches_the_one_on_the_simulator() {
-    let sim = {
+fn planar(p: [f64; 3], q: [f64; 3]) -> f64 {
+    (p[0] - q[0]).hypot(p[1] - q[1])
+}
+
+/// The push on the simulator directly: its first attempt and where the box ended (once for
+/// every test that compares with it).
+fn sim_push() -> &'static (AttemptReport, [f64; 3]) {
+    static SIM: std::sync::OnceLock<(AttemptReport, [f64; 3])> = std::sync::OnceLock::new();
+    SIM.get_or_init(|| {
         let mut run = control_loop(SimRobot::new(model().clone(), scenario(), 7).unwrap(), "sim");
         let a = run.first_attempt(60.0);
         let moved = run.lp.robot().object_states()[0].pose.translation;
         (a, moved)
-    };
-    let port = crate::free_port();
-    let _router = router(port);
-    let cfg = ros_config(port);
+    })
+}
+
+/// The same push through the fake OpenSHC speaking `cfg`, checked against the simulator's: the
+/// same outcome, leg and behaviour, the same obstacle seen, the box pushed as far, OpenSHC's
+/// interface used as it must be.
+fn push_through_openshc_matches_the_simulator(cfg: RosConfig) {
+    let (s, sim_moved) = sim_push();
+    let port = cfg.connect[0].rsplit(':').next().unwrap().parse::<u16>().unwrap();
     let shc = FakeShc::start(SimRobot::new(model().clone(), scenario(), 7).unwrap(), port, &cfg);
     let ros = RosRobot::connect(model().clone(), cfg).unwrap();
     let mut run = control_loop(ros, "ros");
@@ -124,8 +135,6 @@ fn a_push_over_ros2_against_openshc_matches_the_one_on_the_simulator() {
     drop(run);
     let robot = shc.finish();
     let moved = robot.object_states()[0].pose.translation;
-
-    let (s, sim_moved) = &sim;
     println!(
         "sim: {:?} key point {:?} box at {sim_moved:?}; ros: {:?} key point {:?} box at {moved:?}; fake OpenSHC: {log:?}",
         s.outcome,
@@ -139,8 +148,7 @@ fn a_push_over_ros2_against_openshc_matches_the_one_on_the_simulator() {
     assert_eq!((a.plan.behaviour.as_str(), a.plan.accepted), (s.plan.behaviour.as_str(), s.plan.accepted));
     assert_eq!(a.plan.legs[0].leg, s.plan.legs[0].leg);
     // The same obstacle seen (other frames of the same camera noise: within a centimetre).
-    let d = |p: [f64; 3], q: [f64; 3]| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
-    assert!(d(key_point(&a), key_point(s)) < 0.01, "key points {:?} vs {:?}", key_point(&a), key_point(s));
+    assert!(planar(key_point(&a), key_point(s)) < 0.01, "key points {:?} vs {:?}", key_point(&a), key_point(s));
     // Pushed as far, within 2 cm (the ROS run streams tip positions that OpenSHC's IK follows).
     let (dx, dy) = (moved[0] - sim_moved[0], moved[1] - sim_moved[1]);
     assert!(dx.hypot(dy) < 0.02, "box at {moved:?} vs {sim_moved:?}");
@@ -150,6 +158,98 @@ fn a_push_over_ros2_against_openshc_matches_the_one_on_the_simulator() {
     assert_eq!((log.poses_before_manual, log.stored_poses_applied, log.shut_down), (0, 0, false), "{log:?}");
     assert!(log.poses > 100, "tip poses streamed: {log:?}");
     assert_eq!(log.robot_state, 2, "RUNNING");
+}
+
+#[test]
+fn a_push_over_ros2_against_openshc_matches_the_one_on_the_simulator() {
+    let port = crate::free_port();
+    let _router = router(port);
+    push_through_openshc_matches_the_simulator(ros_config(port));
+}
+
+/// Humble's rmw_zenoh (keys without type hashes) and the camera's depth image (16UC1, mm)
+/// with its camera_info instead of a cloud.
+#[test]
+fn humble_keys_and_a_depth_image_push_the_same_box() {
+    let port = crate::free_port();
+    let _router = router(port);
+    let mut cfg = ros_config(port);
+    cfg.distro = "humble".into();
+    cfg.topics.cloud = String::new();
+    push_through_openshc_matches_the_simulator(cfg);
+}
+
+/// OpenSHC holding the body shifted and turned (`/shc/pose`): the camera's pose follows it, so
+/// the box is seen where it is; but legi's stance and plans are for the neutral body, so no leg
+/// is taken (a typed refusal saying how far the body is posed) and OpenSHC keeps its legs.
+#[test]
+fn a_body_openshc_holds_posed_is_seen_from_where_it_is_and_no_leg_is_taken() {
+    let port = crate::free_port();
+    let _router = router(port);
+    let cfg = ros_config(port);
+    let body = legi_core::BodyPose { x: 0.02, y: -0.015, yaw: 0.04 };
+    let shc =
+        FakeShc::start_posed(SimRobot::new(model().clone(), scenario(), 7).unwrap(), port, &cfg, Posing::Held(body));
+    // Posed before legi looks.
+    std::thread::sleep(Duration::from_secs_f64(crate::fake_shc::POSING_S + 0.3));
+    let ros = RosRobot::connect(model().clone(), cfg).unwrap();
+    let mut run = control_loop(ros, "ros");
+    let a = run.first_attempt(60.0);
+    println!("{:?} key point {:?}", a.outcome, key_point(&a));
+    let (s, _) = sim_push();
+    // Read as if the body were neutral, the key point would be 2-3 cm off.
+    assert!(planar(key_point(&a), key_point(s)) < 0.01, "key points {:?} vs {:?}", key_point(&a), key_point(s));
+    let AttemptOutcome::Fault { detail } = &a.outcome else { panic!("{:?}", a.outcome) };
+    assert!(
+        detail.contains("command refused") && detail.contains("25.0 mm and 2.29 deg from its neutral pose"),
+        "{detail}"
+    );
+    let log = shc.log();
+    assert_eq!((log.manual_entries.len(), log.poses), (0, 0), "{log:?}");
+}
+
+/// OpenSHC moving the body while legi's leg is MANUAL (the tip, fixed in base_link, would be
+/// carried off the plan): the motion stops with a fault naming the move, and the leg goes back
+/// to OpenSHC's stance.
+#[test]
+fn openshc_moving_the_body_under_a_manual_leg_stops_the_push_and_hands_the_leg_back() {
+    let port = crate::free_port();
+    let _router = router(port);
+    let cfg = ros_config(port);
+    let body = legi_core::BodyPose { x: 0.03, y: 0.0, yaw: 0.0 };
+    let shc = FakeShc::start_posed(
+        SimRobot::new(model().clone(), scenario(), 7).unwrap(),
+        port,
+        &cfg,
+        Posing::WhenManual(body),
+    );
+    let ros = RosRobot::connect(model().clone(), cfg).unwrap();
+    let mut run = control_loop(ros, "ros");
+    let a = run.first_attempt(120.0);
+    println!("{:?}", a.outcome);
+    let AttemptOutcome::Fault { detail } = &a.outcome else { panic!("{:?}", a.outcome) };
+    assert!(detail.contains("OpenSHC moved the body") && detail.contains("handed back"), "{detail}");
+    // The leg goes back to OpenSHC before anything else moves it.
+    let t = Instant::now();
+    while !run.lp.robot().manual_legs().is_empty() {
+        assert!(t.elapsed() < Duration::from_secs(5), "the leg was not handed back");
+        run.lp.step().unwrap();
+    }
+    let leg = a.plan.legs[0].leg;
+    let log = shc.log();
+    assert_eq!((log.manual_entries.clone(), log.walking_entries.clone()), (vec![leg], vec![leg]), "{log:?}");
+}
+
+/// zenoh-bridge-ros2dds: bare topic keys, no attachments, no rmw_zenoh graph tokens.
+#[test]
+fn through_zenoh_bridge_ros2dds_the_push_is_the_same() {
+    let port = crate::free_port();
+    let router = router(port);
+    let mut cfg = ros_config(port);
+    cfg.key_style = "bridge".into();
+    let tokens = router.liveliness().declare_subscriber("@ros2_lv/**").wait().unwrap();
+    push_through_openshc_matches_the_simulator(cfg);
+    assert!(tokens.try_recv().unwrap().is_none(), "legi declared rmw_zenoh graph tokens behind the bridge");
 }
 
 #[test]
