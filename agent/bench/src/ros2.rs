@@ -69,11 +69,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     // Loopback: one session listens, the other connects and does the robot's work per sample.
     let port = legi_fleet_tests::try_free_port()?;
-    let a = zenoh::open(ZenohOptions::loopback(Some(port), &[]).to_config(Role::Peer)?)
+    // Sessions that take a camera frame, as the ROS 2 robot's does.
+    let camera =
+        |o: ZenohOptions| ZenohOptions { max_message_bytes: Some(legi_ros2::robot::ROS_MAX_MESSAGE_BYTES), ..o };
+    let a = zenoh::open(camera(ZenohOptions::loopback(Some(port), &[])).to_config(Role::Peer)?)
         .wait()
         .map_err(anyhow::Error::msg)?;
-    let b =
-        zenoh::open(ZenohOptions::loopback(None, &[port]).to_config(Role::Peer)?).wait().map_err(anyhow::Error::msg)?;
+    let b = zenoh::open(camera(ZenohOptions::loopback(None, &[port])).to_config(Role::Peer)?)
+        .wait()
+        .map_err(anyhow::Error::msg)?;
     let (tx, rx) = mpsc::channel::<Instant>();
     let pose = frame.camera_pose;
     let sub_detector = std::sync::Mutex::new(Detector::new(PerceptionConfig::default())?);

@@ -170,3 +170,13 @@ fn bench_perception_times_a_ros2_bags_frame_and_detects_what_the_detector_does()
     assert_eq!(r["frame"]["counts"], via_text(serde_json::to_value(direct.counts).expect("JSON")));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn bench_ros2_decodes_detects_and_carries_a_full_frame_over_loopback() {
+    let r = bench_json(&["ros2", "--runs", "2", "--frames", "2", "--json"]);
+    assert!(r["payload_bytes"].as_u64().is_some_and(|b| b > 4_000_000), "a 640x480 frame: {r}");
+    for k in ["decode_ms", "detect_ms", "loopback_frame_to_detection_ms"] {
+        assert!(r[k]["median"].as_f64().is_some_and(|t| t > 0.0 && t.is_finite()), "{k} in {r}");
+    }
+    assert_eq!(r["loopback_frame_to_detection_ms"]["runs"], 2, "every frame came through: {r}");
+}

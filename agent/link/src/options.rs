@@ -54,6 +54,10 @@ pub struct ZenohOptions {
     /// The fleet's CA certificate (PEM): peers whose certificates it did not sign are refused.
     #[arg(long, value_name = "FILE", requires_all = ["tls_cert", "tls_key"])]
     pub tls_ca: Option<PathBuf>,
+    /// The largest message the session takes, bytes; `None` is [`MAX_MESSAGE_BYTES`], the
+    /// fleet's. Not a flag: a session that carries camera frames sets its own.
+    #[arg(skip)]
+    pub max_message_bytes: Option<u64>,
 }
 
 /// Whether a session's configuration authenticates its peers.
@@ -189,7 +193,8 @@ impl ZenohOptions {
         for e in self.listen.iter().chain(&self.connect) {
             check_endpoint(e)?;
         }
-        set(&mut config, "transport/link/rx/max_message_size", &MAX_MESSAGE_BYTES.to_string())?;
+        let max = self.max_message_bytes.unwrap_or(MAX_MESSAGE_BYTES);
+        set(&mut config, "transport/link/rx/max_message_size", &max.to_string())?;
         if let Some((cert, key, ca)) = self.tls_files()? {
             self.secure(&mut config, role, cert, key, ca)?;
         }

@@ -58,6 +58,10 @@ const REMOTE_HZ: f64 = 10.0;
 const BODY_MOVED_M: f64 = 0.005;
 /// ... or turned this far, rad (5 mm at a tip half a metre out).
 const BODY_TURNED_RAD: f64 = 0.01;
+/// The largest message legi's ROS 2 session takes, bytes: camera frames, not the fleet's
+/// commands (whose sessions keep `legi_link::MAX_MESSAGE_BYTES`, 4 MiB, less than one
+/// 640x480 D435 cloud of x y z rgb: 4.9 MB). A 1280x720 cloud of 32 bytes a point is 29.5 MB.
+pub const ROS_MAX_MESSAGE_BYTES: u64 = 64 * 1024 * 1024;
 /// Longest wait for a fresh camera frame, s.
 const FRAME_WAIT_S: f64 = 0.5;
 
@@ -238,6 +242,7 @@ impl RosRobot {
             listen: Vec::new(),
             connect: cfg.connect.clone(),
             zenoh_config: cfg.zenoh_config.clone(),
+            max_message_bytes: Some(ROS_MAX_MESSAGE_BYTES),
             ..Default::default()
         };
         let zc = options.to_config(legi_link::Role::Peer).map_err(fault)?;

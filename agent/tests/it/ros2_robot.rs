@@ -73,9 +73,12 @@ impl<R: RobotIo + 'static> Run<R> {
     }
 }
 
+/// A router on loopback that passes camera frames, as rmw_zenohd does (Zenoh's default limit
+/// is 1 GiB; legi's fleet routers keep 4 MiB).
 fn router(port: u16) -> zenoh::Session {
-    let c = legi_link::ZenohOptions::loopback(Some(port), &[]).to_config(legi_link::Role::Router).unwrap();
-    zenoh::open(c).wait().unwrap()
+    let mut o = legi_link::ZenohOptions::loopback(Some(port), &[]);
+    o.max_message_bytes = Some(legi_ros2::robot::ROS_MAX_MESSAGE_BYTES);
+    zenoh::open(o.to_config(legi_link::Role::Router).unwrap()).wait().unwrap()
 }
 
 /// How long the tests let the joint-state stream pause before it counts as lost: 100 control
@@ -505,6 +508,56 @@ fn a_bags_clouds_replayed_as_the_camera_make_the_plan_the_robots_own_camera_make
     assert!(run.lp.robot().replayed >= 1);
     assert_eq!(key_point(&a), key_point(&own), "the plan from the bag's frame is the plan from the camera's");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A D435 cloud at full resolution (640x480, x y z rgb: 4.9 MB, more than the fleet sessions'
+/// 4 MiB message limit) reaches the robot whole.
+#[test]
+fn a_full_resolution_d435_cloud_reaches_the_robot() {
+    use legi_ros2::msg::{Header, JointState, PointCloud2, RosMessage};
+    let port = crate::free_port();
+    let _router = router(port);
+    let peer = zenoh::open(legi_link::ZenohOptions::loopback(None, &[port]).to_config(legi_link::Role::Peer).unwrap())
+        .wait()
+        .unwrap();
+    let key = |topic: &str, name: &str, hash: &str| {
+        let dds = name.replace("/msg/", "::msg::dds_::");
+        format!("0/{topic}/{dds}_/{hash}")
+    };
+    let joints =
+        peer.declare_publisher(key("joint_states", JointState::TYPE_NAME, JointState::TYPE_HASH)).wait().unwrap();
+    let clouds = peer
+        .declare_publisher(key("camera/camera/depth/color/points", PointCloud2::TYPE_NAME, PointCloud2::TYPE_HASH))
+        .wait()
+        .unwrap();
+    // A floor a metre and a half ahead, every pixel a distinct point.
+    let points: Vec<[f32; 3]> =
+        (0..480u32 * 640).map(|i| [(i % 640) as f32 * 1e-3 - 0.32, (i / 640) as f32 * 1e-3 - 0.24, 1.5]).collect();
+    let cloud = legi_core::PointCloud::organised(640, 480, points).unwrap();
+    let payload = legi_ros2::cdr::encode(&legi_ros2::cloud::to_point_cloud2(&cloud, Header::default()));
+    assert!(payload.len() as u64 > legi_link::MAX_MESSAGE_BYTES, "{} bytes", payload.len());
+    let state = legi_core::RobotState::default();
+    let js = legi_ros2::cdr::encode(&legi_ros2::joints::joint_state_msg(&state, &RosConfig::default(), 0.0));
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = std::sync::Arc::clone(&stop);
+    let sender = std::thread::spawn(move || {
+        let mut k = 0u32;
+        while !stop2.load(std::sync::atomic::Ordering::SeqCst) {
+            let _ = joints.put(js.clone()).wait();
+            if k % 10 == 0 {
+                let _ = clouds.put(payload.clone()).wait();
+            }
+            k += 1;
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    });
+    let mut robot = RosRobot::connect(model().clone(), ros_config(port)).unwrap();
+    let frame = robot.depth_frame();
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    sender.join().unwrap();
+    let frame = frame.unwrap();
+    assert_eq!((frame.cloud.width, frame.cloud.height), (640, 480));
+    assert_eq!(frame.cloud.points, cloud.points);
 }
 
 #[test]
