@@ -544,7 +544,7 @@ fn a_full_resolution_d435_cloud_reaches_the_robot() {
         let mut k = 0u32;
         while !stop2.load(std::sync::atomic::Ordering::SeqCst) {
             let _ = joints.put(js.clone()).wait();
-            if k % 10 == 0 {
+            if k.is_multiple_of(10) {
                 let _ = clouds.put(payload.clone()).wait();
             }
             k += 1;
