@@ -462,14 +462,22 @@ fn an_estop_keeper_behind_a_silent_network_settles_the_robot_the_same_way() {
     keeper_falls_silent_mid_push(Silence::Network);
 }
 
-/// The operator holding the lease is killed mid supervised push: the lease lapses a TTL after
-/// its last heartbeat and the leg retreats to stance, timed by its joints. (A TTL of 2 s,
-/// shorter than the push.)
-#[test]
-fn a_killed_lease_holder_mid_push_brings_the_leg_back_to_stance() {
+/// How the lease holder goes in [`lease_holder_lost_mid_push`].
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum HolderLoss {
+    /// SIGKILL: its session closes and its presence token goes with it.
+    Killed,
+    /// SIGSTOP: its session stays open (and its token with it) but no heartbeat comes.
+    Frozen,
+}
+
+/// The operator holding the lease (`lease take --hold`, TTL 2 s, shorter than the push) goes
+/// mid supervised push; the leg retreats to stance, timed by its joints. Returns (lapse, back
+/// at stance) after the loss, and the abort's reason.
+fn lease_holder_lost_mid_push(how: HolderLoss) -> (Duration, Duration, String) {
     let port = free_port();
     let _router = router(port);
-    let config = std::env::temp_dir().join(format!("legi-fleet-ttl-{}.toml", std::process::id()));
+    let config = std::env::temp_dir().join(format!("legi-fleet-ttl-{how:?}-{}.toml", std::process::id()));
     std::fs::write(&config, "[supervisor]\nlease_ttl_s = 2.0\n").unwrap();
     let config_arg = config.to_string_lossy().into_owned();
     let r1 = agent("r1", port, &["--mode", "supervised", "--config", &config_arg]);
@@ -487,25 +495,55 @@ fn a_killed_lease_holder_mid_push_brings_the_leg_back_to_stance() {
     assert_eq!(approve.code, 0, "{} {}\n{}", approve.stdout, approve.stderr, r1.log());
     wait_for("the push under way", LONG, || transition(&events, "executing", "").map(|_| ()));
     std::thread::sleep(Duration::from_millis(300));
-    let killed = std::time::Instant::now();
-    holder.signal(rustix::process::Signal::KILL);
-    let _ = holder.child.wait();
+    let lost_holder = std::time::Instant::now();
+    match how {
+        HolderLoss::Killed => {
+            holder.signal(rustix::process::Signal::KILL);
+            let _ = holder.child.wait();
+        }
+        HolderLoss::Frozen => holder.signal(rustix::process::Signal::STOP),
+    }
     let transitions = || -> Vec<String> {
         let got = events.lock().unwrap();
         got.iter().filter_map(|(_, e)| e["kind"]["transition"]["reason"].as_str().map(str::to_owned)).collect()
     };
     let lost = (0..100).find_map(|_| {
-        std::thread::sleep(Duration::from_millis(100));
-        transition(&events, "aborting", "lease holder alice lost")
+        std::thread::sleep(Duration::from_millis(20));
+        transition(&events, "aborting", "lease holder alice")
     });
     let (lost_at, why) = lost.unwrap_or_else(|| panic!("the lease never lapsed: {:?}", transitions()));
     let (back_at, _) = wait_for("the leg back at stance", LONG, || transition(&events, "idle", "stance"));
-    let (lost, back) = (lost_at.duration_since(killed), back_at.duration_since(killed));
+    if how == HolderLoss::Frozen {
+        holder.signal(rustix::process::Signal::CONT);
+        holder.signal(rustix::process::Signal::KILL);
+        let _ = holder.child.wait();
+    }
+    (lost_at.duration_since(lost_holder), back_at.duration_since(lost_holder), why)
+}
+
+/// Killed, the holder's presence token goes at once and so does the lease: the leg is back at
+/// stance well within TTL + 0.5 s of the kill, wherever the kill falls in the heartbeat period.
+#[test]
+fn a_killed_lease_holder_mid_push_brings_the_leg_back_to_stance() {
+    let (lost, back, why) = lease_holder_lost_mid_push(HolderLoss::Killed);
     eprintln!("lease holder killed: lease lost after {lost:?}, leg at stance after {back:?} ({why})");
-    assert!(lost <= Duration::from_millis(2000 + 150), "the lease outlived its TTL: {lost:?}");
+    assert!(why.contains("gone"), "the lapse did not come from the presence token: {why}");
+    assert!(lost <= Duration::from_millis(500), "the lease outlived its holder by {lost:?}");
     // The retreat is timed by the joints (retreat_to_stance): 0.5-0.8 s from where the first
-    // half of a push goes (return_to_stance took 1.5 s). The lapse itself comes 1-2 s after
-    // the kill, as the kill falls in the holder's heartbeat period (1 s).
+    // half of a push goes (return_to_stance took 1.5 s).
+    let retreat = back.saturating_sub(lost);
+    assert!(retreat <= Duration::from_millis(800 + 150), "the leg took {retreat:?} from the lapse back to stance");
+    assert!(back <= Duration::from_millis(2000 + 500), "TTL + 0.5 s: {back:?}");
+}
+
+/// Frozen (SIGSTOP), the holder's session and token stay: its lease lapses at its TTL after the
+/// last heartbeat (sent every second), and the leg goes back.
+#[test]
+fn a_frozen_lease_holder_loses_the_lease_at_its_ttl() {
+    let (lost, back, why) = lease_holder_lost_mid_push(HolderLoss::Frozen);
+    eprintln!("lease holder frozen: lease lost after {lost:?}, leg at stance after {back:?} ({why})");
+    assert!(why.contains("lost"), "{why}");
+    assert!(lost >= Duration::from_millis(1000 - 150) && lost <= Duration::from_millis(2000 + 150), "{lost:?}");
     let retreat = back.saturating_sub(lost);
     assert!(retreat <= Duration::from_millis(800 + 150), "the leg took {retreat:?} from the lapse back to stance");
 }

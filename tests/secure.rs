@@ -10,12 +10,12 @@ use legi_fleet_tests::pki::{Leaf, Pki};
 use legi_fleet_tests::*;
 
 use legi_link::{FleetClient, Role, ZenohOptions};
-use legi_protocol::keys::{command_key, estop_key};
+use legi_protocol::keys::{command_key, estop_key, presence_key};
 use legi_protocol::{Command, CommandRequest};
 use std::process::Command as Process;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use zenoh::Wait;
 
 const LONG: Duration = Duration::from_secs(40);
@@ -319,6 +319,47 @@ fn each_peer_does_only_its_own_part() {
         keys.contains(&"legi/r2/probe".to_string()).then_some(keys)
     });
     assert!(!tokens.contains(&"legi/r9/alive".to_string()), "r2 declared another robot's liveliness: {tokens:?}");
+
+    // Presence: bob cannot declare alice's token (whose going would end her lease), only his
+    // own; alice's own token going ends her lease at once (its TTL is 5 s).
+    alice.command("r1", Command::LeaseTake { force: false }).expect("alice's lease again");
+    let taken = Instant::now();
+    let presence_tokens = || {
+        let rx = alice.session().liveliness().get(presence_key("r1", "*")).timeout(Duration::from_secs(2)).wait();
+        let mut keys = Vec::new();
+        while let Ok(r) = rx.as_ref().expect("liveliness query").recv() {
+            if let Ok(s) = r.result() {
+                keys.push(s.key_expr().to_string());
+            }
+        }
+        keys
+    };
+    let forged = bob_session.liveliness().declare_token(presence_key("r1", "alice")).wait().expect("token");
+    let _bobs = bob_session.liveliness().declare_token(presence_key("r1", "bob")).wait().expect("token");
+    let seen = wait_for("bob's own presence token", LONG, || {
+        let keys = presence_tokens();
+        keys.contains(&presence_key("r1", "bob")).then_some(keys)
+    });
+    assert!(!seen.contains(&presence_key("r1", "alice")), "bob declared alice's presence: {seen:?}");
+    drop(forged);
+    std::thread::sleep(Duration::from_millis(500));
+    let holder = |c: &FleetClient| c.status("r1").ok().and_then(|s| s.lease).map(|l| l.holder);
+    assert_eq!(holder(&alice).as_deref(), Some("alice"), "bob's forged token ended alice's lease");
+    let present = certs.open(alice_leaf, port).expect("alice's second session");
+    let token = present.liveliness().declare_token(presence_key("r1", "alice")).wait().expect("token");
+    wait_for("alice's presence token", LONG, || presence_tokens().contains(&presence_key("r1", "alice")).then_some(()));
+    let gone = Instant::now();
+    drop(token);
+    drop(present);
+    wait_for("alice's lease lapsed with her token", Duration::from_secs(3), || holder(&alice).is_none().then_some(()));
+    // Well before the TTL (5 s from the take above): the token's going ended it.
+    eprintln!(
+        "alice's lease lapsed {:?} after her token went, {:?} after she took it",
+        gone.elapsed(),
+        taken.elapsed()
+    );
+    assert!(gone.elapsed() < Duration::from_secs(1), "lapsed {:?} after the token went", gone.elapsed());
+    assert!(taken.elapsed() < Duration::from_secs(5), "the TTL ran out first ({:?})", taken.elapsed());
 
     // Puts: r2 publishes as itself (control) but not as r1; operators publish nothing.
     let (_sub, seen) = collect(bob_session, "legi/**");

@@ -78,6 +78,7 @@ pub struct Link {
     workers: Vec<JoinHandle<()>>,
     _token: zenoh::liveliness::LivelinessToken,
     _queryables: [zenoh::query::Queryable<()>; 5],
+    _presence: zenoh::pubsub::Subscriber<()>,
 }
 
 fn reply_bytes(r: &CommandReply) -> Vec<u8> {
@@ -174,6 +175,7 @@ impl Link {
         let history_q = serve_history(&session, robot_id, &latest)?;
 
         let (commands, command_q) = serve_commands(&session, robot_id, in_tx.clone(), command_timeout)?;
+        let presence = watch_presence(&session, robot_id, in_tx.clone())?;
         let (estops, estop_q) = serve_estops(&session, robot_id, in_tx, command_timeout)?;
 
         let token = session.liveliness().declare_token(Topic::Alive.key(robot_id)).wait().map_err(z)?;
@@ -185,6 +187,7 @@ impl Link {
                 workers: vec![commands, estops],
                 _token: token,
                 _queryables: [status_q, plan_q, history_q, command_q, estop_q],
+                _presence: presence,
             },
             LinkOutbox { tx: out_tx, dropped },
             in_rx,
@@ -210,6 +213,32 @@ impl Link {
             }
         }
     }
+}
+
+/// Tells the control loop when an operator's presence token for this robot goes
+/// (`legi/<id>/presence/<operator>`): its process died or lost its session, so a lease it held
+/// lapses at once instead of a TTL later.
+fn watch_presence(
+    session: &zenoh::Session,
+    robot_id: &str,
+    inbox: Sender<Inbound>,
+) -> Result<zenoh::pubsub::Subscriber<()>, LinkError> {
+    let id = robot_id.to_string();
+    session
+        .liveliness()
+        .declare_subscriber(operator_key(Topic::Presence, robot_id, "*"))
+        .callback(move |sample| {
+            if sample.kind() != zenoh::sample::SampleKind::Delete {
+                return;
+            }
+            if let Some((robot, Topic::Presence, operator)) = parse_operator_key(sample.key_expr().as_str()) {
+                if robot == id {
+                    let _ = inbox.send(Inbound::OperatorGone { operator: operator.to_string() });
+                }
+            }
+        })
+        .wait()
+        .map_err(z)
 }
 
 /// A queryable on `topic` answering with what `pick` finds in `latest`, or with the error

@@ -340,6 +340,16 @@ fn lease(client: &FleetClient, json: bool, a: LeaseArgs) -> ExitCode {
                 eprintln!("error: cannot catch Ctrl-C: {e}");
                 return ExitCode::from(SESSION);
             }
+            // Present while this process holds the lease: if it dies (its session closes), the
+            // robot learns it from the token and the lease lapses at once, not a TTL later.
+            let presence = legi_protocol::keys::presence_key(&a.robot, client.operator());
+            let _present = match client.session().liveliness().declare_token(presence.clone()).wait() {
+                Ok(t) => Some(t),
+                Err(e) => {
+                    eprintln!("warning: no presence token on {presence} ({e}): the lease lapses only at its TTL if this process dies");
+                    None
+                }
+            };
             if !json {
                 println!("holding the lease of {} until Ctrl-C", a.robot);
             }

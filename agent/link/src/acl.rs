@@ -13,7 +13,9 @@
 //! A message crosses a router twice, in from its sender and out to each receiver: both faces
 //! must allow it, so the rules come in ingress and egress pairs.
 
-use legi_protocol::keys::{command_key, estop_key, validate_operator, validate_robot_id, Topic, PREFIX};
+use legi_protocol::keys::{
+    command_key, estop_key, operator_key, presence_key, validate_operator, validate_robot_id, Topic, PREFIX,
+};
 use serde_json::{json, Value};
 use thiserror::Error;
 
@@ -85,6 +87,19 @@ pub fn access_control(fleet: &Fleet) -> Result<Value, AclError> {
                 // Who subscribes (the operators' `legi/*/status` and the like): a publisher
                 // that learns of no subscriber sends nothing.
                 rule(format!("{cn}-learns-subscribers"), "egress", &["declare_subscriber"], vec![all_keys()]),
+                // Which of its lease holders are there (their presence tokens).
+                rule(
+                    format!("{cn}-watches-presence"),
+                    "ingress",
+                    &["declare_liveliness_subscriber", "liveliness_query"],
+                    vec![operator_key(Topic::Presence, id, "*")],
+                ),
+                rule(
+                    format!("{cn}-learns-presence"),
+                    "egress",
+                    &["liveliness_token"],
+                    vec![operator_key(Topic::Presence, id, "*")],
+                ),
             ],
         );
     }
@@ -117,7 +132,15 @@ pub fn access_control(fleet: &Fleet) -> Result<Value, AclError> {
     for name in &fleet.operators {
         let cn = format!("{OPERATOR_PREFIX}{name}");
         let own_keys = vec![command_key("*", name), estop_key("*", name)];
-        grant(cn.clone(), vec![cn.clone()], vec![rule(format!("{cn}-commands"), "ingress", &["query"], own_keys)]);
+        grant(
+            cn.clone(),
+            vec![cn.clone()],
+            vec![
+                rule(format!("{cn}-commands"), "ingress", &["query"], own_keys),
+                // Its own presence only: nobody can keep another operator's lease alive.
+                rule(format!("{cn}-presence"), "ingress", &["liveliness_token"], vec![presence_key("*", name)]),
+            ],
+        );
     }
 
     if !fleet.routers.is_empty() {
@@ -204,6 +227,9 @@ mod tests {
         let alice = rules.iter().find(|r| r["id"] == "op-alice-commands").unwrap();
         assert_eq!(alice["key_exprs"], json!(["legi/*/command/alice", "legi/*/estop/alice"]));
         assert_eq!(alice["flows"], json!(["ingress"]));
+        let presence = rules.iter().find(|r| r["id"] == "op-alice-presence").unwrap();
+        assert_eq!(presence["key_exprs"], json!(["legi/*/presence/alice"]));
+        assert_eq!(presence["messages"], json!(["liveliness_token"]));
         let r2 = rules.iter().find(|r| r["id"] == "robot-r2-sends").unwrap();
         assert_eq!(r2["key_exprs"], json!(["legi/r2/**"]));
         // No operator rule lets one put or reply on the way in.

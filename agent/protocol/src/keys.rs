@@ -35,13 +35,18 @@ pub enum Topic {
     /// Queryables taking only E-Stops, one key per operator (`legi/<id>/estop/<operator>`,
     /// [`estop_key`]): their own path into the control loop, never queued behind commands.
     Estop,
+    /// Liveliness tokens, one per operator (`legi/<id>/presence/<operator>`, [`presence_key`]):
+    /// declared by an operator's process while it holds the robot's lease (`operator-cli lease
+    /// --hold`). The lease lapses when its holder's token goes (the process died or lost its
+    /// session), not a TTL later.
+    Presence,
     /// Liveliness token: present while the agent runs.
     Alive,
 }
 
 impl Topic {
     /// Every topic, in the order the protocol's README lists them.
-    pub const ALL: [Topic; 10] = [
+    pub const ALL: [Topic; 11] = [
         Topic::Status,
         Topic::Detections,
         Topic::Plans,
@@ -51,12 +56,13 @@ impl Topic {
         Topic::History,
         Topic::Command,
         Topic::Estop,
+        Topic::Presence,
         Topic::Alive,
     ];
 
     /// Whether the topic has one key per operator under the robot's (`legi/<id>/<topic>/<operator>`).
     pub fn per_operator(self) -> bool {
-        matches!(self, Topic::Command | Topic::Estop)
+        matches!(self, Topic::Command | Topic::Estop | Topic::Presence)
     }
 
     /// The key's last segment, e.g. `status`.
@@ -71,6 +77,7 @@ impl Topic {
             Topic::History => "history",
             Topic::Command => "command",
             Topic::Estop => "estop",
+            Topic::Presence => "presence",
             Topic::Alive => "alive",
         }
     }
@@ -107,6 +114,12 @@ pub fn command_key(robot_id: &str, operator: &str) -> String {
 /// The key on which `operator` E-Stops `robot_id`: `legi/<robot>/estop/<operator>`.
 pub fn estop_key(robot_id: &str, operator: &str) -> String {
     operator_key(Topic::Estop, robot_id, operator)
+}
+
+/// The liveliness token by which `operator` says it is there for `robot_id` while it holds the
+/// lease: `legi/<robot>/presence/<operator>`.
+pub fn presence_key(robot_id: &str, operator: &str) -> String {
+    operator_key(Topic::Presence, robot_id, operator)
 }
 
 /// Every operator's command key of one robot, `legi/<robot>/command/*`: what its command
@@ -217,6 +230,7 @@ mod tests {
         assert_eq!(parse_operator_key("legi/r1/command/alice.b"), Some(("r1", Topic::Command, "alice.b")));
         assert_eq!(parse_operator_key(&estop_key("r1", "bob")), Some(("r1", Topic::Estop, "bob")));
         assert_eq!(Topic::Estop.fleet_key(), "legi/*/estop/*");
+        assert_eq!(parse_operator_key(&presence_key("r1", "ann")), Some(("r1", Topic::Presence, "ann")));
         for k in
             ["legi/r1/command", "legi/r1/command/*", "legi/r1/command/a/b", "legi/r1/status/alice", "x/r1/command/a"]
         {

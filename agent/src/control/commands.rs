@@ -25,6 +25,11 @@ pub enum Inbound {
         /// command is then never executed. None: the sender waits as long as it takes.
         deadline: Option<Instant>,
     },
+    /// An operator's presence token for this robot went: its process is gone.
+    OperatorGone {
+        /// The operator named by the token's key.
+        operator: String,
+    },
     /// A request the link refused before it reached the loop: logged as an event.
     Refused {
         /// The request's id, when it could be read.
@@ -142,6 +147,14 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             Inbound::Refused { request_id, error } => {
                 let text = format!("refused a request: {error}");
                 self.event(Level::Warn, text, EventKind::Refused { operator: None, request_id, command: None, error });
+            }
+            Inbound::OperatorGone { operator } => {
+                if self.sup.lease().is_some_and(|l| l.holder == operator) {
+                    let out = self.sup.operator_gone(&operator, self.robot.time());
+                    let text = format!("lease holder {operator} gone (its presence token went): the lease lapsed");
+                    self.event(Level::Warn, text, EventKind::Note);
+                    self.apply(out)?;
+                }
             }
         }
         Ok(())

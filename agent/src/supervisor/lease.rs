@@ -42,6 +42,15 @@ impl LeaseTable {
         }
     }
 
+    /// Drop the lease if `operator` holds it (its process is gone); returns the lease dropped.
+    pub fn drop_holder(&mut self, operator: &str) -> Option<Lease> {
+        if self.is_held_by(operator) {
+            self.current.take()
+        } else {
+            None
+        }
+    }
+
     /// Whether `operator` holds the lease now.
     pub fn is_held_by(&self, operator: &str) -> bool {
         self.current.as_ref().is_some_and(|l| l.holder == operator)
@@ -106,6 +115,18 @@ impl LeaseTable {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_gone_holder_loses_the_lease_and_nobody_else_does() {
+        let mut t = LeaseTable::default();
+        t.take("ann", false, 0.0, 5.0).unwrap();
+        assert_eq!(t.drop_holder("bob"), None);
+        assert!(t.is_held_by("ann"));
+        assert_eq!(t.drop_holder("ann").map(|l| l.holder), Some("ann".to_string()));
+        assert_eq!(t.current(), None);
+        // The next holder's epoch is higher.
+        assert_eq!(t.take("bob", false, 1.0, 5.0).map(|l| l.epoch), Ok(2));
+    }
 
     #[test]
     fn one_holder_at_a_time_and_explicit_take_over() {

@@ -329,6 +329,24 @@ impl Supervisor {
         out.action = Some(Action::ReturnToStance);
     }
 
+    /// A supervised motion does not outlive the lease it was approved under.
+    fn lease_lapsed(&mut self, out: &mut Outcome, holder: &str, how: &str, now: f64) {
+        if self.state == State::Executing && self.mode == Mode::Supervised && self.config.return_to_stance_on_lease_loss
+        {
+            self.abort_motion(out, &format!("lease holder {holder} {how}"), now);
+        }
+    }
+
+    /// `operator`'s process is gone (its presence token went, `legi/<id>/presence/<operator>`):
+    /// if it held the lease, the lease lapses now, as it would have at its TTL.
+    pub fn operator_gone(&mut self, operator: &str, now: f64) -> Outcome {
+        let mut out = Outcome::default();
+        if self.lease.drop_holder(operator).is_some() {
+            self.lease_lapsed(&mut out, operator, "gone (its session closed)", now);
+        }
+        out
+    }
+
     /// Time passes: approvals and leases expire.
     pub fn tick(&mut self, now: f64) -> Outcome {
         let mut out = Outcome::default();
@@ -340,12 +358,7 @@ impl Supervisor {
             }
         }
         if let Some(lapsed) = self.lease.expire(now) {
-            if self.state == State::Executing
-                && self.mode == Mode::Supervised
-                && self.config.return_to_stance_on_lease_loss
-            {
-                self.abort_motion(&mut out, &format!("lease holder {} lost", lapsed.holder), now);
-            }
+            self.lease_lapsed(&mut out, &lapsed.holder, "lost", now);
         }
         self.watch_endpoints(&mut out, now);
         out
