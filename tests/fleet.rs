@@ -462,6 +462,44 @@ fn an_estop_keeper_behind_a_silent_network_settles_the_robot_the_same_way() {
     keeper_falls_silent_mid_push(Silence::Network);
 }
 
+/// One keeper for three robots, two of them frozen (SIGSTOP: each check-in with them times out
+/// after a period): the third's check-ins still come every period, so it never settles.
+/// (Checking in with the robots in turn, the two timeouts spaced its check-ins 0.6 s apart,
+/// past its 0.5 s timeout.)
+#[test]
+fn a_keeper_keeps_a_robot_fresh_while_others_of_its_robots_are_frozen() {
+    let port = free_port();
+    let _router = router(port);
+    let ids = ["r1", "r2", "r3"];
+    let agents: Vec<Proc> = ids.iter().map(|id| agent(id, port, &["--mode", "supervised"])).collect();
+    wait_for("all listed", LONG, || {
+        let listed = robots(port);
+        ids.iter().all(|r| listed.iter().any(|(id, s)| id == r && s.is_object())).then_some(())
+    });
+    let session = client_session(port);
+    let (_sub, events) = watch_events(&session, "r1");
+    let mut c = cli_command(port, "alice", &[]);
+    c.arg("--zenoh-config").arg(client_only_config()).args(["estop", "keep"]).args(ids);
+    c.args(["--endpoint", "k", "--timeout-ms", "500", "--cut-timeout-ms", "1500", "--period-ms", "300"]);
+    let keeper = Proc::spawn("keeper", c);
+    wait_for("the keeper registered with r1", LONG, || {
+        events.lock().unwrap().iter().any(|(_, e)| e["kind"]["command"]["type"] == "estop_register").then_some(())
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    for a in &agents[1..] {
+        a.signal(rustix::process::Signal::STOP);
+    }
+    std::thread::sleep(Duration::from_secs(3));
+    let settled = transition(&events, "aborting", "silent").or_else(|| transition(&events, "stopped", "silent"));
+    for a in &agents[1..] {
+        a.signal(rustix::process::Signal::CONT);
+    }
+    assert!(settled.is_none(), "r1 settled while only r2 and r3 were frozen: {settled:?}\n{}", keeper.log());
+    assert_ne!(state_of(port, "r1").as_deref(), Some("stopped"), "{}", agents[0].log());
+    let mut procs = agents;
+    terminate_all(&mut procs, Duration::from_secs(10));
+}
+
 /// How the lease holder goes in [`lease_holder_lost_mid_push`].
 #[derive(Clone, Copy, PartialEq, Debug)]
 enum HolderLoss {

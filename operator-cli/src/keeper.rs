@@ -88,7 +88,12 @@ pub fn keep(client: &FleetClient, a: KeepArgs) -> ExitCode {
     }
     let ui = UiBeat { start, turned_ms: &ui_turned_ms };
     std::thread::scope(|scope| {
-        scope.spawn(|| check_in_loop(client, &endpoint, challenges, &register, period, ui, &done));
+        // A thread per robot: one slow to answer does not delay the check-ins of the others
+        // (in turn, each waiting up to a period, a few slow robots starved the rest).
+        for (robot, challenge) in challenges {
+            let (endpoint, register, done) = (&endpoint, &register, &done);
+            scope.spawn(move || check_in_loop(client, endpoint, &robot, challenge, register, period, ui, done));
+        }
         ui_loop(client, &a, period, start, &ui_turned_ms, &done);
     });
     for r in &a.robots {
@@ -106,11 +111,13 @@ struct UiBeat<'a> {
     turned_ms: &'a AtomicU64,
 }
 
-/// Answers every robot's challenge once a period while the UI loop is alive.
+/// Answers `robot`'s challenge once a period while the UI loop is alive.
+#[allow(clippy::too_many_arguments)] // one robot's check-in loop: what it answers, with what, how often, while what
 fn check_in_loop(
     client: &FleetClient,
     endpoint: &str,
-    mut challenges: BTreeMap<String, u64>,
+    robot: &str,
+    mut challenge: u64,
     register: &Command,
     period: Duration,
     ui: UiBeat<'_>,
@@ -128,35 +135,33 @@ fn check_in_loop(
         if ui_age > stall {
             if !stalled {
                 eprintln!(
-                    "the UI loop stalled for {} ms: no more check-ins (the robots will settle)",
+                    "the UI loop stalled for {} ms: no more check-ins with {robot} (it will settle)",
                     ui_age.as_millis()
                 );
             }
             stalled = true;
         } else {
             stalled = false;
-            for (robot, challenge) in challenges.iter_mut() {
-                let answer = Command::EstopCheckIn { endpoint: endpoint.to_string(), challenge: *challenge };
-                match client.command_within(robot, answer, period) {
-                    Ok(ack) => {
-                        if let Some(c) = ack.challenge {
-                            *challenge = c;
-                        }
+            let answer = Command::EstopCheckIn { endpoint: endpoint.to_string(), challenge };
+            match client.command_within(robot, answer, period) {
+                Ok(ack) => {
+                    if let Some(c) = ack.challenge {
+                        challenge = c;
                     }
-                    // A lost check-in: the same challenge again next period.
-                    Err(ClientError::Timeout { .. }) => {}
-                    // A check-in counted whose reply was lost moved the challenge on (or the
-                    // robot restarted): register again for a fresh one.
-                    Err(ClientError::Refused {
-                        error: RequestError::StaleCheckIn { .. } | RequestError::UnknownEndpoint { .. },
-                        ..
-                    }) => match client.command_within(robot, register.clone(), period).map(|a| a.challenge) {
-                        Ok(Some(c)) => *challenge = c,
-                        Ok(None) => eprintln!("{robot} acknowledged the registration without a challenge"),
-                        Err(e) => eprintln!("registering again with {robot}: {e}"),
-                    },
-                    Err(e) => eprintln!("check-in with {robot}: {e}"),
                 }
+                // A lost check-in: the same challenge again next period.
+                Err(ClientError::Timeout { .. }) => {}
+                // A check-in counted whose reply was lost moved the challenge on (or the
+                // robot restarted): register again for a fresh one.
+                Err(ClientError::Refused {
+                    error: RequestError::StaleCheckIn { .. } | RequestError::UnknownEndpoint { .. },
+                    ..
+                }) => match client.command_within(robot, register.clone(), period).map(|a| a.challenge) {
+                    Ok(Some(c)) => challenge = c,
+                    Ok(None) => eprintln!("{robot} acknowledged the registration without a challenge"),
+                    Err(e) => eprintln!("registering again with {robot}: {e}"),
+                },
+                Err(e) => eprintln!("check-in with {robot}: {e}"),
             }
         }
         next += period;
