@@ -79,12 +79,26 @@ pub struct SoakReport {
     pub command_errors: BTreeMap<String, u64>,
     pub check_in_jitter: Option<Latency>,
     pub spurious_timeouts: u64,
+    /// Each spurious settle: which robot, when, what it said.
+    pub spurious: Vec<SpuriousSettle>,
     pub loss_to_stop: Option<Latency>,
     pub reconnect: Option<Latency>,
     pub tick_overruns: BTreeMap<String, u64>,
     pub event_gaps: u64,
     pub event_gaps_refilled: u64,
     pub resources: Vec<Resources>,
+}
+
+/// A settle no router death explains.
+#[derive(Debug, Clone, Serialize)]
+pub struct SpuriousSettle {
+    pub robot: String,
+    /// Seconds into the run (the robot's wall clock when it published the settle).
+    pub at_s: f64,
+    /// Seconds since the router last came back (None: before the first death).
+    pub after_restart_s: Option<f64>,
+    /// The robot's event text (which endpoint, silent for how long).
+    pub text: String,
 }
 
 /// What the probes record, shared between their threads.
@@ -101,7 +115,9 @@ struct Record {
     /// (robot, event seq, wall clock ns when the robot published it) of each settle, from the
     /// live events and the ones refilled from history (a settle while the router is down
     /// reaches nobody live).
-    settled: Vec<(String, u64, u64)>,
+    settled: Vec<(String, u64, u64, String)>,
+    /// Router restarts, wall clock ns.
+    restarted_ns: Vec<u64>,
     /// (robot, when) of each endpoint's first counted check-in after a restart.
     reconnected: Vec<(String, Instant)>,
     gaps: u64,
@@ -118,9 +134,9 @@ fn rec(shared: &Shared) -> std::sync::MutexGuard<'_, Record> {
 fn note_settle(shared: &Shared, e: &Event) {
     let is_settle = e.text.contains("silent") && e.text.contains("settling");
     let mut r = rec(shared);
-    let seen = r.settled.iter().any(|(id, seq, _)| *id == e.header.robot_id && *seq == e.header.seq);
+    let seen = r.settled.iter().any(|(id, seq, ..)| *id == e.header.robot_id && *seq == e.header.seq);
     if is_settle && !seen {
-        r.settled.push((e.header.robot_id.clone(), e.header.seq, e.header.wall_time_ns));
+        r.settled.push((e.header.robot_id.clone(), e.header.seq, e.header.wall_time_ns, e.text.clone()));
     }
 }
 
@@ -303,6 +319,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .map_err(|e| anyhow::anyhow!("subscribe: {e}"))?;
 
     let started = Instant::now();
+    let started_ns = legi_link::wall_time_ns();
     let end = started + Duration::from_secs_f64(args.minutes * 60.0);
     let mut resources: BTreeMap<String, Vec<(f64, u64, u64, u64)>> = BTreeMap::new();
     let mut faults = 0;
@@ -345,7 +362,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 rec(&shared).killed.push(legi_link::wall_time_ns());
                 std::thread::sleep(Duration::from_secs_f64(args.outage_s));
                 router = router_proc(&agent, port)?;
-                rec(&shared).restarted.push(Instant::now());
+                let mut r = rec(&shared);
+                r.restarted.push(Instant::now());
+                r.restarted_ns.push(legi_link::wall_time_ns());
             }
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -364,11 +383,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // endpoint's timeout (plus two check-in periods) before it.
     let window_ns = ((args.outage_s + ENDPOINT_TIMEOUT_S) * 1e9) as u64 + 2 * CHECK_IN_PERIOD.as_nanos() as u64;
     let mut loss_to_stop = Vec::new();
-    let mut spurious = 0;
-    for (_, _, at) in &r.settled {
+    let mut spurious = Vec::new();
+    for (robot, _, at, text) in &r.settled {
         match r.killed.iter().rev().find(|k| **k <= *at) {
             Some(k) if at - k <= window_ns => loss_to_stop.push((at - k) as f64 / 1e6),
-            _ => spurious += 1,
+            _ => spurious.push(SpuriousSettle {
+                robot: robot.clone(),
+                at_s: at.saturating_sub(started_ns) as f64 / 1e9,
+                after_restart_s: r.restarted_ns.iter().rev().find(|s| **s <= *at).map(|s| (at - s) as f64 / 1e9),
+                text: text.clone(),
+            }),
         }
     }
     let reconnect: Vec<f64> = r
@@ -385,7 +409,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         round_trip: r.round_trip_ms.iter().map(|(k, v)| (k.clone(), Latency::of(v.clone()))).collect(),
         command_errors: r.errors.clone(),
         check_in_jitter: Latency::of(r.jitter_ms.clone()),
-        spurious_timeouts: spurious,
+        spurious_timeouts: spurious.len() as u64,
+        spurious,
         loss_to_stop: Latency::of(loss_to_stop),
         reconnect: Latency::of(reconnect),
         tick_overruns,

@@ -112,6 +112,8 @@ fn bench_soak_injects_faults_and_reports_what_it_measured() {
     let names: Vec<&str> = r["resources"].as_array().unwrap().iter().filter_map(|p| p["process"].as_str()).collect();
     assert!(names.contains(&"router") && names.contains(&"soak0"), "{r}");
     assert_eq!(out.status.code() == Some(0), r["spurious_timeouts"] == 0, "{r}");
+    // Each spurious settle is listed with what the robot said.
+    assert_eq!(r["spurious"].as_array().map(Vec::len), r["spurious_timeouts"].as_u64().map(|n| n as usize), "{r}");
 }
 
 /// Python rosbags is there, or the test is skipped because LEGI_SKIP_PYTHON says so (a silent
