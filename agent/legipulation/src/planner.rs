@@ -322,27 +322,36 @@ impl<'m> Planner<'m> {
         let mut retimer = Retimer::new(lb.segments.len());
         // A pass is provisional when a retiming pass follows it.
         sampler.sample_from(0, &stretch, passes > 0)?;
+        // Sampling is deterministic: segments from the first whose duration changed are
+        // sampled again, and none when no duration changed.
         for pass in 0..passes {
-            let before = stretch.clone();
-            for (k, &ratio) in sampler.p90_ratios().iter().enumerate() {
-                stretch[k] = retimer.next(k, &lb.segments[k], stretch[k], ratio);
-            }
-            // Sampling is deterministic: unchanged durations would give the same samples.
-            match (0..stretch.len()).find(|&k| stretch[k] != before[k]) {
+            let ratios = sampler.p90_ratios();
+            match restretch(&mut stretch, ratios, |k, s, r| retimer.next(k, &lb.segments[k], s, r)) {
                 Some(first) => sampler.sample_from(first, &stretch, pass + 1 < passes)?,
                 None => break,
             }
         }
         if joint_timed && self.config.max_retime_passes > 0 {
             // The passes ran out on a duration that was too fast: the shortest that fitted.
-            let before = stretch.clone();
-            for (k, &ratio) in sampler.p90_ratios().iter().enumerate() {
-                stretch[k] = retimer.settled(k, &lb.segments[k], stretch[k], ratio);
-            }
-            if let Some(first) = (0..stretch.len()).find(|&k| stretch[k] != before[k]) {
+            let ratios = sampler.p90_ratios();
+            if let Some(first) = restretch(&mut stretch, ratios, |k, s, r| retimer.settled(k, &lb.segments[k], s, r)) {
                 sampler.sample_from(first, &stretch, false)?;
             }
         }
         Ok(sampler.finish())
     }
+}
+
+/// Sets every segment's stretch to `step(segment, stretch, its p90 speed ratio)`; the first
+/// segment whose stretch changed.
+fn restretch(stretch: &mut [f64], ratios: &[f64], mut step: impl FnMut(usize, f64, f64) -> f64) -> Option<usize> {
+    let mut first = None;
+    for (k, (s, &ratio)) in stretch.iter_mut().zip(ratios).enumerate() {
+        let new = step(k, *s, ratio);
+        if new != *s && first.is_none() {
+            first = Some(k);
+        }
+        *s = new;
+    }
+    first
 }
