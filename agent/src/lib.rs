@@ -12,6 +12,7 @@ pub mod control;
 pub mod link;
 pub mod local;
 pub mod output;
+pub mod pacing;
 pub mod report;
 pub mod supervisor;
 pub mod trial;

@@ -20,7 +20,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use zenoh::Wait;
 
 /// `agent run`'s arguments.
@@ -259,7 +259,8 @@ fn serve<R: RobotIo + RobotView + 'static>(
         observers,
     })?;
 
-    let (wall0, t0) = (Instant::now(), legi_core::RobotIo::time(lp.robot()));
+    let t0 = legi_core::RobotIo::time(lp.robot());
+    let mut pacer = crate::pacing::Pacer::new(t0);
     let mut result = Ok(());
     while !lp.finished() {
         let t = legi_core::RobotIo::time(lp.robot());
@@ -267,8 +268,12 @@ fn serve<R: RobotIo + RobotView + 'static>(
         let stepped = if stopping { lp.request_shutdown() } else { Ok(()) }.and_then(|()| lp.step());
         let served = stepped.and_then(|()| {
             if realtime {
-                let due = Duration::from_secs_f64((legi_core::RobotIo::time(lp.robot()) - t0).max(0.0));
-                lp.serve_until(wall0 + due)
+                let (now, period) =
+                    (legi_core::RobotIo::time(lp.robot()), legi_core::RobotIo::control_period(lp.robot()));
+                let due = pacer.due(now);
+                let served = lp.serve_until(due);
+                pacer.settle(due, now, period);
+                served
             } else {
                 Ok(())
             }

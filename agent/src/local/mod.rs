@@ -25,7 +25,6 @@ use legi_sim::{ObjectState, Scenario, SimRobot};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
 
 /// The operator's name in the robot's audit log when approvals come from this machine.
 pub const LOCAL_OPERATOR: &str = "local";
@@ -177,7 +176,7 @@ pub fn run_attempts(
     let mut link = LocalLink { inbox: inbox_tx, replies: Vec::new(), lease_held: false, last_heartbeat: 0.0 };
     let mut asked: Option<String> = None;
     let mut to_approve: Option<String> = None;
-    let (wall0, t0) = (Instant::now(), lp.robot().time());
+    let mut pacer = crate::pacing::Pacer::new(lp.robot().time());
     let mut interrupted = false;
     let mut attempts: Vec<AttemptReport> = Vec::new();
     let mut judgements = Vec::new();
@@ -253,7 +252,10 @@ pub fn run_attempts(
             break;
         }
         if realtime {
-            lp.serve_until(wall0 + Duration::from_secs_f64((lp.robot().time() - t0).max(0.0)))?;
+            let (now, period) = (lp.robot().time(), lp.robot().control_period());
+            let due = pacer.due(now);
+            lp.serve_until(due)?;
+            pacer.settle(due, now, period);
         }
     }
     // The attempt is over: the loop stops at rest (legs at stance, or frozen).
