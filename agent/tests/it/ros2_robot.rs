@@ -510,51 +510,83 @@ fn a_bags_clouds_replayed_as_the_camera_make_the_plan_the_robots_own_camera_make
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// A driver on the router at 127.0.0.1:`port` putting raw payloads on keys every 10 ms (each
+/// `(key, payload, every)`: once in `every` rounds) until dropped.
+struct Driver {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Driver {
+    fn start(port: u16, streams: Vec<(String, Vec<u8>, u32)>) -> Driver {
+        let options = legi_link::ZenohOptions::loopback(None, &[port]);
+        let peer = zenoh::open(options.to_config(legi_link::Role::Peer).unwrap()).wait().unwrap();
+        let publishers: Vec<_> =
+            streams.into_iter().map(|(k, p, every)| (peer.declare_publisher(k).wait().unwrap(), p, every)).collect();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stop2 = std::sync::Arc::clone(&stop);
+        let thread = std::thread::spawn(move || {
+            let _peer = peer;
+            let mut round = 0u32;
+            while !stop2.load(std::sync::atomic::Ordering::SeqCst) {
+                for (publisher, payload, every) in &publishers {
+                    if round.is_multiple_of(*every) {
+                        let _ = publisher.put(payload.clone()).wait();
+                    }
+                }
+                round += 1;
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        });
+        Driver { stop, thread: Some(thread) }
+    }
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Joint states of a robot standing still, as CDR.
+fn still_joints() -> Vec<u8> {
+    let state = legi_core::RobotState::default();
+    legi_ros2::cdr::encode(&legi_ros2::joints::joint_state_msg(&state, &RosConfig::default(), 0.0))
+}
+
+/// `topic`'s rmw_zenoh key for `M` on domain 0 (Jazzy).
+fn jazzy_key<M: legi_ros2::msg::RosMessage>(topic: &str) -> String {
+    use legi_ros2::keys::{Distro, KeyStyle, TopicKey};
+    TopicKey::of::<M>(topic, Distro::Jazzy).unwrap().data_key(KeyStyle::RmwZenoh, 0).unwrap()
+}
+
 /// A D435 cloud at full resolution (640x480, x y z rgb: 4.9 MB, more than the fleet sessions'
 /// 4 MiB message limit) reaches the robot whole.
 #[test]
 fn a_full_resolution_d435_cloud_reaches_the_robot() {
-    use legi_ros2::msg::{Header, JointState, PointCloud2, RosMessage};
+    use legi_ros2::msg::{Header, JointState, PointCloud2};
     let port = crate::free_port();
     let _router = router(port);
-    let peer = zenoh::open(legi_link::ZenohOptions::loopback(None, &[port]).to_config(legi_link::Role::Peer).unwrap())
-        .wait()
-        .unwrap();
-    let key = |topic: &str, name: &str, hash: &str| {
-        let dds = name.replace("/msg/", "::msg::dds_::");
-        format!("0/{topic}/{dds}_/{hash}")
-    };
-    let joints =
-        peer.declare_publisher(key("joint_states", JointState::TYPE_NAME, JointState::TYPE_HASH)).wait().unwrap();
-    let clouds = peer
-        .declare_publisher(key("camera/camera/depth/color/points", PointCloud2::TYPE_NAME, PointCloud2::TYPE_HASH))
-        .wait()
-        .unwrap();
     // A floor a metre and a half ahead, every pixel a distinct point.
     let points: Vec<[f32; 3]> =
         (0..480u32 * 640).map(|i| [(i % 640) as f32 * 1e-3 - 0.32, (i / 640) as f32 * 1e-3 - 0.24, 1.5]).collect();
     let cloud = legi_core::PointCloud::organised(640, 480, points).unwrap();
     let payload = legi_ros2::cdr::encode(&legi_ros2::cloud::to_point_cloud2(&cloud, Header::default()));
     assert!(payload.len() as u64 > legi_link::MAX_MESSAGE_BYTES, "{} bytes", payload.len());
-    let state = legi_core::RobotState::default();
-    let js = legi_ros2::cdr::encode(&legi_ros2::joints::joint_state_msg(&state, &RosConfig::default(), 0.0));
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let stop2 = std::sync::Arc::clone(&stop);
-    let sender = std::thread::spawn(move || {
-        let mut k = 0u32;
-        while !stop2.load(std::sync::atomic::Ordering::SeqCst) {
-            let _ = joints.put(js.clone()).wait();
-            if k.is_multiple_of(10) {
-                let _ = clouds.put(payload.clone()).wait();
-            }
-            k += 1;
-            std::thread::sleep(Duration::from_millis(10));
-        }
-    });
-    let mut robot = RosRobot::connect(model().clone(), ros_config(port)).unwrap();
+    let cfg = ros_config(port);
+    let driver = Driver::start(
+        port,
+        vec![
+            (jazzy_key::<JointState>(&cfg.topics.joint_states), still_joints(), 1),
+            (jazzy_key::<PointCloud2>(&cfg.topics.cloud), payload, 10),
+        ],
+    );
+    let mut robot = RosRobot::connect(model().clone(), cfg).unwrap();
     let frame = robot.depth_frame();
-    stop.store(true, std::sync::atomic::Ordering::SeqCst);
-    sender.join().unwrap();
+    drop(driver);
     let frame = frame.unwrap();
     assert_eq!((frame.cloud.width, frame.cloud.height), (640, 480));
     assert_eq!(frame.cloud.points, cloud.points);
@@ -566,26 +598,12 @@ fn joint_states_of_another_type_hash_are_refused_naming_both_hashes() {
     let port = crate::free_port();
     let _router = router(port);
     // A driver built from other message files: the same topic and type, another hash.
-    let peer = zenoh::open(legi_link::ZenohOptions::loopback(None, &[port]).to_config(legi_link::Role::Peer).unwrap())
-        .wait()
-        .unwrap();
     let other = "RIHS01_00000000000000000000000000000000000000000000000000000000000000ff";
-    let publisher =
-        peer.declare_publisher(format!("0/joint_states/sensor_msgs::msg::dds_::JointState_/{other}")).wait().unwrap();
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let stop2 = std::sync::Arc::clone(&stop);
-    let state = legi_core::RobotState::default();
-    let payload = legi_ros2::cdr::encode(&legi_ros2::joints::joint_state_msg(&state, &RosConfig::default(), 0.0));
-    let sender = std::thread::spawn(move || {
-        while !stop2.load(std::sync::atomic::Ordering::SeqCst) {
-            let _ = publisher.put(payload.clone()).wait();
-            std::thread::sleep(Duration::from_millis(10));
-        }
-    });
+    let key = format!("0/joint_states/sensor_msgs::msg::dds_::JointState_/{other}");
+    let driver = Driver::start(port, vec![(key, still_joints(), 1)]);
     let cfg = RosConfig { connect_timeout_s: 1.5, ..ros_config(port) };
     let Err(e) = RosRobot::connect(model().clone(), cfg) else { panic!("connected to joint states of another type") };
-    stop.store(true, std::sync::atomic::Ordering::SeqCst);
-    sender.join().unwrap();
+    drop(driver);
     let text = e.to_string();
     println!("{text}");
     assert!(text.contains("no joint states") && text.contains("samples refused"), "{text}");
