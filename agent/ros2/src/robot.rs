@@ -15,12 +15,15 @@
 //!   model's mount with the body at its neutral pose. A look waits up to `frame_wait_s` for a
 //!   frame newer than the last one it returned.
 //! - The body: OpenSHC poses and walks its body itself; `command_body` is refused (run the
-//!   agent with stepping and posing off). Its pose (`/shc/pose`) places the camera: a frame's
-//!   camera pose is the mount's with the body where it was when the frame came. legi's stance
-//!   and plans are for the body at its neutral pose, and OpenSHC applies no posing to a
-//!   MANUAL leg (its tip stays put in base_link and moves with the body), so legi manipulates
-//!   only while the body is within `BODY_MOVED_M` / `BODY_TURNED_RAD` of neutral: a leg is not
-//!   taken while it is farther (`InvalidCommand`), and a body moved that far while a leg is
+//!   agent with stepping and posing off). Its pose (`/shc/pose`: OpenSHC's walk-plane pose,
+//!   which lifts the body by its clearance, with the manual, IMU, inclination and auto poses on
+//!   top) places the camera: a frame's camera pose is the mount's with the body shifted and
+//!   turned as it was when the frame came, at the model's clearance (the pose's height is
+//!   measured from a walk plane legi does not know). legi's stance and plans are for the body
+//!   at its neutral pose, and OpenSHC applies no posing to a MANUAL leg (its tip stays put in
+//!   base_link and moves with the body), so no leg is taken while the body is shifted or
+//!   turned more than `BODY_MOVED_M` / `BODY_TURNED_RAD` (`InvalidCommand`), and a body that
+//!   moves that far (height included) from where it was at the last look while a leg is
 //!   MANUAL hands the legs back and fails the motion (`Fault`), each saying by how much.
 
 use crate::attachment::{gid_of_token, Attachment};
@@ -74,9 +77,9 @@ fn z(e: impl std::fmt::Display) -> RobotError {
 struct Inbox {
     joints: Option<(Instant, RobotState)>,
     /// The latest frame, when it came and the body's pose then.
-    cloud: Option<(Instant, PointCloud, Isometry3<f64>)>,
-    /// OpenSHC's body pose (`/shc/pose`) in its neutral frame; identity until one comes.
-    body: Isometry3<f64>,
+    cloud: Option<(Instant, PointCloud, Option<Isometry3<f64>>)>,
+    /// OpenSHC's latest body pose (`/shc/pose`), if one came.
+    body: Option<Isometry3<f64>>,
     frames: u64,
     camera_info: Option<CameraInfo>,
     /// Samples refused (wrong type, malformed), and why the last one was.
@@ -149,6 +152,9 @@ pub struct RosRobot {
     ticks: u64,
     next_remote_at: f64,
     last_frame: u64,
+    /// The body's pose at the last frame returned (what a plan from it assumes), or when the
+    /// last leg was taken if no pose had come by the look.
+    body_at_look: Option<Isometry3<f64>>,
     _subscribers: Vec<Subscription>,
     _node_token: Option<zenoh::liveliness::LivelinessToken>,
     session: zenoh::Session,
@@ -321,9 +327,9 @@ impl RosRobot {
         if !t.body_pose.is_empty() {
             subscribers.push(node.subscribe::<Twist, _>(&t.body_pose, &inbox, |p, ib| {
                 let twist: Twist = decode(p)?;
-                ib.body = twist
-                    .as_body_pose()
-                    .ok_or_else(|| crate::Ros2Error::BodyPose(format!("a non-finite value in {twist:?}")))?;
+                let pose = twist.as_body_pose();
+                ib.body =
+                    Some(pose.ok_or_else(|| crate::Ros2Error::BodyPose(format!("a non-finite value in {twist:?}")))?);
                 Ok(())
             })?);
         }
@@ -341,6 +347,7 @@ impl RosRobot {
             ticks: 0,
             next_remote_at: 0.0,
             last_frame: 0,
+            body_at_look: None,
             _subscribers: subscribers,
             _node_token: node_token,
             session,
@@ -474,11 +481,24 @@ impl RosRobot {
         Ok(())
     }
 
-    /// How far OpenSHC has the body from its neutral pose (metres, radians), when farther than
-    /// legi's plans can bear.
+    /// OpenSHC's body pose now, if one came.
+    fn body_now(&self) -> Option<Isometry3<f64>> {
+        self.inbox.lock().ok().and_then(|ib| ib.body)
+    }
+
+    /// How far OpenSHC has the body shifted (metres, in the floor's plane) and turned (radians)
+    /// from its neutral pose, when farther than legi's plans can bear.
     fn body_posed(&self) -> Option<(f64, f64)> {
-        let body = self.inbox.lock().map(|ib| ib.body).ok()?;
-        let (m, r) = (body.translation.vector.norm(), body.rotation.angle());
+        let body = self.body_now()?;
+        let (m, r) = (body.translation.vector.xy().norm(), body.rotation.angle());
+        (m > BODY_MOVED_M || r > BODY_TURNED_RAD).then_some((m, r))
+    }
+
+    /// How far the body moved (metres, height included) and turned (radians) since the last
+    /// look, when farther than a plan from it can bear.
+    fn body_moved_since_the_look(&self) -> Option<(f64, f64)> {
+        let moved = self.body_at_look?.inverse() * self.body_now()?;
+        let (m, r) = (moved.translation.vector.norm(), moved.rotation.angle());
         (m > BODY_MOVED_M || r > BODY_TURNED_RAD).then_some((m, r))
     }
 
@@ -487,10 +507,10 @@ impl RosRobot {
     fn service(&mut self) -> Result<(), RobotError> {
         // Legs already going back are OpenSHC's again.
         let manipulating = self.manual.iter().flatten().any(|m| m.leaving_since.is_none());
-        if let Some((m, r)) = self.body_posed().filter(|_| manipulating) {
+        if let Some((m, r)) = self.body_moved_since_the_look().filter(|_| manipulating) {
             let released = self.make_safe();
             return Err(RobotError::Fault(format!(
-                "OpenSHC moved the body {:.1} mm and turned it {:.2} deg from its neutral pose with a leg MANUAL (its tip moves with the body){released}",
+                "OpenSHC moved the body {:.1} mm and turned it {:.2} deg since the frame the motion was planned from, with a leg MANUAL (its tip moves with the body){released}",
                 m * 1e3,
                 r.to_degrees()
             )));
@@ -556,7 +576,7 @@ impl RosRobot {
         }
         if let Some((m, r)) = self.body_posed() {
             return Err(RobotError::InvalidCommand(format!(
-                "{leg}: OpenSHC holds the body {:.1} mm and {:.2} deg from its neutral pose; legi's stance and plans are for the neutral body (reset OpenSHC's pose first)",
+                "{leg}: OpenSHC holds the body shifted {:.1} mm and turned {:.2} deg from its neutral pose; legi's stance and plans are for the neutral body (reset OpenSHC's pose first)",
                 m * 1e3,
                 r.to_degrees()
             )));
@@ -592,6 +612,9 @@ impl RosRobot {
             };
             if waited >= self.cfg.manual_transition_s && tip.z > stance_z + LIFTED_M && still {
                 self.manual[slot.index()] = Some(Manual { leg, target: tip, home_since: None, leaving_since: None });
+                if self.body_at_look.is_none() {
+                    self.body_at_look = self.body_now();
+                }
                 return Ok(slot);
             }
             if waited > 3.0 * self.cfg.manual_transition_s + 1.0 {
@@ -695,8 +718,12 @@ impl RobotIo for RosRobot {
             });
             if let Some((n, (at, cloud, body))) = fresh {
                 self.last_frame = n;
+                self.body_at_look = body;
                 let age = at.elapsed().as_secs_f64();
-                let pose = CorePose::from_isometry(&self.model.camera_in_footprint_posed(&body));
+                // The height is the model's clearance (see the module's notes).
+                let mut level = body.unwrap_or_else(Isometry3::identity);
+                level.translation.vector.z = 0.0;
+                let pose = CorePose::from_isometry(&self.model.camera_in_footprint_posed(&level));
                 return Ok(DepthFrame { time: self.now() - age, cloud, camera_pose: pose });
             }
             if Instant::now() > deadline {

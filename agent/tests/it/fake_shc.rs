@@ -386,8 +386,10 @@ impl FakeShc {
                     }
                 }
                 if let Some(p) = pose_pub.as_mut() {
+                    // As OpenSHC's publishPose: its walk-plane pose lifts the body by its clearance.
                     let v = |x, y, z| RosVector3 { x, y, z };
-                    p.put(encode(&Twist { linear: v(posed.x, posed.y, 0.0), angular: v(0.0, 0.0, posed.yaw) }));
+                    let linear = v(posed.x, posed.y, model.body.clearance);
+                    p.put(encode(&Twist { linear, angular: v(0.0, 0.0, posed.yaw) }));
                 }
                 if robot.time() >= next_cloud {
                     next_cloud = robot.time() + 1.0 / CLOUD_HZ;

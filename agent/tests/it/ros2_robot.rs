@@ -204,7 +204,8 @@ fn a_body_openshc_holds_posed_is_seen_from_where_it_is_and_no_leg_is_taken() {
     assert!(planar(key_point(&a), key_point(s)) < 0.01, "key points {:?} vs {:?}", key_point(&a), key_point(s));
     let AttemptOutcome::Fault { detail } = &a.outcome else { panic!("{:?}", a.outcome) };
     assert!(
-        detail.contains("command refused") && detail.contains("25.0 mm and 2.29 deg from its neutral pose"),
+        detail.contains("command refused")
+            && detail.contains("shifted 25.0 mm and turned 2.29 deg from its neutral pose"),
         "{detail}"
     );
     let log = shc.log();
