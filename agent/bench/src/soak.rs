@@ -109,15 +109,13 @@ struct Record {
     jitter_ms: Vec<f64>,
     /// Per robot: when its endpoint last had a check-in counted.
     last_check_in: BTreeMap<String, Instant>,
-    /// Router deaths (wall clock, ns) and restarts.
+    /// Router deaths (wall clock, ns) and restarts (monotonic, and wall clock ns).
     killed: Vec<u64>,
-    restarted: Vec<Instant>,
+    restarted: Vec<(Instant, u64)>,
     /// (robot, event seq, wall clock ns when the robot published it) of each settle, from the
     /// live events and the ones refilled from history (a settle while the router is down
     /// reaches nobody live).
     settled: Vec<(String, u64, u64, String)>,
-    /// Router restarts, wall clock ns.
-    restarted_ns: Vec<u64>,
     /// (robot, when) of each endpoint's first counted check-in after a restart.
     reconnected: Vec<(String, Instant)>,
     gaps: u64,
@@ -363,8 +361,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 std::thread::sleep(Duration::from_secs_f64(args.outage_s));
                 router = router_proc(&agent, port)?;
                 let mut r = rec(&shared);
-                r.restarted.push(Instant::now());
-                r.restarted_ns.push(legi_link::wall_time_ns());
+                r.restarted.push((Instant::now(), legi_link::wall_time_ns()));
             }
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -390,7 +387,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             _ => spurious.push(SpuriousSettle {
                 robot: robot.clone(),
                 at_s: at.saturating_sub(started_ns) as f64 / 1e9,
-                after_restart_s: r.restarted_ns.iter().rev().find(|s| **s <= *at).map(|s| (at - s) as f64 / 1e9),
+                after_restart_s: r
+                    .restarted
+                    .iter()
+                    .rev()
+                    .map(|(_, ns)| *ns)
+                    .find(|s| *s <= *at)
+                    .map(|s| (at - s) as f64 / 1e9),
                 text: text.clone(),
             }),
         }
@@ -399,7 +402,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .reconnected
         .iter()
         .filter_map(|(_, at)| {
-            r.restarted.iter().rev().find(|s| **s <= *at).map(|s| at.duration_since(*s).as_secs_f64() * 1e3)
+            r.restarted
+                .iter()
+                .rev()
+                .map(|(s, _)| *s)
+                .find(|s| *s <= *at)
+                .map(|s| at.duration_since(s).as_secs_f64() * 1e3)
         })
         .collect();
     let report = SoakReport {

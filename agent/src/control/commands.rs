@@ -149,8 +149,7 @@ impl<R: RobotIo> ControlLoop<'_, R> {
                 self.event(Level::Warn, text, EventKind::Refused { operator: None, request_id, command: None, error });
             }
             Inbound::OperatorGone { operator } => {
-                if self.sup.lease().is_some_and(|l| l.holder == operator) {
-                    let out = self.sup.operator_gone(&operator, self.robot.time());
+                if let Some(out) = self.sup.operator_gone(&operator, self.robot.time()) {
                     let text = format!("lease holder {operator} gone (its presence token went): the lease lapsed");
                     self.event(Level::Warn, text, EventKind::Note);
                     self.apply(out)?;

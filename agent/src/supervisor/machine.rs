@@ -338,13 +338,13 @@ impl Supervisor {
     }
 
     /// `operator`'s process is gone (its presence token went, `legi/<id>/presence/<operator>`):
-    /// if it held the lease, the lease lapses now, as it would have at its TTL.
-    pub fn operator_gone(&mut self, operator: &str, now: f64) -> Outcome {
+    /// if it held the lease, the lease lapses now, as it would have at its TTL, and what follows
+    /// is returned; None when it held none.
+    pub fn operator_gone(&mut self, operator: &str, now: f64) -> Option<Outcome> {
+        self.lease.drop_holder(operator)?;
         let mut out = Outcome::default();
-        if self.lease.drop_holder(operator).is_some() {
-            self.lease_lapsed(&mut out, operator, "gone (its session closed)", now);
-        }
-        out
+        self.lease_lapsed(&mut out, operator, "gone (its session closed)", now);
+        Some(out)
     }
 
     /// Time passes: approvals and leases expire.
