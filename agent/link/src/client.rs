@@ -131,6 +131,9 @@ pub struct FleetClient {
     sent: std::sync::atomic::AtomicU64,
 }
 
+/// Pause before asking again for statuses a fleet query did not bring.
+const STATUS_RETRY: Duration = Duration::from_millis(100);
+
 fn z<E: std::fmt::Display>(e: E) -> ClientError {
     ClientError::Zenoh(e.to_string())
 }
@@ -227,17 +230,32 @@ impl FleetClient {
         }
     }
 
-    /// Every live robot with its status.
+    /// Every live robot with its status. A fresh session can learn a robot's liveliness token
+    /// before the route to its status queryable (after a router restart the robots re-declare
+    /// both): a robot alive but missing from the answer is asked again, up to the timeout.
     pub fn robots(&self) -> Result<Vec<RobotPresence>, ClientError> {
         let alive = self.alive()?;
+        let start = Instant::now();
         let mut statuses: BTreeMap<String, Status> = BTreeMap::new();
-        let replies = self.session.get(Topic::Status.fleet_key()).timeout(self.timeout).wait().map_err(z)?;
-        while let Ok(reply) = replies.recv() {
-            if let Ok(sample) = reply.result() {
-                if let Ok(s) = serde_json::from_slice::<Status>(&sample.payload().to_bytes()) {
-                    statuses.insert(s.header.robot_id.clone(), s);
+        loop {
+            let replies = self
+                .session
+                .get(Topic::Status.fleet_key())
+                .timeout(self.timeout.saturating_sub(start.elapsed()))
+                .wait()
+                .map_err(z)?;
+            while let Ok(reply) = replies.recv() {
+                if let Ok(sample) = reply.result() {
+                    if let Ok(s) = serde_json::from_slice::<Status>(&sample.payload().to_bytes()) {
+                        statuses.insert(s.header.robot_id.clone(), s);
+                    }
                 }
             }
+            let all_answered = alive.iter().all(|id| statuses.contains_key(id));
+            if all_answered || start.elapsed() + STATUS_RETRY >= self.timeout {
+                break;
+            }
+            std::thread::sleep(STATUS_RETRY);
         }
         Ok(alive.into_iter().map(|id| RobotPresence { status: statuses.remove(&id), robot_id: id }).collect())
     }
