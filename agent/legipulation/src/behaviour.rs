@@ -19,6 +19,9 @@ pub const RETURN_TO_STANCE_TOML: &str = include_str!("../../behaviours/return_to
 /// The built-in `retreat_to_stance` (leg "any"): `return_to_stance`'s path as fast as the
 /// joints allow; the recovery after an overload or an abort.
 pub const RETREAT_TO_STANCE_TOML: &str = include_str!("../../behaviours/retreat_to_stance.toml");
+/// The built-in `retreat_through_joints` (leg "any"): lift, a joint-space move to above the
+/// stance tip, set down; the recovery's other way back, quick where the leg is stretched.
+pub const RETREAT_THROUGH_JOINTS_TOML: &str = include_str!("../../behaviours/retreat_through_joints.toml");
 /// The built-in `dual_push`: both front legs push the obstacle's front face forward together.
 pub const DUAL_PUSH_TOML: &str = include_str!("../../behaviours/dual_push.toml");
 /// The built-in `push_aside_near`: `push_aside` through key point 4, within the Bullet proxy
@@ -159,6 +162,20 @@ pub enum CurveKind {
     Any,
 }
 
+/// What a segment interpolates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PathKind {
+    /// The tip follows the Bezier curve, solved by IK every tick.
+    #[default]
+    Tip,
+    /// Every joint moves from its start to the IK solution of the segment's end point (two
+    /// points: `current` and the end) on one smooth profile, at rest at both ends; the tip's
+    /// path follows from the joints. No singularity on the way slows it: a leg stretched
+    /// straight gets back at its joints' speed, where a Cartesian path needs seconds.
+    Joints,
+}
+
 /// What the tip's orientation does along a segment: Slerp from the orientation at the
 /// segment's start to the desired one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
@@ -221,6 +238,10 @@ pub struct SegmentSpec {
     /// How it joins the previous segment; default position only.
     #[serde(default)]
     pub join: Join,
+    /// What moves along the segment: the tip along the Bezier curve (default), or the joints
+    /// straight from where they are to the IK solution of the end point.
+    #[serde(default)]
+    pub path: PathKind,
     /// This segment is meant to touch the obstacle: from its first key-point-relative inner
     /// point on (or from its start if none) contact is intended. Before that, touching the
     /// obstacle fails the plan.
@@ -276,6 +297,7 @@ impl Behaviour {
             "push_aside" => PUSH_ASIDE_TOML,
             "return_to_stance" => RETURN_TO_STANCE_TOML,
             "retreat_to_stance" => RETREAT_TO_STANCE_TOML,
+            "retreat_through_joints" => RETREAT_THROUGH_JOINTS_TOML,
             "dual_push" => DUAL_PUSH_TOML,
             "push_aside_near" => PUSH_ASIDE_NEAR_TOML,
             "push_aside_free" => PUSH_ASIDE_FREE_TOML,
@@ -286,11 +308,12 @@ impl Behaviour {
     }
 
     /// The names [`Behaviour::builtin`] accepts.
-    pub fn builtin_names() -> [&'static str; 7] {
+    pub fn builtin_names() -> [&'static str; 8] {
         [
             "push_aside",
             "return_to_stance",
             "retreat_to_stance",
+            "retreat_through_joints",
             "dual_push",
             "push_aside_near",
             "push_aside_free",
@@ -357,8 +380,14 @@ impl Behaviour {
                 }
                 check_offset(&format!("{leg_name} safe pose"), &safe.offset)?;
             }
-            for seg in &leg.segments {
+            for (k, seg) in leg.segments.iter().enumerate() {
                 validate_segment(seg)?;
+                if seg.join == Join::Velocity && k > 0 && leg.segments[k - 1].path == PathKind::Joints {
+                    return Err(BehaviourError::BadSegment {
+                        segment: seg.name.clone(),
+                        detail: "joins by velocity a joints path, which ends at rest".into(),
+                    });
+                }
                 if leg.safe.is_none() && seg.points.iter().any(|p| p.frame == PointFrame::Safe) {
                     return Err(BehaviourError::NoSafePose { leg: leg_name });
                 }
@@ -394,6 +423,20 @@ fn validate_segment(seg: &SegmentSpec) -> Result<(), BehaviourError> {
             return Err(BehaviourError::PointCount { segment: seg.name.clone(), kind, expected: 2, got: n });
         }
         _ => {}
+    }
+    if seg.path == PathKind::Joints {
+        if n != 2 {
+            return Err(BehaviourError::BadSegment {
+                segment: seg.name.clone(),
+                detail: format!("a joints path goes from the current pose to one end point: 2 points, not {n}"),
+            });
+        }
+        if seg.contact || seg.join == Join::Velocity {
+            return Err(BehaviourError::BadSegment {
+                segment: seg.name.clone(),
+                detail: "a joints path is a free move: it neither pushes (contact) nor joins by velocity".into(),
+            });
+        }
     }
     let first = seg.points[0];
     if first.frame != PointFrame::Current || first.offset != [0.0; 3] {

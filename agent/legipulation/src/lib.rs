@@ -41,7 +41,8 @@ pub mod strokes;
 pub mod target;
 
 pub use behaviour::{
-    Behaviour, CurveKind, Join, LegBehaviour, LegSelector, OrientationSpec, PointFrame, PointSpec, SegmentSpec,
+    Behaviour, CurveKind, Join, LegBehaviour, LegSelector, OrientationSpec, PathKind, PointFrame, PointSpec,
+    SegmentSpec,
 };
 pub use bezier::{bernstein, Bezier, CurveError, ThroughMethod};
 pub use config::PlanConfig;

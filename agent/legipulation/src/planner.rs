@@ -287,8 +287,11 @@ impl<'m> Planner<'m> {
         Ok((plan, profile))
     }
 
-    /// Plan what to do after an overload or an abort: `retreat_to_stance` (or `alternative`)
-    /// for the legs in `reached`, from the joint angles they reached; other legs as in `start`.
+    /// Plan what to do after an overload or an abort for the legs in `reached`, from the joint
+    /// angles they reached (other legs as in `start`): `alternative` if given, else the quicker
+    /// of `retreat_to_stance` (the tip's way back) and `retreat_through_joints` (the joints'),
+    /// of those that pass the checks. Neither is quicker everywhere: near stance the tip's way
+    /// is; from a leg stretched straight the joints' takes a third of the time.
     pub fn plan_recovery(
         &self,
         reached: &[(LegId, [f64; 5])],
@@ -303,7 +306,17 @@ impl<'m> Planner<'m> {
         let legs: Vec<LegId> = reached.iter().map(|(l, _)| *l).collect();
         match alternative {
             Some(b) => self.plan_from(b, target, &s, &legs),
-            None => self.plan_from(&Behaviour::builtin("retreat_to_stance")?, None, &s, &legs),
+            None => {
+                let tip_way = self.plan_from(&Behaviour::builtin("retreat_to_stance")?, None, &s, &legs);
+                let joint_way = self.plan_from(&Behaviour::builtin("retreat_through_joints")?, None, &s, &legs);
+                // One that could be planned, passing the checks, then the quicker.
+                let rank = |p: &Plan| (!p.accepted, p.duration);
+                match (tip_way, joint_way) {
+                    (Ok(t), Ok(j)) => Ok(if rank(&j) < rank(&t) { j } else { t }),
+                    (Ok(p), Err(_)) | (Err(_), Ok(p)) => Ok(p),
+                    (Err(e), Err(_)) => Err(e),
+                }
+            }
         }
     }
 

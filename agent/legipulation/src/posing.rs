@@ -123,6 +123,7 @@ fn retreat_to_safe() -> crate::behaviour::SegmentSpec {
         joint_speed: None,
         orientation: crate::behaviour::OrientationSpec::Down,
         join: crate::behaviour::Join::Position,
+        path: crate::behaviour::PathKind::Tip,
         contact: false,
     }
 }

@@ -6,7 +6,7 @@
 //! segment resamples from that segment on: the segments before it do not depend on its
 //! duration and are kept as they are.
 
-use crate::behaviour::{Join, LegBehaviour, OrientationSpec, PointFrame, PointSpec, SegmentSpec};
+use crate::behaviour::{Join, LegBehaviour, OrientationSpec, PathKind, PointFrame, PointSpec, SegmentSpec};
 use crate::bezier::Bezier;
 use crate::error::PlanError;
 use crate::plan::{DesiredPoint, LegPlan, Sample, SegmentPlan};
@@ -327,6 +327,9 @@ impl<'a> LegSampler<'a> {
         may_stop: bool,
     ) -> Result<(Cursor, bool), PlanError> {
         let seg: &SegmentSpec = &self.lb.segments[k];
+        if seg.path == PathKind::Joints {
+            return Ok((self.sample_joint_path(k, c, stretch)?, false));
+        }
         let (leg, dt) = (self.leg, self.dt);
         let vmax = leg.max_velocity();
         let seg_err = |source| PlanError::Curve { segment: seg.name.clone(), source };
@@ -560,6 +563,147 @@ impl<'a> LegSampler<'a> {
             samples: self.samples.len(),
         };
         Ok((cursor, stopped))
+    }
+}
+
+/// The smooth profile of a joints path, 3s^2 - 2s^3: at rest at both ends, its speed peaks at
+/// [`JOINT_PROFILE_PEAK`] times the mean halfway.
+fn joint_profile(s: f64) -> f64 {
+    s * s * (3.0 - 2.0 * s)
+}
+
+/// The profile's peak slope, which a `joint_speed` joints path is timed by.
+const JOINT_PROFILE_PEAK: f64 = 1.5;
+
+impl LegSampler<'_> {
+    /// Samples segment `k`, a joints path, from `c`: every joint from `c.q` to the IK solution
+    /// of the end point that is quickest to get to, on [`joint_profile`]. A step over the
+    /// joints' speed limit is scaled down as on a tip path (the leg lags its path, and the
+    /// retiming stretches the segment).
+    fn sample_joint_path(&mut self, k: usize, c: Cursor, stretch: f64) -> Result<Cursor, PlanError> {
+        let seg: &SegmentSpec = &self.lb.segments[k];
+        let (leg, dt) = (self.leg, self.dt);
+        let vmax = leg.max_velocity();
+        let end = self.ctx.resolve(&seg.points[1], leg, c.start, self.safe)?;
+        let target = match seg.orientation {
+            OrientationSpec::Free => TipTarget::position(end),
+            OrientationSpec::Down => {
+                TipTarget { position: end, orientation: OrientationTarget::TipAxis(-Vector3::z()) }
+            }
+            OrientationSpec::Keep => {
+                TipTarget { position: end, orientation: OrientationTarget::TipAxis(c.rot_start * Vector3::x()) }
+            }
+        };
+        // From where the joints are (the nearest solution) and from stance (the branch the
+        // leg works in): of the solutions that reach, the one the joints get to soonest.
+        let ik_err = |source| PlanError::Kinematics { leg: leg.id, segment: seg.name.clone(), source };
+        let seconds = |q: &[f64; 5]| (0..5).map(|i| (q[i] - c.q[i]).abs() / vmax[i]).fold(0.0, f64::max);
+        let mut solve = |seed: &[f64; 5]| -> Result<legi_kinematics::IkOutcome, PlanError> {
+            let sol = leg.ik(&target, seed, self.ik).map_err(ik_err)?.outcome();
+            self.ik_solves += 1;
+            self.ik_iterations += sol.iterations;
+            Ok(sol)
+        };
+        let near = solve(&c.q)?;
+        let from_stance = solve(&leg.stance_joints())?;
+        let better = match (from_stance.reachable, near.reachable) {
+            (true, true) => seconds(&from_stance.q) < seconds(&near.q),
+            (a, b) if a != b => a,
+            _ => from_stance.position_residual < near.position_residual,
+        };
+        let goal = if better { from_stance } else { near };
+        let dq: [f64; 5] = std::array::from_fn(|i| goal.q[i] - c.q[i]);
+        let start_tip = leg.chain(&c.q).tip_pose().translation.vector;
+        let base = match (seg.duration, seg.speed, seg.joint_speed) {
+            (Some(d), _, _) => d,
+            (None, Some(v), _) => (end - start_tip).norm() / v,
+            // The profile's peak speed is the fraction asked of the slowest joint's limit.
+            (None, None, f) => JOINT_PROFILE_PEAK * seconds(&goal.q) / f.unwrap_or(1.0),
+        };
+        let ticks = ((base * stretch / dt) - 1e-9).ceil().max(1.0) as u64;
+        let duration = ticks as f64 * dt;
+        let time = c.ticks_total as f64 * dt;
+
+        let mut step_ratios = std::mem::take(&mut self.step_ratios);
+        step_ratios.clear();
+        let room = ((base * MAX_STRETCH / dt).ceil().max(ticks as f64) as usize).saturating_add(1);
+        self.samples.reserve(room);
+        self.push_dir.reserve(room);
+        self.frames.reserve(room);
+        let mut q = c.q;
+        let mut rot_last = c.rot_start;
+        for j in 1..=ticks {
+            let h = joint_profile(j as f64 / ticks as f64);
+            let on_path: [f64; 5] = std::array::from_fn(|i| c.q[i] + dq[i] * h);
+            let step = (0..5).map(|i| (on_path[i] - q[i]).abs() / (dt * vmax[i])).fold(0.0, f64::max);
+            step_ratios.push(step);
+            let limited = step > 1.0;
+            let q_next: [f64; 5] =
+                if limited { std::array::from_fn(|i| q[i] + (on_path[i] - q[i]) / step) } else { on_path };
+            self.warm.set(leg, &q_next);
+            let reached = self.warm.chain().tip_pose();
+            // What the sample asks for: the path's own tip (its end: the end point), and how
+            // far the joints are from giving it.
+            let last = j == ticks;
+            let desired = if limited { leg.chain(&on_path).tip_pose() } else { reached };
+            let position = if last { end } else { desired.translation.vector };
+            let position_residual = (position - reached.translation.vector).norm();
+            let orientation_residual = if last {
+                target.orientation.residual(&reached.rotation)
+            } else {
+                desired.rotation.angle_to(&reached.rotation)
+            };
+            let clamped =
+                position_residual > self.ik.position_tolerance || orientation_residual > self.ik.orientation_tolerance;
+            q = q_next;
+            self.samples.push(Sample {
+                time: (c.ticks_total + j) as f64 * dt,
+                segment: k,
+                tip: Pose::from_isometry(&Isometry3::from_parts(position.into(), desired.rotation)),
+                reached: reached.translation.vector.into(),
+                joints: q_next,
+                position_residual,
+                orientation_residual,
+                clamped,
+            });
+            self.push_dir.push(None);
+            self.frames.push(*self.warm.chain().frames());
+            rot_last = reached.rotation;
+        }
+        step_ratios.sort_by(|a, b| a.total_cmp(b));
+        self.p90.push(step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0));
+        self.peak.push(step_ratios.last().copied().unwrap_or(0.0));
+        self.step_ratios = step_ratios;
+
+        // As a straight line for the plan's record and the join check (a tip path after this
+        // one starts from its end point; none may join it by velocity).
+        let line =
+            Bezier::new(vec![c.start, end]).map_err(|source| PlanError::Curve { segment: seg.name.clone(), source })?;
+        if let Some((pc, _)) = &c.prev {
+            self.join_gaps.push((pc.end() - line.start()).norm());
+        }
+        self.segments.push(SegmentPlan {
+            name: seg.name.clone(),
+            order: 0,
+            through: seg.through,
+            join: Join::Position,
+            orientation: seg.orientation,
+            contact: false,
+            control_points: vec![[c.start.x, c.start.y, c.start.z], [end.x, end.y, end.z]],
+            desired_points: Vec::new(),
+            start_time: time,
+            duration,
+            retimed: stretch > 1.0,
+        });
+        Ok(Cursor {
+            q,
+            start: end,
+            rot_start: rot_last,
+            ticks_total: c.ticks_total + ticks,
+            prev: Some((line, duration)),
+            contact_time: c.contact_time,
+            samples: self.samples.len(),
+        })
     }
 }
 

@@ -91,3 +91,26 @@ fn bad_behaviour_files_are_rejected_with_a_reason() {
         BehaviourError::BadSegment { .. }
     ));
 }
+
+/// A joints path goes from the current pose to one end point, moves freely and ends at rest:
+/// other point counts, contact, and a velocity join to it or from it are refused.
+#[test]
+fn joints_paths_are_checked() {
+    let two = GOOD
+        .replace("curve = \"quadratic\"", "curve = \"any\"\npath = \"joints\"")
+        .replace(", { frame = \"stance_tip\", offset = [0.0, 0.0, 0.05] }", "");
+    let b = Behaviour::from_toml_str(&two).unwrap();
+    assert_eq!(b.legs[0].segments[0].path, PathKind::Joints);
+    let bad = |text: &str, why: &str| match err(text) {
+        BehaviourError::BadSegment { detail, .. } => assert!(detail.contains(why), "{detail}"),
+        e => panic!("{e:?}"),
+    };
+    bad(&GOOD.replace("curve = \"quadratic\"", "curve = \"quadratic\"\npath = \"joints\""), "2 points, not 3");
+    bad(&two.replace("duration = 1.0", "duration = 1.0\ncontact = true"), "free move");
+    bad(&two.replace("duration = 1.0", "duration = 1.0\njoin = \"velocity\""), "free move");
+    let then_velocity = format!(
+        "{two}\n[[legs.segments]]\nname = \"b\"\ncurve = \"quadratic\"\njoin = \"velocity\"\nduration = 1.0\npoints = [{{ frame = \"current\" }}, {{ frame = \"body\", offset = [0.3, 0.3, -0.1] }}, {{ frame = \"stance_tip\" }}]\n"
+    );
+    bad(&then_velocity, "ends at rest");
+    assert!(Behaviour::from_toml_str(&then_velocity.replace("join = \"velocity\"\n", "")).is_ok());
+}

@@ -65,7 +65,11 @@ fn overload_during_push_aside_returns_the_leg_to_stance() {
 
     let reached = leg.samples[i].joints;
     let recovery = planner.plan_recovery(&[(LegId::AL, reached)], &StartJoints::stance(&model), None, None).unwrap();
-    assert_eq!(recovery.behaviour, "retreat_to_stance");
+    assert!(
+        ["retreat_to_stance", "retreat_through_joints"].contains(&recovery.behaviour.as_str()),
+        "{}",
+        recovery.behaviour
+    );
     let r = &recovery.legs[0];
     assert_eq!(r.samples[0].joints, reached, "starts from the pose reached");
     let end = Vector3::from(r.samples.last().unwrap().reached);

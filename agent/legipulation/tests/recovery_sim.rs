@@ -48,14 +48,17 @@ fn recovery_from_anywhere_on_the_push_ends_at_stance() {
         }
     }
     assert!(worst.1 < 1e-3, "the return planned from tick {} ends {:.4} m from stance", worst.0, worst.1);
-    // Timed by the joints (retreat_to_stance: half of max_vel sustained): never faster than
-    // that, and quick from where the first half of the push goes. (Further out the way back
-    // passes near the coxa's axis, where the joints need seconds whatever the timing.)
+    // Timed by the joints (half of max_vel sustained): never faster than that, quick from
+    // where the first half of the push goes, and within 1.6 s from anywhere: late in the push
+    // the leg is stretched straight, where the tip's Cartesian way back (retreat_to_stance
+    // alone) took 3.5-5.2 s and the joints' way (retreat_through_joints) takes ~1.4 s. A
+    // killed lease holder's leg must be at stance within TTL + 0.5 s (2.5 s in the fleet tests).
     for &(from, duration, ratio) in &retreats {
         assert!(ratio <= 0.5 * 1.05 + 1e-9, "from {from:.3} m: {duration:.2} s at {ratio:.3} of max_vel");
         if from < 0.2 {
             assert!(duration < 1.0, "from {from:.3} m the retreat takes {duration:.2} s");
         }
+        assert!(duration < 1.6, "from {from:.3} m the retreat takes {duration:.2} s");
     }
 }
 
@@ -125,4 +128,58 @@ fn start_at(model: &RobotModel, leg: LegId, q: [f64; 5]) -> StartJoints {
     let mut s = StartJoints::stance(model);
     s.set(leg, q);
     s
+}
+
+/// The joints' way back from the far end of a push: its middle segment moves every joint
+/// along one straight line in joint space, from rest to rest, at the joint speed asked, and
+/// the whole retreat ends at stance, checked like any plan.
+#[test]
+fn the_joints_way_back_is_a_straight_line_in_joint_space() {
+    let model = RobotModel::bullet();
+    let planner = Planner::new(&model, PlanConfig::default()).unwrap();
+    let push =
+        planner.plan(&Behaviour::builtin("push_aside_near").unwrap(), Some(&ObstacleTarget::paper_box())).unwrap();
+    let leg = &push.legs[0];
+    let far = leg.samples[leg.samples.len() * 3 / 4].joints;
+    let back = planner
+        .plan_from(
+            &Behaviour::builtin("retreat_through_joints").unwrap(),
+            None,
+            &start_at(&model, leg.leg, far),
+            &[leg.leg],
+        )
+        .unwrap();
+    assert!(back.accepted, "{:?}", back.failed_checks().collect::<Vec<_>>());
+    let l = &back.legs[0];
+    let end = Vector3::from(l.samples.last().unwrap().reached);
+    assert!((end - model.leg(leg.leg).stance_tip).norm() < 1e-3, "ends at stance: {end:?}");
+    let k = l.segments.iter().position(|s| s.name == "over_stance").unwrap();
+    assert_eq!(l.segments[k].order, 0, "not a Bezier curve");
+    let mid: Vec<[f64; 5]> = l.samples.iter().filter(|s| s.segment == k).map(|s| s.joints).collect();
+    let q0 = l.samples.iter().rfind(|s| s.segment == k - 1).unwrap().joints;
+    let q1 = *mid.last().unwrap();
+    let dq: Vec<f64> = (0..5).map(|i| q1[i] - q0[i]).collect();
+    let span = dq.iter().map(|d| d * d).sum::<f64>().sqrt();
+    assert!(span > 0.5, "the far end of a push is a long way back in joint space: {span:.3} rad");
+    for q in &mid {
+        // Off the line from q0 to q1 by nothing but rounding.
+        let v: Vec<f64> = (0..5).map(|i| q[i] - q0[i]).collect();
+        let along = v.iter().zip(&dq).map(|(a, b)| a * b).sum::<f64>() / (span * span);
+        let off = v.iter().zip(&dq).map(|(a, b)| (a - along * b).powi(2)).sum::<f64>().sqrt();
+        assert!(off < 1e-9, "{off} rad off the line");
+    }
+    // At rest at both ends: the first and last steps are a small part of the largest.
+    let steps: Vec<f64> = std::iter::once(q0)
+        .chain(mid.iter().copied())
+        .collect::<Vec<_>>()
+        .windows(2)
+        .map(|w| (0..5).map(|i| (w[1][i] - w[0][i]).abs()).fold(0.0, f64::max))
+        .collect();
+    let peak = steps.iter().copied().fold(0.0, f64::max);
+    assert!(steps[0] < 0.05 * peak && steps[steps.len() - 1] < 0.05 * peak, "{steps:?}");
+    let ratio = p90_joint_speed(
+        &model,
+        &LegPlan { samples: l.samples.iter().filter(|s| s.segment == k).cloned().collect(), ..l.clone() },
+    );
+    assert!((ratio - 0.5).abs() < 0.03, "sustained joint speed {ratio:.3} of max_vel, asked 0.5");
 }

@@ -62,14 +62,16 @@ struct Report {
     retreat: RetreatTiming,
 }
 
-/// Planning `retreat_to_stance` (joint-timed, so searched over several sampling passes) from
-/// poses along a push, µs, and the durations planned, s.
+/// Planning the recovery (`retreat_to_stance` and `retreat_through_joints`, both joint-timed,
+/// so searched over several sampling passes, the quicker kept) from poses along a push, µs,
+/// and the durations planned, s.
 #[derive(Serialize)]
 struct RetreatTiming {
     starts: usize,
     plan_us: Quantiles,
     plan_us_max: f64,
     duration_s: Quantiles,
+    duration_s_max: f64,
     /// The same starts planned with the fixed-time `return_to_stance`, side by side.
     fixed_plan_us: Quantiles,
     fixed_duration_s: Quantiles,
@@ -100,12 +102,14 @@ fn time_retreats(model: &RobotModel, planner: &Planner, runs: usize) -> anyhow::
         }
     }
     let max = times.iter().copied().fold(0.0, f64::max);
+    let longest = durations.iter().copied().fold(0.0, f64::max);
     let none = || anyhow::anyhow!("no retreat timed");
     Ok(RetreatTiming {
         starts: starts.len(),
         plan_us: Quantiles::of(times).ok_or_else(none)?,
         plan_us_max: max,
         duration_s: Quantiles::of(durations).ok_or_else(none)?,
+        duration_s_max: longest,
         fixed_plan_us: Quantiles::of(fixed_times).ok_or_else(none)?,
         fixed_duration_s: Quantiles::of(fixed_durations).ok_or_else(none)?,
     })
@@ -201,7 +205,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
         let r = &report.retreat;
         println!(
-            "  retreat_to_stance from {} poses along push_aside_near: plan median {:.3} ms (p90 {:.3}, max {:.3}; {} plans), retreat median {:.2} s (p10 {:.2}, p90 {:.2}); return_to_stance from the same: plan median {:.3} ms (p90 {:.3}), {:.2} s (p10 {:.2}, p90 {:.2})",
+            "  recovery (the quicker of retreat_to_stance and retreat_through_joints) from {} poses along push_aside_near: plan median {:.3} ms (p90 {:.3}, max {:.3}; {} plans), retreat median {:.2} s (p10 {:.2}, p90 {:.2}, max {:.2}); return_to_stance from the same: plan median {:.3} ms (p90 {:.3}), {:.2} s (p10 {:.2}, p90 {:.2})",
             r.starts,
             r.plan_us.median / 1e3,
             r.plan_us.p90 / 1e3,
@@ -210,6 +214,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             r.duration_s.median,
             r.duration_s.p10,
             r.duration_s.p90,
+            r.duration_s_max,
             r.fixed_plan_us.median / 1e3,
             r.fixed_plan_us.p90 / 1e3,
             r.fixed_duration_s.median,
