@@ -586,6 +586,43 @@ fn a_frozen_lease_holder_loses_the_lease_at_its_ttl() {
     assert!(retreat <= Duration::from_millis(800 + 150), "the leg took {retreat:?} from the lapse back to stance");
 }
 
+/// At Table 1's far placement the push needs a walk to a stand-off and back: a 23 s plan whose
+/// message (4.4 MB) is larger than a robot's session takes. Routers and operators take plans:
+/// the operator sees it and approves it, and the robot walks. (With every session at the
+/// robot's 4 MiB the plan query's reply vanished and `approve` said the robot did not answer.)
+#[test]
+fn a_long_stepped_plan_reaches_the_operator_and_is_approved() {
+    use zenoh::Wait;
+    let port = free_port();
+    let _router = router(port);
+    let far = workspace_root().join("agent/scenarios/object2_carpet_far.toml");
+    let r1 = agent("r1", port, &["--mode", "supervised", "--scenario", &far.to_string_lossy()]);
+    wait_for("a plan to approve", LONG, || {
+        (state_of(port, "r1").as_deref() == Some("awaiting_approval")).then_some(())
+    });
+    let _hold = Proc::spawn("alice's lease", cli_command(port, "alice", &["lease", "take", "r1", "--hold"]));
+    wait_for("alice holds r1's lease", LONG, || {
+        robots(port).iter().any(|(id, s)| id == "r1" && s["lease"]["holder"] == "alice").then_some(())
+    });
+    // An operator's session (as FleetClient opens it) asks for the plan itself, to weigh it.
+    let options = legi_link::ZenohOptions {
+        max_message_bytes: Some(legi_link::MAX_PLAN_MESSAGE_BYTES),
+        ..legi_link::ZenohOptions::loopback(None, &[port])
+    };
+    let mut config = options.to_config(legi_link::Role::Peer).unwrap();
+    config.insert_json5("mode", "\"client\"").unwrap();
+    let session = zenoh::open(config).wait().unwrap();
+    let bytes = wait_for("the plan query's reply", LONG, || {
+        let replies = session.get("legi/r1/plan").timeout(Duration::from_secs(5)).wait().ok()?;
+        Some(replies.recv().ok()?.into_result().ok()?.payload().len())
+    });
+    assert!(bytes as u64 > legi_link::MAX_MESSAGE_BYTES, "the plan is {bytes} bytes: not the long plan this is about");
+    let approve = cli(port, "alice", &["approve", "r1", "--yes"]);
+    assert_eq!(approve.code, 0, "{} {}\n{}", approve.stdout, approve.stderr, r1.log());
+    assert!(approve.stdout.contains("executing"), "{}", approve.stdout);
+    eprintln!("a {bytes}-byte plan approved");
+}
+
 /// The router dies and comes back on the same port: the robots are listed again within 15 s,
 /// commands are acknowledged, status sequence numbers continue, and a watcher that missed
 /// events while the router was down refills the gap from the robot's history.

@@ -169,7 +169,12 @@ pub fn agent_command(id: &str, zenoh: &[String], extra: &[&str]) -> Command {
             _ => rest.push(*a),
         }
     }
-    c.arg("--scenario").arg(scenario_within_reach(scenario, id));
+    // A file given as it is; a built-in's object moved within reach.
+    if scenario.ends_with(".toml") {
+        c.arg("--scenario").arg(scenario);
+    } else {
+        c.arg("--scenario").arg(scenario_within_reach(scenario, id));
+    }
     c.args(rest);
     c
 }

@@ -143,6 +143,11 @@ impl FleetClient {
     /// secure setup that is the name in the certificate (`op-<name>`), and a `requested` name
     /// that differs is refused; otherwise it is `requested`, or [`default_operator_name`].
     pub fn open(options: &ZenohOptions, requested: Option<&str>) -> Result<Self, ClientError> {
+        // An operator takes the robots' plans, which can be longer than a robot's limit.
+        let options = ZenohOptions {
+            max_message_bytes: Some(options.max_message_bytes.unwrap_or(crate::options::MAX_PLAN_MESSAGE_BYTES)),
+            ..options.clone()
+        };
         let config = options.to_config(Role::Peer)?;
         let operator = match Security::of(&config) {
             Security::MutualTls { certificate } => {

@@ -14,6 +14,7 @@ mod options;
 pub use client::{default_operator_name, Ack, ClientError, FleetClient, RobotPresence};
 pub use options::{
     write_client_only_config, OptionsError, Role, Security, ZenohOptions, CLIENT_ONLY_JSON5, MAX_MESSAGE_BYTES,
+    MAX_PLAN_MESSAGE_BYTES,
 };
 
 /// Wall clock, ns since the Unix epoch: stamps messages so latency can be measured on one machine.

@@ -54,8 +54,9 @@ pub struct ZenohOptions {
     /// The fleet's CA certificate (PEM): peers whose certificates it did not sign are refused.
     #[arg(long, value_name = "FILE", requires_all = ["tls_cert", "tls_key"])]
     pub tls_ca: Option<PathBuf>,
-    /// The largest message the session takes, bytes; `None` is [`MAX_MESSAGE_BYTES`], the
-    /// fleet's. Not a flag: a session that carries camera frames sets its own.
+    /// The largest message the session takes, bytes; `None` is [`MAX_PLAN_MESSAGE_BYTES`] for
+    /// a router, [`MAX_MESSAGE_BYTES`] for others. Not a flag: an operator's session (it takes
+    /// plans) and one that carries camera frames set their own.
     #[arg(skip)]
     pub max_message_bytes: Option<u64>,
 }
@@ -99,11 +100,16 @@ impl Security {
     }
 }
 
-/// The largest message a session takes from the network, bytes (Zenoh's default is 1 GiB).
-/// The largest legi message is a plan (`agent plan --json --stepping` on the synthetic box:
-/// 0.42 MB as compact JSON); the margin covers longer plans, and a peer cannot make a robot
-/// buffer more than this for one message.
+/// The largest message a robot's session takes from the network, bytes (Zenoh's default is
+/// 1 GiB). A robot is sent commands (a few KB; refused past legi_protocol's `MAX_REQUEST_BYTES`, 16 KiB), E-Stop
+/// check-ins and queries: a peer cannot make it buffer more than this for one message.
 pub const MAX_MESSAGE_BYTES: u64 = 4 * 1024 * 1024;
+
+/// The largest message a router or an operator takes, bytes: they carry the robots' plans,
+/// whose size grows with their length (the walk to a stand-off, the push and the walk back
+/// at Table 1's far placement, 22.9 s: 4.4 MB as compact JSON). Sixteen times that; a robot
+/// refuses to offer a plan whose message would not fit.
+pub const MAX_PLAN_MESSAGE_BYTES: u64 = 64 * 1024 * 1024;
 
 /// Why the options do not make a Zenoh configuration.
 #[derive(Debug, Error)]
@@ -193,7 +199,11 @@ impl ZenohOptions {
         for e in self.listen.iter().chain(&self.connect) {
             check_endpoint(e)?;
         }
-        let max = self.max_message_bytes.unwrap_or(MAX_MESSAGE_BYTES);
+        let max = self.max_message_bytes.unwrap_or(if role == Role::Router {
+            MAX_PLAN_MESSAGE_BYTES
+        } else {
+            MAX_MESSAGE_BYTES
+        });
         set(&mut config, "transport/link/rx/max_message_size", &max.to_string())?;
         if let Some((cert, key, ca)) = self.tls_files()? {
             self.secure(&mut config, role, cert, key, ca)?;
@@ -350,6 +360,9 @@ mod tests {
         // Every message size is bounded, secured or not.
         let plain = ZenohOptions::default().to_config(Role::Peer).unwrap();
         assert_eq!(plain.get_json("transport/link/rx/max_message_size").unwrap(), MAX_MESSAGE_BYTES.to_string());
+        // A router carries plans: its own, larger bound.
+        let routing = ZenohOptions::default().to_config(Role::Router).unwrap();
+        assert_eq!(routing.get_json("transport/link/rx/max_message_size").unwrap(), MAX_PLAN_MESSAGE_BYTES.to_string());
         assert_eq!(Security::of(&plain), Security::Unsecured);
         assert!(Security::of(&plain).warning().unwrap().contains("UNSECURED"));
 

@@ -66,6 +66,32 @@ pub(crate) fn plan_hash(plan: &legi_protocol::wire::Plan) -> String {
     digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// Room in a plan's message for what travels beside the plan (header, ids, summary).
+const PLAN_ENVELOPE_BYTES: usize = 1024 * 1024;
+
+/// Fails `plan` (true) when its message would be larger than routers and operators take
+/// (`legi_link::MAX_PLAN_MESSAGE_BYTES`): nobody could see or approve it, and the plan query's
+/// reply would vanish on the way.
+fn refuse_too_large(plan: &mut legi_legipulation::Plan, wire: &legi_protocol::wire::Plan) -> bool {
+    let size = serde_json::to_vec(wire).map_or(usize::MAX, |v| v.len());
+    let limit = usize::try_from(legi_link::MAX_PLAN_MESSAGE_BYTES).unwrap_or(usize::MAX);
+    if size.saturating_add(PLAN_ENVELOPE_BYTES) <= limit {
+        return false;
+    }
+    plan.accepted = false;
+    plan.checks.push(legi_legipulation::Check {
+        name: "message_size".into(),
+        leg: None,
+        status: legi_legipulation::CheckStatus::Fail,
+        failures: 1,
+        first_failure_time: None,
+        detail: format!(
+            "the plan is {size} bytes as JSON: with its message around it, more than the {limit} bytes routers and operators take"
+        ),
+    });
+    true
+}
+
 impl<R: RobotIo> ControlLoop<'_, R> {
     /// Plans the push on `d` (from `frame`) from where the legs are, publishes it and tells the
     /// supervisor. A rejected plan ends the attempt it began.
@@ -73,7 +99,11 @@ impl<R: RobotIo> ControlLoop<'_, R> {
         let now = self.robot.time();
         let target = obstacle_target(d);
         let start = StartJoints::measured(&self.robot.joint_states()?);
-        let plan = self.planner.plan_from(&self.behaviour, Some(&target), &start, &[])?;
+        let mut plan = self.planner.plan_from(&self.behaviour, Some(&target), &start, &[])?;
+        let mut wire_plan = crate::wire::plan(&plan);
+        if refuse_too_large(&mut plan, &wire_plan) {
+            wire_plan = crate::wire::plan(&plan);
+        }
         let id = self.plans.next_id(&self.cfg.robot_id, &self.run_id);
         let header = self.telemetry.header(Stream::Plan, now);
         let msg = PlanMsg {
@@ -84,7 +114,7 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             expires_at: None,
             summary: crate::wire::plan_summary(&plan),
             plan_hash: String::new(),
-            plan: crate::wire::plan(&plan),
+            plan: wire_plan,
         };
         let msg = PlanMsg { plan_hash: plan_hash(&msg.plan), ..msg };
         let accepted = plan.accepted;
