@@ -394,14 +394,7 @@ impl<'a> LegSampler<'a> {
             None
         };
 
-        let mut step_ratios = std::mem::take(&mut self.step_ratios);
-        step_ratios.clear();
-        // Room for this segment at the largest stretch, so that resampling it stretched does
-        // not move what is already sampled (these vectors are most of a plan's memory).
-        let room = ((base * MAX_STRETCH / dt).ceil().max(ticks as f64) as usize).saturating_add(1);
-        self.samples.reserve(room);
-        self.push_dir.reserve(room);
-        self.frames.reserve(room);
+        let mut step_ratios = self.begin_segment(base, ticks);
         let deriv = curve.derivative();
         let mut q = c.q;
         // The chain at `q`: the last sample's, unless this resamples from an earlier cursor.
@@ -524,15 +517,7 @@ impl<'a> LegSampler<'a> {
             self.frames.push(*self.warm.chain().frames());
             rot_last = reached.rotation;
         }
-        // Stretch for sustained overspeed, not for a few ticks where the joints jump
-        // (a limit engaging, a branch change): those the per-tick limit absorbs, and no
-        // duration would remove them. So the 90th percentile decides, not the peak.
-        step_ratios.sort_by(|a, b| a.total_cmp(b));
-        let p90 =
-            if stopped { least_capping } else { step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0) };
-        self.p90.push(p90);
-        self.peak.push(step_ratios.last().copied().unwrap_or(0.0));
-        self.step_ratios = step_ratios;
+        self.end_segment(step_ratios, stopped.then_some(least_capping));
 
         let residuals = curve.residuals(&desired);
         self.segments.push(SegmentPlan {
@@ -563,6 +548,35 @@ impl<'a> LegSampler<'a> {
             samples: self.samples.len(),
         };
         Ok((cursor, stopped))
+    }
+}
+
+impl LegSampler<'_> {
+    /// Before sampling a segment of `ticks` (base duration `base`, s): room for it at the
+    /// largest stretch, so that resampling it stretched does not move what is already sampled
+    /// (these vectors are most of a plan's memory), and the emptied scratch for its per-tick
+    /// joint-speed ratios.
+    fn begin_segment(&mut self, base: f64, ticks: u64) -> Vec<f64> {
+        let room = ((base * MAX_STRETCH / self.dt).ceil().max(ticks as f64) as usize).saturating_add(1);
+        self.samples.reserve(room);
+        self.push_dir.reserve(room);
+        self.frames.reserve(room);
+        let mut step_ratios = std::mem::take(&mut self.step_ratios);
+        step_ratios.clear();
+        step_ratios
+    }
+
+    /// After sampling a segment: its 90th-percentile joint-speed ratio (or `p90`, given when
+    /// it was cut short) and its peak; the scratch kept for the next.
+    fn end_segment(&mut self, mut step_ratios: Vec<f64>, p90: Option<f64>) {
+        // Stretch for sustained overspeed, not for a few ticks where the joints jump (a limit
+        // engaging, a branch change): those the per-tick limit absorbs, and no duration would
+        // remove them. So the 90th percentile decides, not the peak.
+        step_ratios.sort_by(|a, b| a.total_cmp(b));
+        let p90 = p90.unwrap_or_else(|| step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0));
+        self.p90.push(p90);
+        self.peak.push(step_ratios.last().copied().unwrap_or(0.0));
+        self.step_ratios = step_ratios;
     }
 }
 
@@ -624,12 +638,7 @@ impl LegSampler<'_> {
         let duration = ticks as f64 * dt;
         let time = c.ticks_total as f64 * dt;
 
-        let mut step_ratios = std::mem::take(&mut self.step_ratios);
-        step_ratios.clear();
-        let room = ((base * MAX_STRETCH / dt).ceil().max(ticks as f64) as usize).saturating_add(1);
-        self.samples.reserve(room);
-        self.push_dir.reserve(room);
-        self.frames.reserve(room);
+        let mut step_ratios = self.begin_segment(base, ticks);
         let mut q = c.q;
         let mut rot_last = c.rot_start;
         for j in 1..=ticks {
@@ -670,10 +679,7 @@ impl LegSampler<'_> {
             self.frames.push(*self.warm.chain().frames());
             rot_last = reached.rotation;
         }
-        step_ratios.sort_by(|a, b| a.total_cmp(b));
-        self.p90.push(step_ratios.get((step_ratios.len() * 9) / 10).copied().unwrap_or(0.0));
-        self.peak.push(step_ratios.last().copied().unwrap_or(0.0));
-        self.step_ratios = step_ratios;
+        self.end_segment(step_ratios, None);
 
         // As a straight line for the plan's record and the join check (a tip path after this
         // one starts from its end point; none may join it by velocity).

@@ -166,13 +166,30 @@ impl FleetClient {
         };
         validate_operator(&operator)?;
         let session = zenoh::open(config).wait().map_err(|e| ClientError::Open(e.to_string()))?;
-        Ok(Self {
+        let client = Self {
             session,
             operator,
             timeout: Duration::from_secs(3),
             discovery: Duration::from_millis(1500),
             sent: std::sync::atomic::AtomicU64::new(0),
-        })
+        };
+        client.wait_linked();
+        Ok(client)
+    }
+
+    /// Waits, up to the default discovery limit, until the session is linked to a router or a peer. A
+    /// peer's session opens before its links are up (a busy machine can take longer than the
+    /// discovery limit to link and learn the tokens): a question asked before then finds
+    /// nobody, and "no robot is alive" would be said too soon.
+    fn wait_linked(&self) {
+        let start = Instant::now();
+        while start.elapsed() < self.discovery {
+            let info = self.session.info();
+            if info.routers_zid().wait().next().is_some() || info.peers_zid().wait().next().is_some() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     /// The Zenoh session, for subscriptions (`watch`) the client does not wrap.
