@@ -628,10 +628,13 @@ impl Planner<'_> {
             .copied()
             .filter(|l| model.leg(*l).fk(&start.get(*l)).translation.vector.z > floor + 0.01)
             .collect();
+        // The recovery's quicker way back: from a leg stretched along a push the fixed
+        // return_to_stance is stretched to seconds.
         let first = if lifted.is_empty() {
             None
         } else {
-            Some(self.plan_from(&Behaviour::builtin("return_to_stance")?, None, start, &lifted)?)
+            let reached: Vec<(LegId, [f64; N])> = lifted.iter().map(|l| (*l, start.get(*l))).collect();
+            Some(self.plan_recovery(&reached, start, None, None)?)
         };
         let mut q: [[f64; N]; LEG_COUNT] = std::array::from_fn(|i| start.get(LegId::ALL[i]));
         if let Some(p) = &first {

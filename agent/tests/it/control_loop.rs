@@ -857,3 +857,57 @@ fn a_posed_push_stopped_midway_unposes_before_the_leg_goes_back() {
     assert!(r.leg_at_stance(LegId::AL, model()), "the leg is back at stance");
     assert!(!s.fallen && s.shutdowns.is_empty(), "margin {} shutdowns {:?}", s.min_margin_m, s.shutdowns);
 }
+
+/// A stepped push (the centre-read Table 1 box: the robot walks to a stand-off first) aborted
+/// on its walk there, on the leg's way to the box and late in its sweep: a leg off the floor
+/// is down in stance within 1.6 s of the abort (the recovery's quicker way back, as from a push
+/// from stance), and then the robot walks back to where it stood, every leg in stance, no fall.
+#[test]
+fn a_stepped_push_aborted_anywhere_puts_the_leg_down_then_walks_back() {
+    let model = model();
+    for (segment, fraction) in [("walk_to_standoff", 0.5), ("stance_to_safe", 0.5), ("sweep", 0.8)] {
+        let sc = legi_sim::Scenario::builtin("object2_carpet").unwrap();
+        let mut r = rig_in(sc, Mode::Autonomous, Behaviour::builtin("push_aside_near").unwrap(), |c| {
+            c.legipulation.max_attempts = 1;
+        });
+        r.run_until(10.0, |r| r.state() == State::Executing);
+        let started = r.lp.robot().time();
+        let id = r
+            .events()
+            .iter()
+            .rev()
+            .find_map(|e| match &e.kind {
+                EventKind::PlanMade { plan_id, accepted: true, .. } => Some(plan_id.clone()),
+                _ => None,
+            })
+            .unwrap();
+        let plan = r.lp.plan(&id).unwrap().clone();
+        assert!(plan.posing.as_ref().is_some_and(|p| !p.steps.is_empty()), "a stepped plan");
+        let g = plan.legs[0].segments.iter().find(|g| g.name == segment).unwrap();
+        let at = g.start_time + fraction * g.duration;
+        r.run_until(at + 1.0, |r| r.lp.robot().time() - started >= at);
+        assert_eq!(r.state(), State::Executing, "{segment}");
+        let aborted = r.lp.robot().time();
+        r.cmd("ann", Command::Abort);
+        let pushing_leg_up = segment != "walk_to_standoff";
+        if pushing_leg_up {
+            r.run_until(5.0, |r| r.leg_at_stance(LegId::AL, model));
+        }
+        let down = r.lp.robot().time() - aborted;
+        r.run_until(60.0, |r| r.state() == State::Idle && !r.lp.attempt_under_way());
+        let home = r.lp.robot().time() - aborted;
+        let s = r.lp.robot().snapshot();
+        println!("stepped push aborted in {segment}: leg at stance after {down:.2} s, home and idle after {home:.2} s");
+        assert!(down < 1.6, "{segment}: the leg took {down:.2} s to get down in stance");
+        assert_eq!(s.body, legi_core::BodyPose::NEUTRAL, "{segment}: walked back");
+        assert!(
+            !s.fallen && s.shutdowns.is_empty(),
+            "{segment}: margin {} shutdowns {:?}",
+            s.min_margin_m,
+            s.shutdowns
+        );
+        for leg in LegId::ALL {
+            assert!(r.leg_at_stance(leg, model), "{segment}: {leg} in stance at the end");
+        }
+    }
+}
