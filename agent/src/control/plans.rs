@@ -59,10 +59,10 @@ impl PlanStore {
     }
 }
 
-/// SHA-256 of the plan as published (compact JSON), in hex: what an approval names.
-pub(crate) fn plan_hash(plan: &legi_protocol::wire::Plan) -> String {
+/// SHA-256 of the plan as published (`json`: its compact JSON), in hex: what an approval names.
+pub(crate) fn plan_hash(json: &[u8]) -> String {
     use sha2::Digest;
-    let digest = sha2::Sha256::digest(serde_json::to_vec(plan).unwrap_or_default());
+    let digest = sha2::Sha256::digest(json);
     digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
@@ -71,9 +71,8 @@ const PLAN_ENVELOPE_BYTES: usize = 1024 * 1024;
 
 /// Fails `plan` (true) when its message would be larger than routers and operators take
 /// (`legi_link::MAX_PLAN_MESSAGE_BYTES`): nobody could see or approve it, and the plan query's
-/// reply would vanish on the way.
-fn refuse_too_large(plan: &mut legi_legipulation::Plan, wire: &legi_protocol::wire::Plan) -> bool {
-    let size = serde_json::to_vec(wire).map_or(usize::MAX, |v| v.len());
+/// reply would vanish on the way. `size`: its wire form's JSON, bytes.
+fn refuse_too_large(plan: &mut legi_legipulation::Plan, size: usize) -> bool {
     let limit = usize::try_from(legi_link::MAX_PLAN_MESSAGE_BYTES).unwrap_or(usize::MAX);
     if size.saturating_add(PLAN_ENVELOPE_BYTES) <= limit {
         return false;
@@ -100,9 +99,15 @@ impl<R: RobotIo> ControlLoop<'_, R> {
         let target = obstacle_target(d);
         let start = StartJoints::measured(&self.robot.joint_states()?);
         let mut plan = self.planner.plan_from(&self.behaviour, Some(&target), &start, &[])?;
-        let mut wire_plan = crate::wire::plan(&plan);
-        if refuse_too_large(&mut plan, &wire_plan) {
-            wire_plan = crate::wire::plan(&plan);
+        // The wire form's JSON is weighed and hashed once (it can be megabytes).
+        let as_json = |p: &legi_legipulation::Plan| {
+            let wire = crate::wire::plan(p);
+            let json = serde_json::to_vec(&wire);
+            (wire, json)
+        };
+        let (mut wire_plan, mut json) = as_json(&plan);
+        if refuse_too_large(&mut plan, json.as_ref().map_or(usize::MAX, Vec::len)) {
+            (wire_plan, json) = as_json(&plan);
         }
         let id = self.plans.next_id(&self.cfg.robot_id, &self.run_id);
         let header = self.telemetry.header(Stream::Plan, now);
@@ -116,7 +121,7 @@ impl<R: RobotIo> ControlLoop<'_, R> {
             plan_hash: String::new(),
             plan: wire_plan,
         };
-        let msg = PlanMsg { plan_hash: plan_hash(&msg.plan), ..msg };
+        let msg = PlanMsg { plan_hash: plan_hash(&json.unwrap_or_default()), ..msg };
         let accepted = plan.accepted;
         let mut published = msg.clone();
         if accepted && self.sup.mode() == Mode::Supervised {
