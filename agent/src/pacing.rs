@@ -26,6 +26,20 @@ impl Pacer {
         self.wall + Duration::from_secs_f64((robot_now - self.robot).max(0.0))
     }
 
+    /// Paces the tick that brought the robot to `robot_now`: `serve` waits (serving what comes)
+    /// until the tick is due, then [`Pacer::settle`] with the control `period`, s.
+    pub fn pace<E>(
+        &mut self,
+        robot_now: f64,
+        period: f64,
+        serve: impl FnOnce(Instant) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let due = self.due(robot_now);
+        let served = serve(due);
+        self.settle(due, robot_now, period);
+        served
+    }
+
     /// After the wait for the tick due at `due`: more than `period` late, the anchor moves to
     /// now (the lost time is not made up).
     pub fn settle(&mut self, due: Instant, robot_now: f64, period: f64) {

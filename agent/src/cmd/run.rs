@@ -270,10 +270,7 @@ fn serve<R: RobotIo + RobotView + 'static>(
             if realtime {
                 let (now, period) =
                     (legi_core::RobotIo::time(lp.robot()), legi_core::RobotIo::control_period(lp.robot()));
-                let due = pacer.due(now);
-                let served = lp.serve_until(due);
-                pacer.settle(due, now, period);
-                served
+                pacer.pace(now, period, |due| lp.serve_until(due))
             } else {
                 Ok(())
             }

@@ -253,9 +253,7 @@ pub fn run_attempts(
         }
         if realtime {
             let (now, period) = (lp.robot().time(), lp.robot().control_period());
-            let due = pacer.due(now);
-            lp.serve_until(due)?;
-            pacer.settle(due, now, period);
+            pacer.pace(now, period, |due| lp.serve_until(due))?;
         }
     }
     // The attempt is over: the loop stops at rest (legs at stance, or frozen).
