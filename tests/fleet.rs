@@ -341,8 +341,14 @@ type Arrivals = std::sync::Arc<std::sync::Mutex<Vec<(std::time::Instant, serde_j
 /// A client of the router at `port`: a peer would also link to the agents directly a moment
 /// after opening, and queries in flight while the routes change are lost (seen: 700 of 5000).
 fn client_session(port: u16) -> zenoh::Session {
+    client_session_taking(port, None)
+}
+
+/// As [`client_session`], taking messages of at most `max_message_bytes` (default a robot's).
+fn client_session_taking(port: u16, max_message_bytes: Option<u64>) -> zenoh::Session {
     use zenoh::Wait;
-    let mut config = legi_link::ZenohOptions::loopback(None, &[port]).to_config(legi_link::Role::Peer).unwrap();
+    let options = legi_link::ZenohOptions { max_message_bytes, ..legi_link::ZenohOptions::loopback(None, &[port]) };
+    let mut config = options.to_config(legi_link::Role::Peer).unwrap();
     config.insert_json5("mode", "\"client\"").unwrap();
     config.insert_json5("listen/endpoints", "[]").unwrap();
     zenoh::open(config).wait().unwrap()
@@ -604,14 +610,9 @@ fn a_long_stepped_plan_reaches_the_operator_and_is_approved() {
     wait_for("alice holds r1's lease", LONG, || {
         robots(port).iter().any(|(id, s)| id == "r1" && s["lease"]["holder"] == "alice").then_some(())
     });
-    // An operator's session (as FleetClient opens it) asks for the plan itself, to weigh it.
-    let options = legi_link::ZenohOptions {
-        max_message_bytes: Some(legi_link::MAX_PLAN_MESSAGE_BYTES),
-        ..legi_link::ZenohOptions::loopback(None, &[port])
-    };
-    let mut config = options.to_config(legi_link::Role::Peer).unwrap();
-    config.insert_json5("mode", "\"client\"").unwrap();
-    let session = zenoh::open(config).wait().unwrap();
+    // A session taking what an operator's does (as FleetClient opens it) asks for the plan
+    // itself, to weigh it.
+    let session = client_session_taking(port, Some(legi_link::MAX_PLAN_MESSAGE_BYTES));
     let bytes = wait_for("the plan query's reply", LONG, || {
         let replies = session.get("legi/r1/plan").timeout(Duration::from_secs(5)).wait().ok()?;
         Some(replies.recv().ok()?.into_result().ok()?.payload().len())
