@@ -27,6 +27,7 @@ fn events_of(lines: &str, robot: &str) -> Vec<serde_json::Value> {
 
 #[test]
 fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
+    let _cpu = cpu_shared();
     let port = free_port();
     let mut router = router(port);
     let mut r1 = agent("r1", port, &["--mode", "supervised"]);
@@ -204,6 +205,7 @@ fn a_fleet_of_three_is_watched_and_commanded_through_a_router() {
 /// connecting to it (Zenoh's gossip tells them about each other).
 #[test]
 fn peers_on_one_machine_meet_without_a_router() {
+    let _cpu = cpu_shared();
     let p1 = free_port();
     let mut a = {
         let mut c = std::process::Command::new(bin("agent"));
@@ -245,6 +247,8 @@ fn peers_on_one_machine_meet_without_a_router() {
 /// is acknowledged within 200 ms, with the robot stopped.
 #[test]
 fn an_estop_behind_a_burst_of_commands_is_acknowledged_at_once() {
+    // Its subject is timing (no tick missed): alone on the CPU.
+    let _cpu = cpu_alone();
     use legi_protocol::keys::{command_key, estop_key};
     use legi_protocol::{Command, CommandReply, CommandRequest, ReplyResult};
     use std::sync::atomic::{AtomicUsize, Ordering};
@@ -261,12 +265,14 @@ fn an_estop_behind_a_burst_of_commands_is_acknowledged_at_once() {
     let stopper = client_session(port);
     let request = |c: Command| serde_json::to_vec(&CommandRequest::new("r1", "burst", c)).unwrap();
 
-    let overruns = || -> u64 {
+    // (ticks missed, robot time) from r1's status.
+    let overruns = || -> (u64, f64) {
         let listed = robots(port);
         let s = listed.iter().find(|(id, _)| id == "r1").map(|(_, s)| s.clone()).unwrap_or_default();
-        s["tick_overruns"].as_u64().expect("r1's status with tick_overruns")
+        let time = s["robot_time"].as_f64().expect("r1's status with robot_time");
+        (s["tick_overruns"].as_u64().expect("r1's status with tick_overruns"), time)
     };
-    let overruns_before = overruns();
+    let (overruns_before, time_before) = overruns();
     const BURST: usize = 5000;
     let (answered, busy) = (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
     let heartbeat = request(Command::Heartbeat);
@@ -328,9 +334,16 @@ fn an_estop_behind_a_burst_of_commands_is_acknowledged_at_once() {
     assert!(busy > 0 && busy < BURST, "{busy} of {BURST} answered busy: the queue took some and refused the rest");
     // The control loop kept its ticks through it all (the status is published every 0.5 s).
     std::thread::sleep(Duration::from_millis(600));
-    let overruns_after = overruns();
-    assert_eq!(overruns_after, overruns_before, "ticks missed during the burst");
-    eprintln!("E-Stop acknowledged in {latency:?} behind {BURST} commands ({busy} answered busy, {overruns_before} ticks missed before, none during)");
+    let (overruns_after, time_after) = overruns();
+    // The simulated robot's 10 ms ticks while the burst came in and was answered.
+    let ticks = ((time_after - time_before) / 0.01).round() as u64;
+    let missed = overruns_after - overruns_before;
+    eprintln!("E-Stop acknowledged in {latency:?} behind {BURST} commands ({busy} answered busy; {missed} of {ticks} ticks missed during it, {overruns_before} before)");
+    // A loop that served the burst in its ticks would miss most of them. On a shared 2-vCPU
+    // VM a tick now and then runs late whatever the load (0-2 of 144-213 in 2026-12-21's runs;
+    // raising the loop's thread to nice -10 did not change that): 2 % of the ticks is the bound.
+    assert!(ticks > 50, "the window spans {ticks} ticks");
+    assert!(missed * 50 <= ticks, "{missed} of {ticks} ticks missed during the burst");
     session.close().wait().unwrap();
     stopper.close().wait().unwrap();
 }
@@ -460,11 +473,13 @@ fn keeper_falls_silent_mid_push(how: Silence) {
 
 #[test]
 fn a_frozen_estop_keeper_settles_the_robot_and_only_a_release_resumes_it() {
+    let _cpu = cpu_shared();
     keeper_falls_silent_mid_push(Silence::Frozen);
 }
 
 #[test]
 fn an_estop_keeper_behind_a_silent_network_settles_the_robot_the_same_way() {
+    let _cpu = cpu_shared();
     keeper_falls_silent_mid_push(Silence::Network);
 }
 
@@ -474,6 +489,7 @@ fn an_estop_keeper_behind_a_silent_network_settles_the_robot_the_same_way() {
 /// past its 0.5 s timeout.)
 #[test]
 fn a_keeper_keeps_a_robot_fresh_while_others_of_its_robots_are_frozen() {
+    let _cpu = cpu_shared();
     let port = free_port();
     let _router = router(port);
     let ids = ["r1", "r2", "r3"];
@@ -569,6 +585,7 @@ fn lease_holder_lost_mid_push(how: HolderLoss) -> (Duration, Duration, String) {
 /// stance well within TTL + 0.5 s of the kill, wherever the kill falls in the heartbeat period.
 #[test]
 fn a_killed_lease_holder_mid_push_brings_the_leg_back_to_stance() {
+    let _cpu = cpu_shared();
     let (lost, back, why) = lease_holder_lost_mid_push(HolderLoss::Killed);
     eprintln!("lease holder killed: lease lost after {lost:?}, leg at stance after {back:?} ({why})");
     assert!(why.contains("gone"), "the lapse did not come from the presence token: {why}");
@@ -584,6 +601,7 @@ fn a_killed_lease_holder_mid_push_brings_the_leg_back_to_stance() {
 /// last heartbeat (sent every second), and the leg goes back.
 #[test]
 fn a_frozen_lease_holder_loses_the_lease_at_its_ttl() {
+    let _cpu = cpu_shared();
     let (lost, back, why) = lease_holder_lost_mid_push(HolderLoss::Frozen);
     eprintln!("lease holder frozen: lease lost after {lost:?}, leg at stance after {back:?} ({why})");
     assert!(why.contains("lost"), "{why}");
@@ -598,6 +616,7 @@ fn a_frozen_lease_holder_loses_the_lease_at_its_ttl() {
 /// robot's 4 MiB the plan query's reply vanished and `approve` said the robot did not answer.)
 #[test]
 fn a_long_stepped_plan_reaches_the_operator_and_is_approved() {
+    let _cpu = cpu_shared();
     use zenoh::Wait;
     let port = free_port();
     let _router = router(port);
@@ -629,6 +648,7 @@ fn a_long_stepped_plan_reaches_the_operator_and_is_approved() {
 /// events while the router was down refills the gap from the robot's history.
 #[test]
 fn a_restarted_router_finds_the_fleet_again_and_gaps_are_refilled() {
+    let _cpu = cpu_shared();
     let port = free_port();
     let mut router_proc = router(port);
     let r1 = agent("r1", port, &["--mode", "supervised"]);

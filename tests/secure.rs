@@ -84,6 +84,7 @@ fn wait_router(certs: &Certs, leaf: &Leaf, port: u16) -> zenoh::Session {
 
 #[test]
 fn only_certificates_of_the_fleet_reach_the_router() {
+    let _cpu = cpu_shared();
     let certs = Certs::new("connect");
     let port = free_port();
     let router = certs.router(port, "r1", "alice");
@@ -174,6 +175,7 @@ fn has(got: &Seen, payload: &str) -> bool {
 
 #[test]
 fn each_peer_does_only_its_own_part() {
+    let _cpu = cpu_shared();
     let certs = Certs::new("acl");
     let port = free_port();
     let router = certs.router(port, "r1,r2", "alice,bob");
@@ -384,6 +386,7 @@ fn each_peer_does_only_its_own_part() {
 /// routers authenticate each other as router-<name>; alice still commands r1 only on her key.
 #[test]
 fn a_fleet_spans_two_routers() {
+    let _cpu = cpu_shared();
     let certs = Certs::new("two-routers");
     let (a, b) = (free_port(), free_port());
     let acl = ["acl", "--robots", "r1", "--operators", "alice,bob", "--routers", "hub,edge"];

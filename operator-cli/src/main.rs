@@ -25,7 +25,7 @@ pub struct Cli {
     /// How long to wait for a robot's answer, ms.
     #[arg(long, global = true, default_value_t = 3000)]
     timeout_ms: u64,
-    /// How long a fresh session may take to discover robots, ms.
+    /// How long a fresh session may take to discover robots, ms (twice that while it has found none).
     #[arg(long, global = true, default_value_t = 1500)]
     discovery_ms: u64,
     #[command(flatten)]

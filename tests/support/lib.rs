@@ -38,6 +38,22 @@ pub fn try_free_port() -> std::io::Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
+/// The CPU the tests of one binary share: a test that runs its processes beside the others
+/// takes a shared hold, one whose assertions are about timing (no tick missed) takes it alone,
+/// once every other test has let go. Two cores and a dozen tests' agents, routers and
+/// simulators: a tick missed then says nothing about the agent.
+static CPU: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+/// Held for a test's length: it runs beside the other tests.
+pub fn cpu_shared() -> std::sync::RwLockReadGuard<'static, ()> {
+    CPU.read().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Held for a test's length: no other test of the binary runs beside it.
+pub fn cpu_alone() -> std::sync::RwLockWriteGuard<'static, ()> {
+    CPU.write().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 pub fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }

@@ -217,14 +217,26 @@ impl FleetClient {
         Ok(ids)
     }
 
+    /// How long a fresh session looks for robots when it has seen `alive`: the discovery limit,
+    /// or twice that while it has seen nobody at all (a fresh session on a busy machine can
+    /// take longer than the limit to learn the first tokens, and "nobody is alive" said too
+    /// soon sends the operator looking for a fault that is not there).
+    fn discovery_for(&self, alive: &BTreeSet<String>) -> Duration {
+        if alive.is_empty() {
+            2 * self.discovery
+        } else {
+            self.discovery
+        }
+    }
+
     /// Robot ids alive, polling while a fresh session is still learning the network: stops
     /// when two polls in a row agree (after at least one has found someone), or at the
-    /// discovery limit.
+    /// discovery limit ([`FleetClient::discovery_for`]).
     pub fn alive(&self) -> Result<BTreeSet<String>, ClientError> {
         let start = Instant::now();
         let mut last = self.alive_now()?;
         loop {
-            if start.elapsed() >= self.discovery {
+            if start.elapsed() >= self.discovery_for(&last) {
                 return Ok(last);
             }
             std::thread::sleep(Duration::from_millis(150));
@@ -236,7 +248,7 @@ impl FleetClient {
         }
     }
 
-    /// Waits (up to the discovery limit) until `robot` is alive.
+    /// Waits (up to the discovery limit, [`FleetClient::discovery_for`]) until `robot` is alive.
     pub fn find(&self, robot: &str) -> Result<(), ClientError> {
         validate_robot_id(robot)?;
         let start = Instant::now();
@@ -245,7 +257,7 @@ impl FleetClient {
             if alive.contains(robot) {
                 return Ok(());
             }
-            if start.elapsed() >= self.discovery {
+            if start.elapsed() >= self.discovery_for(&alive) {
                 return Err(ClientError::NoSuchRobot { robot: robot.to_string(), alive: alive.into_iter().collect() });
             }
             std::thread::sleep(Duration::from_millis(100));
