@@ -146,7 +146,8 @@ fn bench_perception_times_a_ros2_bags_frame_and_detects_what_the_detector_does()
     let mut robot = legi_sim::SimRobot::new(legi_kinematics::RobotModel::bullet(), scenario, 7).expect("sim");
     let frame = legi_core::RobotIo::depth_frame(&mut robot).expect("frame");
     let pcd = dir.join("frame.pcd");
-    std::fs::write(&pcd, legi_perception::formats::pcd::write_binary(&frame.cloud, None)).expect("write PCD");
+    std::fs::write(&pcd, legi_perception::formats::pcd::write_binary(&frame.cloud.to_points(), None))
+        .expect("write PCD");
     let bag = dir.join("bag");
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/python/ros2_bag.py");
     let st = Command::new("python3").arg(script).arg(&pcd).arg(&bag).arg("2").status().expect("python3");
@@ -177,8 +178,15 @@ fn bench_perception_times_a_ros2_bags_frame_and_detects_what_the_detector_does()
 fn bench_ros2_decodes_detects_and_carries_a_full_frame_over_loopback() {
     let r = bench_json(&["ros2", "--runs", "2", "--frames", "2", "--json"]);
     assert!(r["payload_bytes"].as_u64().is_some_and(|b| b > 4_000_000), "a 640x480 frame: {r}");
-    for k in ["decode_ms", "detect_ms", "loopback_frame_to_detection_ms"] {
+    for k in [
+        "decode_in_place_ms",
+        "detect_in_place_ms",
+        "decode_copy_ms",
+        "detect_on_copy_ms",
+        "loopback_frame_to_detection_ms",
+    ] {
         assert!(r[k]["median"].as_f64().is_some_and(|t| t > 0.0 && t.is_finite()), "{k} in {r}");
     }
+    assert!(r["loopback_payload_slices"]["median"].as_f64().is_some_and(|n| n >= 1.0), "{r}");
     assert_eq!(r["loopback_frame_to_detection_ms"]["runs"], 2, "every frame came through: {r}");
 }

@@ -32,6 +32,24 @@ pub enum CloudError {
         /// Points given.
         actual: usize,
     },
+    /// A driver's point records cannot hold x, y and z where their layout says.
+    #[error("a point record of {stride} bytes cannot hold 4-byte x, y, z at offsets {offsets:?}")]
+    BadLayout {
+        /// Bytes per record.
+        stride: usize,
+        /// Byte offsets of x, y, z.
+        offsets: [usize; 3],
+    },
+    /// Fewer bytes than the points need.
+    #[error("{points} points of {stride} bytes need more than the {bytes} bytes given")]
+    ShortData {
+        /// Points asked for.
+        points: usize,
+        /// Bytes per point record.
+        stride: usize,
+        /// Bytes given.
+        bytes: usize,
+    },
 }
 
 impl PointCloud {

@@ -9,6 +9,8 @@
 
 pub mod clock;
 pub mod cloud;
+pub mod cloud_view;
+pub mod frame_cloud;
 pub mod key_point;
 pub mod legs;
 pub mod pose;
@@ -16,6 +18,8 @@ pub mod robot;
 
 pub use clock::{Clock, ManualClock};
 pub use cloud::{CloudError, PointCloud};
+pub use cloud_view::{CloudView, PointLayout, StridedPoints};
+pub use frame_cloud::{FrameCloud, RawCloud, SharedBytes};
 pub use key_point::KeyPoint;
 pub use legs::{JointId, LegId, JOINTS_PER_LEG, LEG_COUNT};
 pub use pose::Pose;

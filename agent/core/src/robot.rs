@@ -2,7 +2,7 @@
 //! it; a hardware driver (e.g. over CSIRO's `dynamixel_interface` and OpenSHC) can implement
 //! it later without the algorithms noticing.
 
-use crate::cloud::PointCloud;
+use crate::frame_cloud::FrameCloud;
 use crate::legs::{LegId, JOINTS_PER_LEG, LEG_COUNT};
 use crate::pose::Pose;
 use schemars::JsonSchema;
@@ -126,7 +126,7 @@ pub struct DepthFrame {
     /// Robot clock at capture, s.
     pub time: f64,
     /// Points in the camera's optical frame (x right, y down, z forward).
-    pub cloud: PointCloud,
+    pub cloud: FrameCloud,
     /// The optical frame's pose in base_footprint: the body's axes (REP-103) with the origin
     /// on the floor under the body centre, the "robot frame" perception works in.
     pub camera_pose: Pose,

@@ -9,7 +9,7 @@ use crate::grid::{dist2, GridIndex};
 use crate::ground::{mark_inliers, GroundFitter, Plane};
 use crate::voxel::{Bounds, VoxelGrid};
 use legi_core::KeyPoint;
-use legi_core::{Clock, PointCloud, Pose};
+use legi_core::{Clock, CloudView, PointCloud, Pose};
 use nalgebra::Vector3;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -340,12 +340,22 @@ impl Detector {
         self.chosen
     }
 
-    /// Runs the pipeline on one frame. `camera_pose` is the cloud's frame in the robot frame.
-    /// Never panics; bad input yields a [`NoTarget`].
-    pub fn detect(&mut self, cloud: &PointCloud, camera_pose: &Pose, clock: &dyn Clock) -> FrameReport {
+    /// Runs the pipeline on one frame: legi's own [`PointCloud`], a depth frame's cloud or any
+    /// [`CloudView`] (a driver's records read in place). `camera_pose` is the cloud's frame in
+    /// the robot frame. Never panics; bad input yields a [`NoTarget`].
+    pub fn detect<'a>(
+        &mut self,
+        cloud: impl Into<CloudView<'a>>,
+        camera_pose: &Pose,
+        clock: &dyn Clock,
+    ) -> FrameReport {
+        self.detect_view(cloud.into(), camera_pose, clock)
+    }
+
+    fn detect_view(&mut self, cloud: CloudView<'_>, camera_pose: &Pose, clock: &dyn Clock) -> FrameReport {
         let mut sw = Stopwatch::new(clock);
         let mut times = StageTimes::default();
-        let mut counts = StageCounts { input: cloud.points.len(), ..StageCounts::default() };
+        let mut counts = StageCounts { input: cloud.len(), ..StageCounts::default() };
         self.seed = None;
         self.radius = None;
         self.chosen = None;
@@ -490,11 +500,11 @@ impl Detector {
     }
 
     #[inline(always)]
-    fn crop_pass(cloud: &PointCloud, pose: &Pose, lim: [[f32; 2]; 3], mut keep: impl FnMut(&[f32; 3])) -> usize {
+    fn crop_pass(cloud: CloudView<'_>, pose: &Pose, lim: [[f32; 2]; 3], mut keep: impl FnMut(&[f32; 3])) -> usize {
         let (r, t) = Self::transform_f32(pose);
         let [lx, ly, lz] = lim;
         let mut invalid = 0usize;
-        for p in &cloud.points {
+        cloud.for_each(|p| {
             let q = [
                 r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + t[0],
                 r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + t[1],
@@ -513,14 +523,14 @@ impl Detector {
             {
                 invalid += 1;
             }
-        }
+        });
         invalid
     }
 
     /// With every passthrough axis limited, crop and voxel accumulation share one pass (no
     /// cropped copy). False, with nothing done, when an axis is unlimited or the crop box is
     /// too large for the dense voxel table.
-    fn fused_crop_voxel(&mut self, cloud: &PointCloud, pose: &Pose, counts: &mut StageCounts) -> bool {
+    fn fused_crop_voxel(&mut self, cloud: CloudView<'_>, pose: &Pose, counts: &mut StageCounts) -> bool {
         let pt = &self.config.passthrough;
         if pt.x.is_none() || pt.y.is_none() || pt.z.is_none() {
             return false;
@@ -531,14 +541,14 @@ impl Detector {
             return false;
         }
         let (r, t) = Self::transform_f32(pose);
-        let (kept, invalid) = self.voxel.crop_accumulate(&cloud.points, r, t, lim, MAX_COORDINATE);
+        let (kept, invalid) = self.voxel.crop_accumulate(cloud, r, t, lim, MAX_COORDINATE);
         counts.invalid = invalid;
         counts.in_workspace = kept;
         self.cropped.clear();
         true
     }
 
-    fn transform_crop(&mut self, cloud: &PointCloud, pose: &Pose, counts: &mut StageCounts) -> Bounds {
+    fn transform_crop(&mut self, cloud: CloudView<'_>, pose: &Pose, counts: &mut StageCounts) -> Bounds {
         let lim = self.crop_limits();
         let mut bounds = Bounds::EMPTY;
         self.cropped.clear();

@@ -1,4 +1,5 @@
-//! No input, however bad, makes the pipeline or the readers panic.
+//! No input, however bad, makes the pipeline or the readers panic; a driver's records read in
+//! place give what the packed points give.
 
 use legi_core::{ManualClock, PointCloud, Pose};
 use legi_perception::formats::{pcd, ply};
@@ -49,6 +50,26 @@ proptest! {
         // The sensor-frame config takes other paths (unbounded axes, optical-axis seed).
         let mut det = Detector::new(PerceptionConfig::sensor_frame()).unwrap();
         let _ = det.detect(&PointCloud::unorganised(vec![[0.1, 0.2, 0.5]; 3]), &pose, &ManualClock::new());
+    }
+
+    #[test]
+    fn a_drivers_records_give_the_report_the_packed_points_give(points in cloud(), pose in pose()) {
+        use legi_core::{CloudView, PointLayout, StridedPoints};
+        let layout = PointLayout::XYZ_RGB;
+        let mut bytes = vec![0xC3; points.len() * layout.stride];
+        for (r, p) in bytes.chunks_exact_mut(layout.stride).zip(&points) {
+            for (o, v) in layout.offsets.iter().zip(p) {
+                r[*o..*o + 4].copy_from_slice(&v.to_le_bytes());
+            }
+        }
+        let view = CloudView::Strided(StridedPoints::new(&bytes, layout, points.len()).unwrap());
+        for config in [PerceptionConfig::default(), PerceptionConfig::sensor_frame()] {
+            let mut det = Detector::new(config).unwrap();
+            let packed = det.detect(&PointCloud::unorganised(points.clone()), &pose, &ManualClock::new());
+            let strided = det.detect(view, &pose, &ManualClock::new());
+            prop_assert_eq!(&strided.outcome, &packed.outcome);
+            prop_assert_eq!(strided.counts, packed.counts);
+        }
     }
 
     #[test]

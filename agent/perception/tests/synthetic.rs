@@ -246,3 +246,36 @@ fn crop_then_voxel_matches_voxel_then_crop_within_a_voxel() {
         assert_eq!(far, 0, "centroids with no voxel-then-crop centroid within a voxel (unlimited_y = {unlimited_y})");
     }
 }
+
+/// `points` as a driver's records: x, y, z little-endian float32 at `offsets` of every
+/// `stride` bytes, the other bytes filled.
+fn records(points: &[[f32; 3]], layout: legi_core::PointLayout) -> Vec<u8> {
+    let mut bytes = vec![0x5A; points.len() * layout.stride];
+    for (r, p) in bytes.chunks_exact_mut(layout.stride).zip(points) {
+        for (o, v) in layout.offsets.iter().zip(p) {
+            r[*o..*o + 4].copy_from_slice(&v.to_le_bytes());
+        }
+    }
+    bytes
+}
+
+#[test]
+fn a_drivers_records_read_in_place_detect_what_the_packed_points_do() {
+    use legi_core::{CloudView, PointLayout, StridedPoints};
+    let cloud = render(&Scene::new(vec![table1_box()]), &camera());
+    // The default config crops and voxelises in one pass; the sensor-frame one (unbounded
+    // axes) crops into a copy first: both ways read the records.
+    for config in [PerceptionConfig::default(), PerceptionConfig::sensor_frame()] {
+        let mut det = Detector::new(config).unwrap();
+        let packed = det.detect(&cloud, &camera(), &ManualClock::new());
+        assert!(packed.outcome.is_ok() || packed.counts.in_workspace > 0, "{:?}", packed.counts);
+        for layout in [PointLayout::XYZ_RGB, PointLayout { stride: 20, offsets: [12, 0, 4] }] {
+            let bytes = records(&cloud.points, layout);
+            let view = CloudView::Strided(StridedPoints::new(&bytes, layout, cloud.points.len()).unwrap());
+            let strided = det.detect(view, &camera(), &ManualClock::new());
+            assert_eq!(strided.outcome, packed.outcome, "{layout:?}");
+            assert_eq!(strided.counts, packed.counts, "{layout:?}");
+            assert_eq!(strided.clusters, packed.clusters, "{layout:?}");
+        }
+    }
+}

@@ -176,6 +176,6 @@ impl<R: RobotIo> RobotIo for CameraReplay<R> {
         // The robot's own frame gives where its camera is now; its points are replaced.
         let own = self.robot.depth_frame()?;
         self.replayed += 1;
-        Ok(DepthFrame { time: own.time, cloud: next.cloud, camera_pose: own.camera_pose })
+        Ok(DepthFrame { time: own.time, cloud: next.cloud.into(), camera_pose: own.camera_pose })
     }
 }

@@ -3,11 +3,15 @@
 //! m) with its `CameraInfo`. Points stay in the camera's optical frame (x right, y down, z
 //! forward). An ordered cloud keeps its layout with invalid returns in place (NaN, or (0,0,0)
 //! as librealsense writes for no depth), as legi's `PointCloud` holds them and perception drops
-//! them; an unordered cloud drops them here.
+//! them; an unordered cloud drops them here. A received cloud whose x, y, z are little-endian
+//! float32 with its rows back to back (realsense2_camera's) is not decoded at all: it stays in
+//! its payload and perception reads it there ([`frame_cloud`]), invalid returns in place.
 
+use crate::cdr::decode;
 use crate::error::Ros2Error;
 use crate::msg::{CameraInfo, Image, PointCloud2, PointField};
-use legi_core::PointCloud;
+use legi_core::{FrameCloud, PointCloud, PointLayout, RawCloud, SharedBytes};
+use std::ops::Range;
 
 fn bad(detail: String) -> Ros2Error {
     Ros2Error::Cloud(detail)
@@ -52,6 +56,47 @@ pub fn from_point_cloud2(msg: &PointCloud2<'_>) -> Result<PointCloud, Ros2Error>
     let mut out = PointCloud::default();
     read_point_cloud2(msg, &mut out)?;
     Ok(out)
+}
+
+/// The cloud a received `PointCloud2` payload holds, kept in the payload and read there when
+/// its points allow (little-endian float32 x, y, z and rows back to back, as realsense2_camera
+/// publishes them), else decoded into legi's points ([`from_point_cloud2`]'s rules). Either way
+/// the message is checked whole: a bad layout or short data is an error, not a short cloud.
+pub fn frame_cloud(payload: SharedBytes) -> Result<FrameCloud, Ros2Error> {
+    let bytes: &[u8] = (*payload).as_ref();
+    let msg = decode::<PointCloud2>(bytes)?;
+    match in_place(&msg, bytes)? {
+        Some((range, layout)) => RawCloud::new(payload.clone(), range, msg.width, msg.height, layout)
+            .map(FrameCloud::Raw)
+            .map_err(|e| bad(e.to_string())),
+        None => from_point_cloud2(&msg).map(FrameCloud::Points),
+    }
+}
+
+/// Where `msg`'s points lie in `payload` and their layout, when they can be read there.
+fn in_place(msg: &PointCloud2<'_>, payload: &[u8]) -> Result<Option<(Range<usize>, PointLayout)>, Ros2Error> {
+    let [x, y, z] = [coord(msg, "x")?, coord(msg, "y")?, coord(msg, "z")?];
+    let (w, h, step) = (msg.width as usize, msg.height as usize, msg.point_step as usize);
+    let packed_rows = h <= 1 || msg.row_step as usize == w * step;
+    if msg.is_bigendian || x.float64 || y.float64 || z.float64 || !packed_rows || w == 0 || h == 0 {
+        return Ok(None);
+    }
+    // The data borrowed from the payload (the decoder does not copy a uint8[]): its offset.
+    let data: &[u8] = &msg.data.0;
+    let start = (data.as_ptr() as usize).wrapping_sub(payload.as_ptr() as usize);
+    let within = start.checked_add(data.len()).is_some_and(|end| end <= payload.len());
+    if !within || payload.get(start..).is_none_or(|rest| rest.as_ptr() != data.as_ptr()) {
+        return Ok(None);
+    }
+    let needed = (w as u128) * (h as u128) * (step as u128);
+    if (data.len() as u128) < needed {
+        return Err(bad(format!(
+            "PointCloud2 of {w}x{h} points ({step} bytes each) needs {needed} bytes of data, has {}",
+            data.len()
+        )));
+    }
+    let layout = PointLayout { stride: step, offsets: [x.offset, y.offset, z.offset] };
+    Ok(Some((start..start + data.len(), layout)))
 }
 
 /// As [`from_point_cloud2`], into `out` (its buffer reused: a stream of frames allocates, and

@@ -11,7 +11,9 @@
 //!   (forward kinematics) every tick. No tip pose is sent before the leg is MANUAL: OpenSHC
 //!   applies a pose it stored earlier at once. A leg commanded back to its stance and standing
 //!   there for 0.2 s is toggled back to WALKING.
-//! - Camera: `PointCloud2` (or a depth image with its camera_info), the camera's pose from the
+//! - Camera: `PointCloud2` (kept in its payload and read there by perception when its x, y, z
+//!   are little-endian float32, as realsense2_camera sends them), or a depth image with its
+//!   camera_info; the camera's pose from the
 //!   model's mount with the body at its neutral pose. A look waits up to `frame_wait_s` for a
 //!   frame newer than the last one it returned.
 //! - The body: OpenSHC poses and walks its body itself; `command_body` is refused (run the
@@ -28,20 +30,23 @@
 
 use crate::attachment::{gid_of_token, Attachment};
 use crate::cdr::{decode, encode};
-use crate::cloud::{from_depth_image, from_point_cloud2};
+use crate::cloud::{frame_cloud, from_depth_image};
 use crate::config::RosConfig;
 use crate::joints::robot_state;
 use crate::keys::{Distro, EntityKind, KeyStyle, NodeIdentity, Qos, TopicKey};
 use crate::msg::{CameraInfo, Image, Int8, JointState, Point, PointCloud2, Pose, Quaternion, RosMessage, Twist};
 use crate::remote::{Remote, Slot};
 use legi_core::{
-    DepthFrame, LegId, LegJointCommand, LegTipCommand, PointCloud, Pose as CorePose, RobotError, RobotIo, RobotState,
+    DepthFrame, FrameCloud, LegId, LegJointCommand, LegTipCommand, Pose as CorePose, RobotError, RobotIo, RobotState,
+    SharedBytes,
 };
 use legi_kinematics::RobotModel;
 use nalgebra::{Isometry3, Vector3};
 use serde::Serialize;
+use std::borrow::Cow;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use zenoh::bytes::ZBytes;
 use zenoh::Wait;
 
 /// A tip farther than this from its stance is away from it, m.
@@ -77,7 +82,7 @@ fn z(e: impl std::fmt::Display) -> RobotError {
 struct Inbox {
     joints: Option<(Instant, RobotState)>,
     /// The latest frame, when it came and the body's pose then.
-    cloud: Option<(Instant, PointCloud, Option<Isometry3<f64>>)>,
+    cloud: Option<(Instant, FrameCloud, Option<Isometry3<f64>>)>,
     /// OpenSHC's latest body pose (`/shc/pose`), if one came.
     body: Option<Isometry3<f64>>,
     frames: u64,
@@ -210,7 +215,7 @@ impl Node<'_> {
     fn subscribe<M, F>(&mut self, topic: &str, inbox: &Arc<Mutex<Inbox>>, on: F) -> Result<Subscription, RobotError>
     where
         M: RosMessage,
-        F: Fn(&[u8], &mut Inbox) -> Result<(), crate::Ros2Error> + Send + Sync + 'static,
+        F: Fn(&ZBytes, &mut Inbox) -> Result<(), crate::Ros2Error> + Send + Sync + 'static,
     {
         let (key, _, token) = self.entity::<M>(EntityKind::Subscription, topic, Qos::SENSOR_DATA)?;
         let bare = key.data_key(KeyStyle::Bridge, self.domain).map_err(fault)?;
@@ -227,14 +232,32 @@ impl Node<'_> {
             .callback(move |sample| {
                 let Ok(mut ib) = inbox.lock() else { return };
                 let checked = key.check_received(sample.key_expr().as_str(), domain);
-                let payload = sample.payload().to_bytes();
-                if let Err(e) = checked.and_then(|()| on(&payload, &mut ib)) {
+                if let Err(e) = checked.and_then(|()| on(sample.payload(), &mut ib)) {
                     ib.refuse(format!("{}: {e}", key.topic));
                 }
             })
             .wait()
             .map_err(z)?;
         Ok((subscriber, token))
+    }
+}
+
+/// A payload of one slice, kept as it came (`AsRef` needs one contiguous slice).
+struct OneSlice(ZBytes);
+
+impl AsRef<[u8]> for OneSlice {
+    fn as_ref(&self) -> &[u8] {
+        self.0.slices().next().unwrap_or(&[])
+    }
+}
+
+/// A sample's payload as bytes perception can read after the callback: its one slice kept, or
+/// its pieces joined once (a message larger than a batch arrives in fragments, which zenoh
+/// hands over as they came).
+pub fn shared_payload(payload: &ZBytes) -> SharedBytes {
+    match payload.to_bytes() {
+        Cow::Owned(joined) => Arc::new(joined),
+        Cow::Borrowed(_) => Arc::new(OneSlice(payload.clone())),
     }
 }
 
@@ -296,29 +319,31 @@ impl RosRobot {
         let mut subscribers = Vec::new();
         let jcfg = cfg.clone();
         subscribers.push(node.subscribe::<JointState, _>(&t.joint_states, &inbox, move |p, ib| {
-            let msg: JointState = decode(p)?;
+            let msg: JointState = decode(&p.to_bytes())?;
             let state = robot_state(&msg, &jcfg, 0.0)?;
             ib.joints = Some((Instant::now(), state));
             Ok(())
         })?);
         if t.cloud.is_empty() {
             subscribers.push(node.subscribe::<CameraInfo, _>(&t.camera_info, &inbox, |p, ib| {
-                ib.camera_info = Some(decode(p)?);
+                ib.camera_info = Some(decode(&p.to_bytes())?);
                 Ok(())
             })?);
             subscribers.push(node.subscribe::<Image, _>(&t.depth_image, &inbox, |p, ib| {
-                let img: Image = decode(p)?;
+                let bytes = p.to_bytes();
+                let img: Image = decode(&bytes)?;
                 let Some(info) = &ib.camera_info else {
                     return Err(crate::Ros2Error::Cloud("a depth image before any camera_info".into()));
                 };
-                let cloud = from_depth_image(&img, info)?;
+                let cloud = from_depth_image(&img, info)?.into();
                 ib.cloud = Some((Instant::now(), cloud, ib.body));
                 ib.frames += 1;
                 Ok(())
             })?);
         } else {
             subscribers.push(node.subscribe::<PointCloud2, _>(&t.cloud, &inbox, |p, ib| {
-                let cloud = from_point_cloud2(&decode::<PointCloud2>(p)?)?;
+                // Kept in the payload, read there by perception (no copy into triples).
+                let cloud = frame_cloud(shared_payload(p))?;
                 ib.cloud = Some((Instant::now(), cloud, ib.body));
                 ib.frames += 1;
                 Ok(())
@@ -326,7 +351,7 @@ impl RosRobot {
         }
         if !t.body_pose.is_empty() {
             subscribers.push(node.subscribe::<Twist, _>(&t.body_pose, &inbox, |p, ib| {
-                let twist: Twist = decode(p)?;
+                let twist: Twist = decode(&p.to_bytes())?;
                 let pose = twist.as_body_pose();
                 ib.body =
                     Some(pose.ok_or_else(|| crate::Ros2Error::BodyPose(format!("a non-finite value in {twist:?}")))?);

@@ -4,12 +4,14 @@
 // A failed unwrap in a test's helper is the test failing, as it should.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use legi_core::{FrameCloud, PointCloud, PointLayout, SharedBytes};
 use legi_ros2::cdr::{decode, encode};
-use legi_ros2::cloud::{from_depth_image, from_point_cloud2};
+use legi_ros2::cloud::{frame_cloud, from_depth_image, from_point_cloud2};
 use legi_ros2::msg::*;
 use legi_ros2::Ros2Error;
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 fn golden(name: &str) -> Vec<u8> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden").join(name);
@@ -228,6 +230,68 @@ fn any_field_layout_either_byte_order_ordered_or_not() {
     assert_eq!(from_point_cloud2(&c).unwrap().points, vec![[0.5, -0.25, 1.5]]);
 }
 
+fn bits(points: &[[f32; 3]]) -> Vec<u32> {
+    points.iter().flat_map(|p| p.map(f32::to_bits)).collect()
+}
+
+fn received(msg: &PointCloud2<'_>) -> Result<FrameCloud, Ros2Error> {
+    let payload: SharedBytes = Arc::new(encode(msg));
+    frame_cloud(payload)
+}
+
+#[test]
+fn a_received_realsense_cloud_is_read_in_its_payload_with_the_points_decoding_gives() {
+    let bytes = golden("point_cloud2.cdr");
+    let decoded = from_point_cloud2(&decode(&bytes).unwrap()).unwrap();
+    let payload: SharedBytes = Arc::new(bytes);
+    let FrameCloud::Raw(raw) = frame_cloud(payload).unwrap() else { panic!("realsense's layout is read in place") };
+    assert_eq!(raw.layout(), PointLayout::XYZ_RGB);
+    let frame = FrameCloud::Raw(raw);
+    assert_eq!((frame.width(), frame.height(), frame.len()), (80, 60, 4800));
+    assert_eq!(bits(&frame.to_points().points), bits(&decoded.points), "bit for bit, invalid returns in place");
+}
+
+#[test]
+fn clouds_that_cannot_be_read_in_place_are_decoded_and_bad_ones_refused() {
+    let pts = [[0.1, 0.2, 1.0], [f32::NAN, 0.0, 1.0], [0.0, 0.0, 0.0], [0.3, -0.1, 2.0]];
+    // Little endian, any offsets: in place, ordered or not (an unordered one keeps its invalid
+    // returns, which perception drops).
+    for width in [2, 4] {
+        let c = received(&cloud(&pts, width, [8, 12, 0], 20, false)).unwrap();
+        assert!(matches!(c, FrameCloud::Raw(_)), "width {width}");
+        assert_eq!(bits(&c.to_points().points), bits(&pts));
+    }
+    // Big endian, or rows with padding: decoded, as from_point_cloud2 does.
+    let be = cloud(&pts, 2, [0, 4, 8], 16, true);
+    let mut padded = cloud(&pts, 2, [0, 4, 8], 16, false);
+    let mut data = Vec::new();
+    for row in padded.data.0.chunks_exact(32) {
+        data.extend_from_slice(row);
+        data.extend_from_slice(&[0; 8]);
+    }
+    (padded.row_step, padded.data) = (40, Bytes(Cow::Owned(data)));
+    for c in [be, padded] {
+        let FrameCloud::Points(p) = received(&c).unwrap() else { panic!("decoded: {c:?}") };
+        let d = from_point_cloud2(&c).unwrap();
+        assert_eq!((p.width, p.height, bits(&p.points)), (d.width, d.height, bits(&d.points)));
+    }
+    // Short data, and a field past the point: refused either way.
+    let mut short = cloud(&pts, 2, [0, 4, 8], 16, false);
+    short.data.0.to_mut().truncate(40);
+    assert!(matches!(received(&short), Err(Ros2Error::Cloud(_))));
+    let mut past = cloud(&pts, 2, [0, 4, 8], 16, false);
+    past.fields[2].offset = 14;
+    assert!(matches!(received(&past), Err(Ros2Error::Cloud(_))));
+    // No points at all.
+    let mut empty = cloud(&pts, 2, [0, 4, 8], 16, false);
+    empty.width = 0;
+    assert_eq!(received(&empty).unwrap().len(), 0);
+    assert_eq!(
+        received(&cloud(&[], 1, [0, 4, 8], 16, false)).unwrap().to_points().into_owned(),
+        PointCloud { width: 0, height: 1, points: Vec::new() }
+    );
+}
+
 /// Found by the fuzzer (`agent/fuzz`, target cdr): a cloud of width 0 whose rows reach past its
 /// data read out of bounds. No points is no points, whatever the rows say; and header fields
 /// near u32::MAX cannot overflow the size check.
@@ -331,6 +395,9 @@ proptest::proptest! {
         let _ = decode::<CameraInfo>(&bytes);
         if let Ok(c) = decode::<PointCloud2>(&bytes) {
             let _ = from_point_cloud2(&c);
+        }
+        if let Ok(FrameCloud::Raw(r)) = frame_cloud(Arc::new(bytes.clone())) {
+            let _ = r.view().to_vec();
         }
         if let Ok(i) = decode::<Image>(&bytes) {
             let _ = from_depth_image(&i, &camera_info());

@@ -682,7 +682,7 @@ impl RobotIo for SimRobot {
     fn depth_frame(&mut self) -> Result<DepthFrame, RobotError> {
         let pose = self.base * self.model.camera_mount.to_isometry();
         let cloud = self.camera.capture(&self.world.ray_scene(), &pose, &mut self.rng);
-        Ok(DepthFrame { time: self.time, cloud, camera_pose: Pose::from_isometry(&pose) })
+        Ok(DepthFrame { time: self.time, cloud: cloud.into(), camera_pose: Pose::from_isometry(&pose) })
     }
 }
 

@@ -187,7 +187,7 @@ fn seeded_run_is_reproducible_bit_for_bit() {
         let mut s = SimRobot::new(RobotModel::bullet(), Scenario::builtin("object1_carpet").unwrap(), seed).unwrap();
         let (peak, _) = sweep(&mut s, None);
         let frame = s.depth_frame().unwrap();
-        let bits: Vec<u32> = frame.cloud.points.iter().flat_map(|p| p.map(f32::to_bits)).collect();
+        let bits: Vec<u32> = frame.cloud.view().iter().flat_map(|p| p.map(f32::to_bits)).collect();
         (serde_json::to_string(&s.snapshot()).unwrap(), peak.to_bits(), bits)
     };
     let a = run(11);
@@ -210,7 +210,7 @@ fn camera_sees_the_known_scene_and_the_leg_when_in_view() {
     scenario.camera.decimation = 2;
     let mut s = SimRobot::new(RobotModel::bullet(), scenario, 1).unwrap();
     let frame = s.depth_frame().unwrap();
-    assert_eq!((frame.cloud.width, frame.cloud.height), (320, 240));
+    assert_eq!((frame.cloud.width(), frame.cloud.height()), (320, 240));
     // The mount (0.15, 0, 0) pitched 40 deg in base_link, base_link 0.25 m up: the
     // synthetic frames' VIEWPOINT, in base_footprint.
     let expected = Pose::camera_pitched_down([0.15, 0.0, 0.25], 40f64.to_radians());
@@ -220,9 +220,9 @@ fn camera_sees_the_known_scene_and_the_leg_when_in_view() {
     let pose = frame.camera_pose.to_isometry();
     let world: Vec<Point3<f64>> = frame
         .cloud
-        .points
+        .view()
         .iter()
-        .filter(|p| PointCloud::is_valid_point(p))
+        .filter(PointCloud::is_valid_point)
         .map(|p| pose * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
         .collect();
     let on_box = |w: &Point3<f64>| {
@@ -247,9 +247,9 @@ fn camera_sees_the_known_scene_and_the_leg_when_in_view() {
     let pose = frame.camera_pose.to_isometry();
     let near_tip = frame
         .cloud
-        .points
+        .view()
         .iter()
-        .filter(|p| PointCloud::is_valid_point(p))
+        .filter(PointCloud::is_valid_point)
         .map(|p| pose * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
         .filter(|w| (w - tip_world).norm() < 0.03)
         .count();

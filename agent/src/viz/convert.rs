@@ -69,10 +69,10 @@ pub fn tick_viz<R: RobotView>(robot: &R, tick: &TickRecord) -> TickViz {
 
 /// An organised cloud in the optical frame back to the z16 image a D435 streams: depth along
 /// the optical axis in mm, 0 where there is none.
-fn depth_image_mm(cloud: &legi_core::PointCloud, out: &mut Vec<u16>) {
+fn depth_image_mm(cloud: legi_core::CloudView<'_>, out: &mut Vec<u16>) {
     out.clear();
-    out.extend(cloud.points.iter().map(|p| {
-        if legi_core::PointCloud::is_valid_point(p) && p[2] > 0.0 {
+    out.extend(cloud.iter().map(|p| {
+        if legi_core::PointCloud::is_valid_point(&p) && p[2] > 0.0 {
             (f64::from(p[2]) * 1000.0).round().clamp(0.0, f64::from(u16::MAX)) as u16
         } else {
             0
@@ -96,9 +96,8 @@ pub fn frame_viz(
     f.seq = seq;
     f.camera_pose = depth.camera_pose;
     f.raw.clear();
-    f.raw.extend(
-        depth.cloud.points.iter().step_by(opts.raw_every.max(1)).filter(|p| legi_core::PointCloud::is_valid_point(p)),
-    );
+    f.raw
+        .extend(depth.cloud.view().iter().step_by(opts.raw_every.max(1)).filter(legi_core::PointCloud::is_valid_point));
     f.voxels.clear();
     f.voxels.extend_from_slice(detector.voxel_centroids());
     f.ground.clear();
@@ -122,7 +121,7 @@ pub fn frame_viz(
         label: format!("obstacle ({} voxels)", d.cluster_points),
         key_points: d.key_points.iter().map(|k| (format!("{} {}", k.number, k.name), k.position)).collect(),
     });
-    let (w, h) = (depth.cloud.width, depth.cloud.height);
+    let (w, h) = (depth.cloud.width(), depth.cloud.height());
     f.pinhole = (h > 1).then(|| {
         // The simulated D435's intrinsics (87 x 58 degree depth field of view).
         let fx = (f64::from(w) / 2.0 / (43.5f64).to_radians().tan()) as f32;
@@ -132,7 +131,7 @@ pub fn frame_viz(
     f.no_target = frame.outcome.as_ref().err().map(|e| e.to_string());
     let mut mm = f.depth_mm.take().map(|(v, _)| v).unwrap_or_default();
     f.depth_mm = (opts.depth_image && h > 1).then(|| {
-        depth_image_mm(&depth.cloud, &mut mm);
+        depth_image_mm(depth.cloud.view(), &mut mm);
         (mm, [w, h])
     });
     buf

@@ -397,9 +397,9 @@ impl FakeShc {
                         let header =
                             Header { stamp: Time::from_secs(f.time), frame_id: "camera_depth_optical_frame".into() };
                         if let Some(p) = cloud_pub.as_mut() {
-                            p.put(encode(&to_point_cloud2(&f.cloud, header)));
+                            p.put(encode(&to_point_cloud2(&f.cloud.to_points(), header)));
                         } else if let (Some(ip), Some(cp)) = (image_pub.as_mut(), info_pub.as_mut()) {
-                            let (image, info) = depth_image(&f.cloud, decimation, header);
+                            let (image, info) = depth_image(&f.cloud.to_points(), decimation, header);
                             cp.put(encode(&info));
                             ip.put(encode(&image));
                         }

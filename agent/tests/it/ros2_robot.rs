@@ -375,9 +375,10 @@ fn a_python_ros2_peer_reads_legis_tip_poses_and_legi_reads_its_cloud() {
     let mut robot = RosRobot::connect(m.clone(), cfg).unwrap();
     // Its cloud: 32x24, ordered, 12 bytes a point, every 10th point NaN.
     let f = robot.depth_frame().unwrap();
-    assert_eq!((f.cloud.width, f.cloud.height), (32, 24));
-    assert!(f.cloud.points[0][0].is_nan() && f.cloud.points[10][2].is_nan());
-    let p = f.cloud.points[1];
+    assert_eq!((f.cloud.width(), f.cloud.height()), (32, 24));
+    let points = f.cloud.to_points().into_owned().points;
+    assert!(points[0][0].is_nan() && points[10][2].is_nan());
+    let p = points[1];
     assert!((p[0] - (1.0 - 16.0) * 0.01).abs() < 1e-6 && (p[1] + 0.12).abs() < 1e-6 && p[2] == 1.5, "{p:?}");
     // AL made MANUAL (the peer lifts it on the toggle), then a path of tip positions streamed.
     let mut sent = Vec::new();
@@ -492,14 +493,14 @@ fn a_bags_clouds_replayed_as_the_camera_make_the_plan_the_robots_own_camera_make
     // The simulated camera's first frame, through a PCD, into a bag rosbags writes.
     let frame = SimRobot::new(model().clone(), scenario(), 7).unwrap().depth_frame().unwrap();
     let pcd = dir.join("frame.pcd");
-    std::fs::write(&pcd, legi_perception::formats::pcd::write_binary(&frame.cloud, None)).unwrap();
+    std::fs::write(&pcd, legi_perception::formats::pcd::write_binary(&frame.cloud.to_points(), None)).unwrap();
     let bag = dir.join("bag");
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/python/ros2_bag.py");
     assert!(std::process::Command::new("python3").arg(script).arg(&pcd).arg(&bag).arg("3").status().unwrap().success());
     let clouds = legi_ros2::bag::clouds(&bag, None).unwrap();
     assert_eq!(clouds.len(), 3);
     let bits = |c: &legi_core::PointCloud| c.points.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
-    assert_eq!(bits(&clouds[0].cloud), bits(&frame.cloud), "the bag holds the frame bit for bit");
+    assert_eq!(bits(&clouds[0].cloud), bits(&frame.cloud.to_points()), "the bag holds the frame bit for bit");
 
     let own = control_loop(SimRobot::new(model().clone(), scenario(), 7).unwrap(), "sim").first_attempt(60.0);
     // Another camera seed underneath: only the bag's clouds can make the plan the same.
@@ -589,8 +590,9 @@ fn a_full_resolution_d435_cloud_reaches_the_robot() {
     let frame = robot.depth_frame();
     drop(driver);
     let frame = frame.unwrap();
-    assert_eq!((frame.cloud.width, frame.cloud.height), (640, 480));
-    assert_eq!(frame.cloud.points, cloud.points);
+    assert_eq!((frame.cloud.width(), frame.cloud.height()), (640, 480));
+    assert!(matches!(frame.cloud, legi_core::FrameCloud::Raw(_)), "realsense's layout is read in its payload");
+    assert_eq!(frame.cloud.to_points().points, cloud.points);
 }
 
 #[test]

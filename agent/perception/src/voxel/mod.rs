@@ -33,6 +33,7 @@ const PART_QUANTUM: i64 = 8;
 mod slots;
 
 use crate::simd::Level;
+use legi_core::{CloudView, PointLayout, StridedPoints};
 use slots::{Bricked, Dense, Hashed, Part, SlotTable, BRICK_BITS, EMPTY, MAX_BRICKS, RING};
 
 /// Which slot table the frame uses: `begin` picks by the crop box's size, and the first pass
@@ -134,7 +135,7 @@ impl VoxelGrid {
         if self.begin(bounds, leaf) {
             let id = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
             let lim = [0, 1, 2].map(|a| [bounds.min[a], bounds.max[a]]);
-            self.crop_accumulate(points, id, [0.0; 3], lim, f32::MAX);
+            self.crop_accumulate(CloudView::Packed(points), id, [0.0; 3], lim, f32::MAX);
             self.finish(out);
         } else {
             let inv = 1.0 / leaf;
@@ -188,7 +189,7 @@ impl VoxelGrid {
     /// except for rounding within a few ulps of a cell boundary.
     pub fn crop_accumulate(
         &mut self,
-        points: &[[f32; 3]],
+        points: CloudView<'_>,
         r: [[f32; 3]; 3],
         t: [f32; 3],
         lim: [[f32; 2]; 3],
@@ -202,7 +203,7 @@ impl VoxelGrid {
     fn crop_accumulate_at(
         &mut self,
         level: Level,
-        points: &[[f32; 3]],
+        points: CloudView<'_>,
         r: [[f32; 3]; 3],
         t: [f32; 3],
         lim: [[f32; 2]; 3],
@@ -226,7 +227,7 @@ impl VoxelGrid {
     #[target_feature(enable = "avx2")]
     fn crop_accumulate_avx2(
         &mut self,
-        points: &[[f32; 3]],
+        points: CloudView<'_>,
         r: [[f32; 3]; 3],
         t: [f32; 3],
         lim: [[f32; 2]; 3],
@@ -240,7 +241,7 @@ impl VoxelGrid {
     #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2")]
     fn crop_accumulate_avx512(
         &mut self,
-        points: &[[f32; 3]],
+        points: CloudView<'_>,
         r: [[f32; 3]; 3],
         t: [f32; 3],
         lim: [[f32; 2]; 3],
@@ -252,7 +253,7 @@ impl VoxelGrid {
     #[inline(always)]
     fn crop_accumulate_any(
         &mut self,
-        points: &[[f32; 3]],
+        points: CloudView<'_>,
         r: [[f32; 3]; 3],
         t: [f32; 3],
         lim: [[f32; 2]; 3],
@@ -408,15 +409,17 @@ impl Geometry {
 /// cell, through the slower hash table.
 fn sampled_part(
     g: &Geometry,
-    points: &[[f32; 3]],
+    points: CloudView<'_>,
     r: [[f32; 3]; 3],
     t: [f32; 3],
     lim: [[f32; 2]; 3],
     max_abs: f32,
 ) -> Option<([i32; 3], [u32; 3])> {
     let (mut lo, mut hi) = ([u32::MAX; 3], [0u32; 3]);
+    let len = points.len();
+    let sampled = (0..len).step_by(SAMPLE_STRIDE).flat_map(|start| start..(start + SAMPLE_RUN).min(len));
     // Plain loops: an array `map` here stayed an out-of-line call per point.
-    for p in points.chunks(SAMPLE_STRIDE).flat_map(|c| &c[..c.len().min(SAMPLE_RUN)]) {
+    for p in sampled.filter_map(|i| points.get(i)) {
         let zero = p[0] == 0.0 && p[1] == 0.0 && p[2] == 0.0;
         let mut cell = [0u32; 3];
         let mut inside = !zero;
@@ -457,7 +460,7 @@ fn crop_into<T: SlotTable>(
     sums: &mut Vec<[f32; 4]>,
     touched: &mut Vec<u32>,
     g: &Geometry,
-    points: &[[f32; 3]],
+    points: CloudView<'_>,
     r: [[f32; 3]; 3],
     t: [f32; 3],
     lim: [[f32; 2]; 3],
@@ -470,13 +473,8 @@ fn crop_into<T: SlotTable>(
     // Structure of arrays per chunk: the compiler vectorises the per-point arithmetic (and the
     // de-interleaving copy); on the interleaved [x, y, z] input it did not, at ~2x the cost.
     let (mut xs, mut ys, mut zs) = ([0.0f32; CHUNK], [0.0f32; CHUNK], [0.0f32; CHUNK]);
-    for chunk in points.chunks(CHUNK) {
-        let n = chunk.len();
-        for (i, p) in chunk.iter().enumerate() {
-            xs[i] = p[0];
-            ys[i] = p[1];
-            zs[i] = p[2];
-        }
+    for start in (0..points.len()).step_by(CHUNK) {
+        let n = fill_chunk(&points, start, &mut xs, &mut ys, &mut zs);
         // The last chunk's spare lanes become (0, 0, 0): rejected, and counted as invalid
         // below, which is cheaper than masking every lane of every chunk.
         let padding = CHUNK - n;
@@ -518,6 +516,54 @@ fn crop_into<T: SlotTable>(
     sums.truncate(used);
     touched.truncate(used);
     Some((kept, invalid))
+}
+
+/// Copies up to `CHUNK` points from `start` into `xs`, `ys`, `zs`; returns how many. A
+/// driver's records are read where they are, in the same pass (realsense2_camera's layout as
+/// `[f32; 4]` when aligned, else with its offsets known to the compiler).
+#[inline(always)]
+fn fill_chunk(
+    points: &CloudView<'_>,
+    start: usize,
+    xs: &mut [f32; CHUNK],
+    ys: &mut [f32; CHUNK],
+    zs: &mut [f32; CHUNK],
+) -> usize {
+    let lanes = xs.iter_mut().zip(ys.iter_mut()).zip(zs.iter_mut());
+    match points {
+        CloudView::Packed(p) => {
+            let chunk = p.get(start..).unwrap_or(&[]);
+            let chunk = &chunk[..chunk.len().min(CHUNK)];
+            for (((x, y), z), p) in lanes.zip(chunk) {
+                (*x, *y, *z) = (p[0], p[1], p[2]);
+            }
+            chunk.len()
+        }
+        CloudView::Strided(s) => {
+            if let Some(quads) = s.as_xyz_rgb() {
+                let chunk = quads.get(start..).unwrap_or(&[]);
+                let chunk = &chunk[..chunk.len().min(CHUNK)];
+                for (((x, y), z), q) in lanes.zip(chunk) {
+                    (*x, *y, *z) = (q[0], q[1], q[2]);
+                }
+                return chunk.len();
+            }
+            let layout = s.layout();
+            let stride = layout.stride;
+            let chunk = s.bytes().get(start * stride..).unwrap_or(&[]);
+            let chunk = &chunk[..chunk.len().min(CHUNK * stride)];
+            if layout == PointLayout::XYZ_RGB {
+                for (((x, y), z), r) in lanes.zip(chunk.chunks_exact(16)) {
+                    [*x, *y, *z] = StridedPoints::read(r, [0, 4, 8]);
+                }
+            } else {
+                for (((x, y), z), r) in lanes.zip(chunk.chunks_exact(stride)) {
+                    [*x, *y, *z] = StridedPoints::read(r, layout.offsets);
+                }
+            }
+            chunk.len() / stride
+        }
+    }
 }
 
 /// Adds one chunk's kept points to their cells; slots from `used` on are new. Returns the
@@ -842,7 +888,7 @@ mod tests {
             let run = |level: Level| {
                 let mut g = VoxelGrid::new();
                 assert!(g.begin(&bounds, 0.01));
-                let counts = g.crop_accumulate_at(level, &pts, r, t, lim, 1e3);
+                let counts = g.crop_accumulate_at(level, CloudView::Packed(&pts), r, t, lim, 1e3);
                 let mut out = Vec::new();
                 g.finish(&mut out);
                 (counts, g.table, out.iter().flatten().map(|v| v.to_bits()).collect::<Vec<u32>>())
