@@ -82,18 +82,12 @@ fn in_place(msg: &PointCloud2<'_>, payload: &[u8]) -> Result<Option<(Range<usize
         return Ok(None);
     }
     // The data borrowed from the payload (the decoder does not copy a uint8[]): its offset.
+    // (Data before the payload wraps to an offset past its end.) Its size against the points
+    // is RawCloud::new's check.
     let data: &[u8] = &msg.data.0;
     let start = (data.as_ptr() as usize).wrapping_sub(payload.as_ptr() as usize);
-    let within = start.checked_add(data.len()).is_some_and(|end| end <= payload.len());
-    if !within || payload.get(start..).is_none_or(|rest| rest.as_ptr() != data.as_ptr()) {
+    if start.checked_add(data.len()).is_none_or(|end| end > payload.len()) {
         return Ok(None);
-    }
-    let needed = (w as u128) * (h as u128) * (step as u128);
-    if (data.len() as u128) < needed {
-        return Err(bad(format!(
-            "PointCloud2 of {w}x{h} points ({step} bytes each) needs {needed} bytes of data, has {}",
-            data.len()
-        )));
     }
     let layout = PointLayout { stride: step, offsets: [x.offset, y.offset, z.offset] };
     Ok(Some((start..start + data.len(), layout)))
