@@ -53,6 +53,14 @@ impl Corridor {
     pub fn blocked_by_box(&self, target: &ObstacleTarget) -> bool {
         self.blocked_by(&footprint(target))
     }
+
+    /// Whether the part of an obstacle box that was seen overlaps the corridor: the box's
+    /// footprint clipped to the axis-aligned footprint of the points seen (`seen` = x-y minimum
+    /// and maximum). A box fitted to a strip of an obstacle whose rest is out of view is turned
+    /// by its fit and reaches past the points; a corner nobody saw is no reason to push again.
+    pub fn blocked_by_seen(&self, target: &ObstacleTarget, seen: [[f64; 2]; 2]) -> bool {
+        self.blocked_by(&clip_to_rect(&footprint(target), seen))
+    }
 }
 
 /// The four corners of a box's footprint on the floor, base_footprint x, y, m.
@@ -61,6 +69,28 @@ pub fn footprint(target: &ObstacleTarget) -> [[f64; 2]; 4] {
     let (hx, hy) = (0.5 * target.extents[0], 0.5 * target.extents[1]);
     [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
         .map(|(x, y)| [target.centre[0] + c * x - s * y, target.centre[1] + s * x + c * y])
+}
+
+/// A convex polygon clipped to the axis-aligned rectangle `[min, max]` (Sutherland-Hodgman, one
+/// half-plane per side); empty when they do not meet.
+fn clip_to_rect(polygon: &[[f64; 2]], [min, max]: [[f64; 2]; 2]) -> Vec<[f64; 2]> {
+    let mut out = polygon.to_vec();
+    // Each side as (axis, bound, keep the side below it).
+    for (axis, bound, below) in [(0, min[0], false), (0, max[0], true), (1, min[1], false), (1, max[1], true)] {
+        let inside = |p: &[f64; 2]| if below { p[axis] <= bound } else { p[axis] >= bound };
+        let input = std::mem::take(&mut out);
+        for (i, p) in input.iter().enumerate() {
+            let q = &input[(i + 1) % input.len()];
+            if inside(p) {
+                out.push(*p);
+            }
+            if inside(p) != inside(q) {
+                let t = (bound - p[axis]) / (q[axis] - p[axis]);
+                out.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
+            }
+        }
+    }
+    out
 }
 
 /// True if an edge normal of `a` separates the convex polygons `a` and `b`.
@@ -109,5 +139,43 @@ mod tests {
         // ... turned 45 degrees its corner reaches 4 cm further in, across the edge.
         let turned = ObstacleTarget { yaw: std::f64::consts::FRAC_PI_4, ..clear };
         assert!(c.blocked_by_box(&turned));
+    }
+
+    #[test]
+    fn a_partly_seen_box_is_judged_by_the_points_seen() {
+        let c = Corridor { half_width_m: 0.17, x_from_m: 0.2, x_to_m: 1.0 };
+        // The traced Object 3 look: a box fitted to the left strip of a pushed box, turned -25
+        // degrees; its corner reaches y = -0.156, the points span y -0.351..-0.228.
+        let fitted = ObstacleTarget::from_box([0.45, -0.245, 0.06], [0.23, 0.09, 0.12], (-25f64).to_radians());
+        assert!(footprint(&fitted).iter().any(|p| p[1] > -0.17), "the fit reaches in");
+        assert!(c.blocked_by_box(&fitted));
+        let seen = [[0.33, -0.351], [0.57, -0.228]];
+        assert!(!c.blocked_by_seen(&fitted, seen), "no point seen in the corridor");
+        // Points seen inside the corridor block, fitted box or not.
+        assert!(c.blocked_by_seen(&fitted, [[0.33, -0.351], [0.57, -0.16]]));
+        let inside = ObstacleTarget::from_box([0.5, 0.0, 0.05], [0.2, 0.2, 0.1], 0.3);
+        assert!(c.blocked_by_seen(&inside, [[0.42, -0.08], [0.58, 0.08]]));
+        // Seen points apart from the fitted box: nothing of the box was seen there.
+        assert!(!c.blocked_by_seen(&inside, [[0.8, 0.5], [0.9, 0.6]]));
+    }
+
+    #[test]
+    fn clipping_keeps_what_lies_inside_the_rectangle() {
+        let sq = square(0.0, 0.0, 1.0);
+        let area = |p: &[[f64; 2]]| {
+            0.5 * (0..p.len())
+                .map(|i| {
+                    let (a, b) = (p[i], p[(i + 1) % p.len()]);
+                    a[0] * b[1] - b[0] * a[1]
+                })
+                .sum::<f64>()
+                .abs()
+        };
+        assert!((area(&clip_to_rect(&sq, [[-2.0, -2.0], [2.0, 2.0]])) - 4.0).abs() < 1e-12, "inside: unchanged");
+        assert!((area(&clip_to_rect(&sq, [[0.0, -0.5], [3.0, 0.5]])) - 1.0).abs() < 1e-12, "a 1 x 1 part");
+        assert!(clip_to_rect(&sq, [[2.0, 2.0], [3.0, 3.0]]).is_empty(), "apart");
+        let diamond = ObstacleTarget::from_box([0.0, 0.0, 0.0], [2.0, 2.0, 1.0], std::f64::consts::FRAC_PI_4);
+        let cut = clip_to_rect(&footprint(&diamond), [[-2.0, 0.0], [2.0, 2.0]]);
+        assert!((area(&cut) - 2.0).abs() < 1e-12, "half the diamond: {cut:?}");
     }
 }

@@ -31,9 +31,11 @@ impl AttemptPolicy {
         }
     }
 
-    /// The detected obstacle's box overlaps the corridor.
+    /// The detected obstacle overlaps the corridor where it was seen: its box clipped to its
+    /// cluster's points (a box fitted to a partly seen obstacle extrapolates).
     pub(super) fn in_path(&self, d: &Detection) -> bool {
-        self.corridor.blocked_by_box(&obstacle_target(d))
+        let seen = [[d.aabb.min[0], d.aabb.min[1]], [d.aabb.max[0], d.aabb.max[1]]];
+        self.corridor.blocked_by_seen(&obstacle_target(d), seen)
     }
 
     /// The obstacle a waiting plan was made for has moved or turned beyond the tolerances.

@@ -110,6 +110,29 @@ fn the_main_job_clears_the_path_at_the_first_attempt() {
 }
 
 #[test]
+fn the_second_look_judges_a_partly_seen_box_by_the_points_seen() {
+    // Object 3 alone, seed 1: in trial 6 the push leaves the box 6-7 cm beyond the corridor's
+    // edge with most of it out of the camera's view, and the box fitted to the strip seen is
+    // turned ~25 deg, its corner inside the corridor. Judged on that corner the robot pushed a
+    // second time (3.3 cm of tip error under the heavy box); judged on the points seen it stops
+    // after one push, the path clear.
+    let out = agent()
+        .args(["experiment", "--scenarios", "object3_carpet", "--trials", "6", "--json"])
+        .arg("--out")
+        .arg(std::env::temp_dir().join(format!("legi-o3-{}", std::process::id())))
+        .output()
+        .expect("run agent experiment");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON summary");
+    let row = &rows[0];
+    assert_eq!(row["attempts_mean"], 1.0, "one push each: {row}");
+    assert_eq!(row["judgements"], 6, "{row}");
+    assert_eq!(row["judgement_agreed"], 6, "the robot's look matches the ground truth: {row}");
+    assert_eq!(row["first_attempt"]["k"], 6, "{row}");
+    assert!(row["tip_error_max_m"].as_f64().unwrap_or(1.0) < 0.02, "{row}");
+}
+
+#[test]
 fn bad_scenario_file_is_a_clear_error() {
     let path = std::env::temp_dir().join(format!("legi-bad-{}.toml", std::process::id()));
     std::fs::write(&path, "name = \"x\"\nsurface = \"lava\"\n").expect("write");
