@@ -33,7 +33,8 @@ pub struct Look {
     pub time: f64,
     /// What perception made of it.
     pub report: FrameReport,
-    /// An obstacle was found and its box overlaps the corridor.
+    /// An obstacle was found and where it was seen it overlaps the corridor
+    /// (`Corridor::blocked_by_seen`).
     pub in_path: bool,
 }
 

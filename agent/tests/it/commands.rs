@@ -116,12 +116,13 @@ fn the_second_look_judges_a_partly_seen_box_by_the_points_seen() {
     // turned ~25 deg, its corner inside the corridor. Judged on that corner the robot pushed a
     // second time (3.3 cm of tip error under the heavy box); judged on the points seen it stops
     // after one push, the path clear.
+    let out_dir = std::env::temp_dir().join(format!("legi-o3-{}", std::process::id()));
     let out = agent()
-        .args(["experiment", "--scenarios", "object3_carpet", "--trials", "6", "--json"])
-        .arg("--out")
-        .arg(std::env::temp_dir().join(format!("legi-o3-{}", std::process::id())))
+        .args(["experiment", "--scenarios", "object3_carpet", "--trials", "6", "--json", "--out"])
+        .arg(&out_dir)
         .output()
         .expect("run agent experiment");
+    std::fs::remove_dir_all(&out_dir).ok();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let rows: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON summary");
     let row = &rows[0];
