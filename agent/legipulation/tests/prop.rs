@@ -14,7 +14,8 @@ fn any_point() -> impl Strategy<Value = Vector3<f64>> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(256))]
+    // Seeded: the same cases on every run, so a failure reproduces.
+    #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::with_cases(256) })]
 
     #[test]
     fn curves_never_panic(
@@ -41,6 +42,29 @@ proptest! {
     }
 
     #[test]
+    fn judging_on_the_points_seen_never_panics_and_never_blocks_more_than_the_box(
+        c in (any_f64(), any_f64()),
+        e in (any_f64(), any_f64()),
+        yaw in any_f64(),
+        lo in (any_f64(), any_f64()),
+        size in (any_f64(), any_f64()),
+    ) {
+        let corridor = Corridor { half_width_m: 0.17, x_from_m: 0.2, x_to_m: 1.0 };
+        let t = ObstacleTarget::from_box([c.0, c.1, 0.05], [e.0.abs(), e.1.abs(), 0.1], yaw);
+        let seen = [[lo.0, lo.1], [lo.0 + size.0.abs(), lo.1 + size.1.abs()]];
+        let by_seen = corridor.blocked_by_seen(&t, seen);
+        let all_finite = [c.0, c.1, e.0, e.1, yaw, lo.0, lo.1, size.0, size.1].iter().all(|v| v.is_finite() && v.abs() < 1e3);
+        if all_finite {
+            // The box clipped to what was seen is a part of the box: it blocks only if the
+            // whole box does.
+            prop_assert!(!by_seen || corridor.blocked_by_box(&t));
+            // Seen all around the box, the judgement is the box's own.
+            let wide = [[-2e3, -2e3], [2e3, 2e3]];
+            prop_assert_eq!(corridor.blocked_by_seen(&t, wide), corridor.blocked_by_box(&t));
+        }
+    }
+
+    #[test]
     fn behaviour_parser_never_panics(cut in 0usize..3000, junk in "[ -~\n]{0,60}") {
         let src = legi_legipulation::behaviour::PUSH_ASIDE_TOML;
         let cut = cut.min(src.len());
@@ -51,7 +75,8 @@ proptest! {
 
 proptest! {
     // Each case plans a whole behaviour: fewer cases.
-    #![proptest_config(ProptestConfig::with_cases(24))]
+    // Seeded: the same cases on every run, so a failure reproduces.
+    #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::with_cases(24) })]
 
     #[test]
     fn planning_any_target_never_panics(
