@@ -15,7 +15,8 @@ fn any_f64() -> impl Strategy<Value = f64> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(300))]
+    // Seeded: the same cases on every run, so a failure reproduces.
+    #![proptest_config(ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::with_cases(300) })]
 
     #[test]
     fn ik_never_panics_and_respects_limits(

@@ -38,7 +38,8 @@ fn pose() -> impl Strategy<Value = Pose> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+    // Seeded: the same cases on every run, so a failure reproduces.
+    #![proptest_config(ProptestConfig { cases: 256, rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..ProptestConfig::default() })]
 
     #[test]
     fn arbitrary_clouds_give_a_detection_or_a_reason(points in cloud(), pose in pose()) {

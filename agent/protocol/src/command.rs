@@ -633,6 +633,8 @@ mod tests {
     }
 
     proptest! {
+        // Seeded: the same cases on every run, so a failure reproduces.
+        #![proptest_config(proptest::test_runner::Config { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..Default::default() })]
         #[test]
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
             let _ = parse_request(&bytes, "r1", "a");

@@ -250,6 +250,8 @@ mod tests {
     }
 
     proptest! {
+        // Seeded: the same cases on every run, so a failure reproduces.
+        #![proptest_config(proptest::test_runner::Config { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..Default::default() })]
         #[test]
         fn parse_key_never_panics(s in ".{0,80}") {
             let _ = parse_key(&s);

@@ -388,6 +388,8 @@ fn a_depth_image_becomes_an_ordered_cloud_through_k() {
 }
 
 proptest::proptest! {
+    // Seeded: the same cases on every run, so a failure reproduces.
+    #![proptest_config(proptest::test_runner::Config { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..Default::default() })]
     #[test]
     fn no_payload_panics_any_decoder(bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..600)) {
         let _ = decode::<Pose>(&bytes);

@@ -437,6 +437,8 @@ mod tests {
     }
 
     proptest::proptest! {
+        // Seeded: the same cases on every run, so a failure reproduces.
+        #![proptest_config(proptest::test_runner::Config { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..Default::default() })]
         #[test]
         fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..400)) {
             let _ = Scenario::from_toml_bytes(&bytes);

@@ -39,6 +39,8 @@ mod tests {
     }
 
     proptest! {
+        // Seeded: the same cases on every run, so a failure reproduces.
+        #![proptest_config(proptest::test_runner::Config { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..Default::default() })]
         #[test]
         fn hull_contains_its_points(pts in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0), 3..30)) {
             let pts: Vec<[f64; 2]> = pts.into_iter().map(|(x, y)| [x, y]).collect();

@@ -305,7 +305,8 @@ fn push_force_follows_the_surface_friction() {
 }
 
 proptest::proptest! {
-    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+    // Seeded: the same cases on every run, so a failure reproduces.
+    #![proptest_config(proptest::prelude::ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..proptest::prelude::ProptestConfig::with_cases(24) })]
     /// Arbitrary joint or tip targets (any float) are refused or followed, never a panic,
     /// and the reported state stays finite.
     #[test]

@@ -88,7 +88,8 @@ fn untouched_box_stays_put() {
 }
 
 proptest::proptest! {
-    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+    // Seeded: the same cases on every run, so a failure reproduces.
+    #![proptest_config(proptest::prelude::ProptestConfig { rng_seed: proptest::test_runner::RngSeed::Fixed(1), ..proptest::prelude::ProptestConfig::with_cases(48) })]
     /// Any camera pose, finite or not, gives a frame of the right size and never panics.
     #[test]
     fn any_camera_pose_never_panics(
