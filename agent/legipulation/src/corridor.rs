@@ -36,16 +36,7 @@ impl Corridor {
     /// Whether a convex footprint polygon (base_footprint x, y, m; any winding) overlaps the
     /// corridor: separating axes. An empty polygon blocks nothing.
     pub fn blocked_by(&self, polygon: &[[f64; 2]]) -> bool {
-        if polygon.is_empty() {
-            return false;
-        }
-        let rect = [
-            [self.x_from_m, -self.half_width_m],
-            [self.x_to_m, -self.half_width_m],
-            [self.x_to_m, self.half_width_m],
-            [self.x_from_m, self.half_width_m],
-        ];
-        !separated(&rect, polygon) && !separated(polygon, &rect)
+        overlaps_rect(polygon, [[self.x_from_m, -self.half_width_m], [self.x_to_m, self.half_width_m]])
     }
 
     /// Whether an obstacle box (its footprint: centre, depth and width, yaw) overlaps the
@@ -55,12 +46,29 @@ impl Corridor {
     }
 
     /// Whether the part of an obstacle box that was seen overlaps the corridor: the box's
-    /// footprint clipped to the axis-aligned footprint of the points seen (`seen` = x-y minimum
-    /// and maximum). A box fitted to a strip of an obstacle whose rest is out of view is turned
-    /// by its fit and reaches past the points; a corner nobody saw is no reason to push again.
-    pub fn blocked_by_seen(&self, target: &ObstacleTarget, seen: [[f64; 2]; 2]) -> bool {
-        self.blocked_by(&clip_to_rect(&footprint(target), seen))
+    /// footprint against the part of the corridor where points were seen (`seen` = their x-y
+    /// minimum and maximum). A box fitted to a strip of an obstacle whose rest is out of view is
+    /// turned by its fit and reaches past the points; a corner nobody saw is no reason to push
+    /// again.
+    pub fn blocked_by_seen(&self, target: &ObstacleTarget, [min, max]: [[f64; 2]; 2]) -> bool {
+        let lo = [min[0].max(self.x_from_m), min[1].max(-self.half_width_m)];
+        let hi = [max[0].min(self.x_to_m), max[1].min(self.half_width_m)];
+        // No point seen inside the corridor (or bounds that are not numbers): nothing to meet.
+        if !(lo[0] <= hi[0] && lo[1] <= hi[1]) {
+            return false;
+        }
+        overlaps_rect(&footprint(target), [lo, hi])
     }
+}
+
+/// Whether a convex polygon (any winding) overlaps the axis-aligned rectangle `[lo, hi]`:
+/// separating axes. An empty polygon overlaps nothing.
+fn overlaps_rect(polygon: &[[f64; 2]], [lo, hi]: [[f64; 2]; 2]) -> bool {
+    if polygon.is_empty() {
+        return false;
+    }
+    let rect = [lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]];
+    !separated(&rect, polygon) && !separated(polygon, &rect)
 }
 
 /// The four corners of a box's footprint on the floor, base_footprint x, y, m.
@@ -69,28 +77,6 @@ pub fn footprint(target: &ObstacleTarget) -> [[f64; 2]; 4] {
     let (hx, hy) = (0.5 * target.extents[0], 0.5 * target.extents[1]);
     [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
         .map(|(x, y)| [target.centre[0] + c * x - s * y, target.centre[1] + s * x + c * y])
-}
-
-/// A convex polygon clipped to the axis-aligned rectangle `[min, max]` (Sutherland-Hodgman, one
-/// half-plane per side); empty when they do not meet.
-fn clip_to_rect(polygon: &[[f64; 2]], [min, max]: [[f64; 2]; 2]) -> Vec<[f64; 2]> {
-    let mut out = polygon.to_vec();
-    // Each side as (axis, bound, keep the side below it).
-    for (axis, bound, below) in [(0, min[0], false), (0, max[0], true), (1, min[1], false), (1, max[1], true)] {
-        let inside = |p: &[f64; 2]| if below { p[axis] <= bound } else { p[axis] >= bound };
-        let input = std::mem::take(&mut out);
-        for (i, p) in input.iter().enumerate() {
-            let q = &input[(i + 1) % input.len()];
-            if inside(p) {
-                out.push(*p);
-            }
-            if inside(p) != inside(q) {
-                let t = (bound - p[axis]) / (q[axis] - p[axis]);
-                out.push([p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])]);
-            }
-        }
-    }
-    out
 }
 
 /// True if an edge normal of `a` separates the convex polygons `a` and `b`.
@@ -157,25 +143,5 @@ mod tests {
         assert!(c.blocked_by_seen(&inside, [[0.42, -0.08], [0.58, 0.08]]));
         // Seen points apart from the fitted box: nothing of the box was seen there.
         assert!(!c.blocked_by_seen(&inside, [[0.8, 0.5], [0.9, 0.6]]));
-    }
-
-    #[test]
-    fn clipping_keeps_what_lies_inside_the_rectangle() {
-        let sq = square(0.0, 0.0, 1.0);
-        let area = |p: &[[f64; 2]]| {
-            0.5 * (0..p.len())
-                .map(|i| {
-                    let (a, b) = (p[i], p[(i + 1) % p.len()]);
-                    a[0] * b[1] - b[0] * a[1]
-                })
-                .sum::<f64>()
-                .abs()
-        };
-        assert!((area(&clip_to_rect(&sq, [[-2.0, -2.0], [2.0, 2.0]])) - 4.0).abs() < 1e-12, "inside: unchanged");
-        assert!((area(&clip_to_rect(&sq, [[0.0, -0.5], [3.0, 0.5]])) - 1.0).abs() < 1e-12, "a 1 x 1 part");
-        assert!(clip_to_rect(&sq, [[2.0, 2.0], [3.0, 3.0]]).is_empty(), "apart");
-        let diamond = ObstacleTarget::from_box([0.0, 0.0, 0.0], [2.0, 2.0, 1.0], std::f64::consts::FRAC_PI_4);
-        let cut = clip_to_rect(&footprint(&diamond), [[-2.0, 0.0], [2.0, 2.0]]);
-        assert!((area(&cut) - 2.0).abs() < 1e-12, "half the diamond: {cut:?}");
     }
 }
